@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Creates (or refreshes) the project venv in .venv with the pinned dependencies and the package
+# itself in editable mode. Sourced by dev/demo.sh and dev/test.sh; safe to run again.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+venv="$root/.venv"
+python=${PYTHON:-python3.11}
+command -v "$python" >/dev/null || python=python3
+stamp="$venv/.requirements.sha"
+want=$(sha256sum "$root/requirements.txt" "$root/setup.py" | sha256sum | cut -d' ' -f1)
+if [ ! -x "$venv/bin/python" ]; then
+  "$python" -m venv "$venv"
+fi
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  "$venv/bin/python" -m pip install -q --upgrade pip
+  "$venv/bin/python" -m pip install -q -r "$root/requirements.txt"
+  "$venv/bin/python" -m pip install -q --no-deps -e "$root"
+  echo "$want" >"$stamp"
+fi
+# DDS discovery stays on this machine; each caller picks its own domain.
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-42}
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+export PATH="$venv/bin:$PATH"
