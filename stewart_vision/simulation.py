@@ -6,6 +6,7 @@ when it is first imported.
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -20,6 +21,17 @@ from stewart_vision.mujoco_model import (  # noqa: E402
     build_mjcf, home_leg_directions, rotation_z_to)
 from stewart_vision.platform import LEG_NAMES, Platform  # noqa: E402
 from stewart_vision.pose import Pose, matrix_to_quaternion  # noqa: E402
+
+
+def _release_current_gl_context() -> None:
+    """Unbind whatever EGL context this thread holds (the Renderer leaves its own bound)."""
+    if os.environ.get('MUJOCO_GL') != 'egl':
+        return
+    from mujoco import egl
+    from OpenGL import EGL
+    if egl.EGL_DISPLAY is not None:
+        EGL.eglMakeCurrent(egl.EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE,
+                           EGL.EGL_NO_CONTEXT)
 
 
 def demo_pose(platform: Platform, t: float, fraction: float = 0.8) -> Pose:
@@ -142,8 +154,13 @@ class PlatformSimulation:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height * self.supersample,
                                              self.width * self.supersample)
-        self._renderer.update_scene(self.data, camera=cid)
-        img = self._renderer.render()
+            _release_current_gl_context()
+        # Hold the GL context only while rendering, so that another thread (a node's executor,
+        # or the one that closes us) can use it next.
+        gl = getattr(self._renderer, '_gl_context', None)
+        with gl.as_current() if hasattr(gl, 'as_current') else contextlib.nullcontext():
+            self._renderer.update_scene(self.data, camera=cid)
+            img = self._renderer.render()
         s = self.supersample
         if s > 1:
             img = img.reshape(self.height, s, self.width, s, 3).mean(axis=(1, 3))
@@ -152,8 +169,11 @@ class PlatformSimulation:
 
     def close(self) -> None:
         if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+            renderer, self._renderer = self._renderer, None
+            try:
+                renderer.close()
+            except Exception:  # noqa: BLE001 - GL context owned by another (finished) thread
+                pass
 
     def __enter__(self) -> 'PlatformSimulation':
         return self

@@ -1,7 +1,23 @@
 import os
 import sys
 
-# Tests import the package from the source tree; MuJoCo renders offscreen, DDS stays local.
+import pytest
+
+# Tests import the package from the source tree; MuJoCo renders offscreen; DDS discovery stays
+# on this machine, in a domain of this test run's own (runs side by side must not hear each
+# other).
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
+
+
+@pytest.fixture
+def ros_context():
+    """A private rclpy context, shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
