@@ -1,0 +1,717 @@
+"""Coarse-to-fine detection of one square coloured marker in an RGB image (paper section 2.2).
+
+Pure numpy/OpenCV, no ROS.  The detector runs in two stages:
+
+1. Coarse scan: only the strided view ``image[s//2::s, s//2::s]`` (``s = scale_factor``) is read,
+   i.e. about ``1/s**2`` of the pixels.  Each sample gets the colour score ``w . rgb`` (grey -> 0)
+   and samples above ``score_threshold`` are hits.  Hits are grouped by 8-connected components on
+   that tiny grid and the groups are tried largest first (ties: the most square bounding box);
+   the first group that measures as a marker (or is cut by the border) gives the answer, so a
+   smaller same-coloured distractor cannot move it.
+2. Fine measurement in the ROI = hit group bounding box grown by ``scale_factor + roi_margin_px``:
+   the colour score of the ROI, a binary mask and its outer contour give a rough quadrilateral
+   (``cv2.approxPolyDP``).  Each side is then measured at sub-pixel precision: near-vertical sides
+   are crossed by image rows, near-horizontal sides by image columns (a few pixels near the
+   corners are skipped).  For every scanline a short window across the edge is read; the score is
+   turned into area coverage in [0, 1] with inside/outside levels measured locally at the two ends
+   of that very window (robust to uneven light), and for an area-sampled straight edge
+   ``window_end - sum(coverage)`` is exactly the edge position at the scanline centre.  A first
+   wide-window pass re-centres the windows, a second narrow pass measures.  A least-squares line
+   is fitted per side (edge position as a function of the scanline coordinate), one reweighting
+   pass drops outliers, and adjacent lines are intersected to give the corners.
+
+Conventions
+-----------
+* Pixel coordinates are OpenCV's: the centre of pixel (u, v) = (column, row) is at integer
+  coordinates and the pixel covers [u - 0.5, u + 0.5] x [v - 0.5, v + 0.5]; x right, y down.
+* Corner order: the four corners are sorted by ``atan2(y - cy, x - cx)`` around the centroid, i.e.
+  clockwise as seen on screen, starting with the corner whose angle is closest to -135 degrees
+  (the top-left direction).  Corner ``k`` is the intersection of fitted sides ``k - 1`` and ``k``.
+* ``area`` is the shoelace area of the fitted quadrilateral, ``centroid`` its polygon (area)
+  centroid, not the mean of the corners.
+* Lens: when ``lens`` (an object with ``undistort_pixels`` and ``distort_pixels``, both mapping
+  (N, 2) pixel coordinates to pixel coordinates) is given, the edge points are measured in the raw
+  image, undistorted, the lines are fitted and intersected in undistorted pixels, and the corners
+  and the centroid are mapped back with ``distort_pixels`` (raw image pixels).  ``area`` and the
+  centroid are then those of the undistorted quadrilateral (the centroid mapped back to raw
+  pixels); ``edge_points`` stay in raw pixels.
+* The coverage model assumes pixel values that are linear in the covered area (MuJoCo's MSAA
+  resolve, a linear camera).  A gamma-encoded image biases the edges by a small amount.
+
+Nothing is ever guessed: a result is either ``FOUND`` with all measurements, or a status with a
+message and ``corners``/``centroid`` set to ``None``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import Optional, Tuple
+
+import cv2
+import numpy as np
+
+__all__ = [
+    'DetectionStatus', 'DetectorConfig', 'MarkerDetection', 'MarkerTracker',
+    'detect_marker', 'draw_overlay', 'order_corners',
+]
+
+# Internal tuning (not part of the config: they follow from the method, not from the scene).
+_BORDER_PX = 2            # a blob this close to the image border is reported CUT_BY_BORDER
+_H1 = 6                   # half window of the re-centring pass (rough quad error up to ~3 px)
+_H2 = 4                   # half window of the measuring pass
+_LEVEL1 = 2               # pixels at each window end used as local levels, first pass
+_LEVEL2 = 3               # ... measuring pass
+_MIN_EDGE_POINTS = 6      # per side
+_MIN_INLIER_FRACTION = 0.5
+_MAX_EDGE_RMS_PX = 0.5    # RMS residual of the edge points about the fitted line
+_MAX_ANGLE_DEV_DEG = 35.0  # interior angles must lie within 90 +- this
+_MAX_AREA_MISMATCH = 0.10  # |blob area - quad area| / quad area
+_MAX_CANDIDATES = 3       # coarse hit groups tried per frame
+_REJECT_SIGMA = 3.0
+_REJECT_FLOOR_PX = 0.05
+
+
+class DetectionStatus(enum.Enum):
+    FOUND = 'found'
+    NOT_FOUND = 'not_found'
+    CUT_BY_BORDER = 'cut_by_border'
+    NOT_SQUARE = 'not_square'
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorConfig:
+    scale_factor: int = 30
+    colour_weights: Tuple[float, float, float] = (-0.5, 1.0, -0.5)
+    score_threshold: float = 40.0
+    min_area_px: float = 200.0
+    roi_margin_px: int = 8
+    max_side_ratio: float = 1.5
+    coarse_enabled: bool = True
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` with a fix-it message if a value is unusable."""
+        s = self.scale_factor
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1:
+            raise ValueError(f'scale_factor must be an integer >= 1 (got {s!r}); use e.g. 30 '
+                             'for ~150 px markers, or at most about a third of the marker side')
+        try:
+            w = tuple(float(v) for v in self.colour_weights)
+        except (TypeError, ValueError):
+            w = ()
+        if len(w) != 3 or not all(math.isfinite(v) for v in w):
+            raise ValueError(f'colour_weights must be three finite numbers (got '
+                             f'{self.colour_weights!r}); e.g. (-0.5, 1.0, -0.5) for green')
+        if sum(abs(v) for v in w) == 0.0:
+            raise ValueError('colour_weights are all zero, so every pixel scores 0; give the '
+                             'marker colour a positive weight, e.g. (-0.5, 1.0, -0.5)')
+        t = self.score_threshold
+        if not isinstance(t, (int, float, np.number)) or not math.isfinite(t) or t <= 0:
+            raise ValueError(f'score_threshold must be a finite number > 0 (got {t!r}); about '
+                             'half the marker score, e.g. 40 grey levels')
+        a = self.min_area_px
+        if not isinstance(a, (int, float, np.number)) or not math.isfinite(a) or a <= 0:
+            raise ValueError(f'min_area_px must be a finite number > 0 (got {a!r}), e.g. 200')
+        m = self.roi_margin_px
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 0:
+            raise ValueError(f'roi_margin_px must be an integer >= 0 (got {m!r}), e.g. 8')
+        r = self.max_side_ratio
+        if not isinstance(r, (int, float, np.number)) or not math.isfinite(r) or r <= 1.0:
+            raise ValueError(f'max_side_ratio must be a finite number > 1 (got {r!r}); '
+                             'e.g. 1.5 accepts moderate perspective')
+        if not isinstance(self.coarse_enabled, (bool, np.bool_)):
+            raise ValueError(f'coarse_enabled must be True or False (got '
+                             f'{self.coarse_enabled!r})')
+
+
+_EMPTY2 = np.zeros((0, 2), dtype=np.float64)
+_EMPTY2.setflags(write=False)
+_NO_EDGES = (_EMPTY2, _EMPTY2, _EMPTY2, _EMPTY2)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MarkerDetection:
+    status: DetectionStatus
+    corners: Optional[np.ndarray]
+    centroid: Optional[np.ndarray]
+    area: float
+    roi: Optional[Tuple[int, int, int, int]]
+    coarse_hits: np.ndarray
+    edge_points: Tuple[np.ndarray, ...]
+    message: str
+
+    @property
+    def found(self) -> bool:
+        return self.status is DetectionStatus.FOUND
+
+
+def _fail(status, message, roi, hits, edges=_NO_EDGES):
+    return MarkerDetection(status, None, None, float('nan'), roi, hits, edges, message)
+
+
+def _check_image(image) -> None:
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f'image must be a numpy array, got {type(image).__name__}')
+    if image.dtype != np.uint8:
+        raise ValueError(f'image must be uint8 RGB, got dtype {image.dtype}; convert with '
+                         '(np.clip(img, 0, 1) * 255).round().astype(np.uint8) for float images')
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f'image must have shape (H, W, 3) (RGB), got {image.shape}; expand a '
+                         'grey image with np.repeat(img[..., None], 3, axis=2)')
+    if image.shape[0] < 1 or image.shape[1] < 1:
+        raise ValueError(f'image is empty (shape {image.shape})')
+
+
+def order_corners(corners: np.ndarray, centre: Optional[np.ndarray] = None) -> np.ndarray:
+    """Index array that puts ``corners`` (4, 2) in the documented order (see module doc)."""
+    pts = np.asarray(corners, dtype=np.float64).tolist()
+    c = None if centre is None else (float(centre[0]), float(centre[1]))
+    return np.array(_order_idx(pts, c), dtype=np.intp)
+
+
+def _order_idx(pts, centre=None):
+    if centre is None:
+        cx = sum(p[0] for p in pts) / len(pts)
+        cy = sum(p[1] for p in pts) / len(pts)
+    else:
+        cx, cy = centre
+    ang = [math.atan2(y - cy, x - cx) for x, y in pts]
+    idx = sorted(range(len(pts)), key=ang.__getitem__)
+    dev = [abs((ang[i] + 1.75 * math.pi) % (2.0 * math.pi) - math.pi) for i in idx]
+    s = dev.index(min(dev))
+    return idx[s:] + idx[:s]
+
+
+def _area_centroid(pts):
+    """Signed shoelace area and area centroid of a polygon given as a list of (x, y)."""
+    a2 = sx = sy = 0.0
+    n = len(pts)
+    for i in range(n):
+        x, y = pts[i]
+        xn, yn = pts[(i + 1) % n]
+        cr = x * yn - xn * y
+        a2 += cr
+        sx += (x + xn) * cr
+        sy += (y + yn) * cr
+    if a2 == 0.0:
+        return 0.0, (sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n)
+    return 0.5 * a2, (sx / (3.0 * a2), sy / (3.0 * a2))
+
+
+# --------------------------------------------------------------------------------------------
+# Edge measurement
+# --------------------------------------------------------------------------------------------
+
+_AR4 = np.arange(4)
+_ARI = [np.arange(2 * h + 1, dtype=np.intp) for h in range(max(_H1, _H2) + 1)]
+# columns of the per-side parameter table (gathered per scanline with one fancy index)
+_P_T, _P_SLOPE, _P_OFF, _P_DIR, _P_A, _P_B, _P_TMID, _P_ISV, _P_LIM = range(9)
+_KERNELS = {}
+
+
+def _window_kernel(h, nlev, weights):
+    """(3n, 3) float32 matrix: RGB window (flattened) -> (outside level, inside level, sum)."""
+    key = (h, nlev, weights)
+    k = _KERNELS.get(key)
+    if k is None:
+        n = 2 * h + 1
+        wm = np.zeros((n, 3))
+        wm[:nlev, 0] = 1.0 / nlev
+        wm[n - nlev:, 1] = 1.0 / nlev
+        wm[:, 2] = 1.0
+        k = np.kron(wm, np.asarray(weights, dtype=np.float64)[:, None]).astype(np.float32)
+        if len(_KERNELS) > 64:
+            _KERNELS.clear()
+        _KERNELS[key] = k
+    return k
+
+
+def _edge_pass(img_flat, pg, t, bdi, centre, h, kernel):
+    """Edge crossing on every scanline (vectorised; one gather of RGB windows).
+
+    A window of ``2h + 1`` pixels across the edge, centred on ``centre`` (crossing coordinate,
+    image px), is read; ``nlev`` pixels at each end give the local outside/inside score levels
+    and ``window_end - sum(coverage)`` is the crossing.  Returns (crossing, contrast, coverage
+    sum, rounded centre).
+    """
+    n = 2 * h + 1
+    dirs = pg[:, _P_DIR]
+    uc = np.rint(centre)
+    base = (pg[:, _P_A] * t + pg[:, _P_B] * (uc - dirs * h)).astype(np.intp)
+    flat = base[:, None] + bdi[:, None] * _ARI[h]
+    px = img_flat.take(flat, axis=0, mode='clip')                 # (M, n, 3) uint8
+    lev = px.reshape(flat.shape[0], 3 * n) @ kernel               # (M, 3) float32
+    s_out = lev[:, 0]
+    contrast = lev[:, 1] - s_out
+    cov = (lev[:, 2] - n * s_out) / np.maximum(contrast, 1e-6)
+    return uc + dirs * (h + 0.5 - cov), contrast, cov, uc
+
+
+def _fit_lines(gm, w, v):
+    """Weighted least squares ``u = a + b tc`` per side; ``v`` = columns (1, tc, tc^2, u, tc u),
+    ``gm`` the (M, 4) one-hot side membership.  Returns a, b (arrays) and the weight sums."""
+    sums = (gm * w[:, None]).T @ v
+    a, b = [], []
+    for s0, s1, s2, sy, sty in sums.tolist():
+        det = s0 * s2 - s1 * s1
+        if det == 0.0:
+            a.append(math.nan)
+            b.append(math.nan)
+        else:
+            a.append((s2 * sy - s1 * sty) / det)
+            b.append((s0 * sty - s1 * sy) / det)
+    return np.array(a), np.array(b), sums[:, 0]
+
+
+class _Reject(Exception):
+    def __init__(self, status, message, edges=_NO_EDGES):
+        super().__init__(message)
+        self.status = status
+        self.message = message
+        self.edges = edges
+
+
+def _measure_quad(image, quad, lens, thr, weights, check_bounds):
+    """Sub-pixel corners (list of 4 (x, y), undistorted if ``lens``) and edge points from the
+    rough ordered quadrilateral ``quad`` (list of 4 (x, y), image px)."""
+    H, W = image.shape[:2]
+    img_flat = image.reshape(-1, 3)
+    cx = 0.25 * sum(p[0] for p in quad)
+    cy = 0.25 * sum(p[1] for p in quad)
+    skip = _H1 + 5
+    rows, counts = [], []
+    total = 0
+    for k in range(4):
+        px, py = quad[k]
+        qx, qy = quad[(k + 1) % 4]
+        dx, dy = qx - px, qy - py
+        if abs(dy) >= abs(dx):      # near-vertical side: crossed by rows, crossing is x
+            lo, hi = (py, qy) if py < qy else (qy, py)
+            slope = dx / dy
+            off = px - py * slope
+            d = 1.0 if cx > off + cy * slope else -1.0
+            par = [0.0, slope, off, d, W, 1.0, 0.5 * (lo + hi), 1.0, W]
+        else:                       # near-horizontal side: crossed by columns, crossing is y
+            lo, hi = (px, qx) if px < qx else (qx, px)
+            slope = dy / dx
+            off = py - px * slope
+            d = 1.0 if cy > off + cx * slope else -1.0
+            par = [0.0, slope, off, d, 1.0, W, 0.5 * (lo + hi), 0.0, H]
+        t0 = math.ceil(lo + skip)
+        n = math.floor(hi - skip) - t0 + 1
+        if n < _MIN_EDGE_POINTS:
+            raise _Reject(DetectionStatus.NOT_SQUARE,
+                          f'side {k} is only {hi - lo:.0f} px long; too short to measure')
+        par[_P_T] = t0 - total
+        rows.append(par)
+        counts.append(n)
+        total += n
+    table = np.array(rows)
+    pg = np.repeat(table, counts, axis=0)
+    t = np.arange(total, dtype=np.float64) + pg[:, _P_T]
+    centre = pg[:, _P_OFF] + t * pg[:, _P_SLOPE]
+    bdi = (pg[:, _P_B] * pg[:, _P_DIR]).astype(np.intp)
+    sl = []
+    gm = np.zeros((total, 4))
+    start = 0
+    for k in range(4):
+        sl.append(slice(start, start + counts[k]))
+        gm[sl[k], k] = 1.0
+        start += counts[k]
+    min_contrast = 0.5 * thr
+
+    # Pass 1: wide windows centred on the rough quad, only to re-centre pass 2.
+    cr1, con1, cov1, uc1 = _edge_pass(img_flat, pg, t, bdi, centre, _H1,
+                                      _window_kernel(_H1, _LEVEL1, weights))
+    keep = (con1 > min_contrast) & (cov1 > 1.0) & (cov1 < 2 * _H1)
+    if check_bounds:
+        inb = (uc1 >= _H1) & (uc1 + _H1 < pg[:, _P_LIM])
+        keep &= inb
+    cnt = (keep @ gm).tolist()
+    if min(cnt) < _MIN_EDGE_POINTS:
+        k = cnt.index(min(cnt))
+        if check_bounds and np.count_nonzero(~inb[sl[k]]) * 2 >= counts[k]:
+            raise _Reject(DetectionStatus.CUT_BY_BORDER,
+                          f'side {k} lies too close to the image border to measure its edge')
+        raise _Reject(DetectionStatus.NOT_SQUARE,
+                      f'side {k}: only {int(cnt[k])} of {counts[k]} scanlines cross a clean '
+                      'edge')
+
+    # Pass 2: narrow windows centred on the pass-1 crossings: the measurement.
+    cr, con, cov, uc = _edge_pass(img_flat, pg, t, bdi, np.where(keep, cr1, centre), _H2,
+                                  _window_kernel(_H2, _LEVEL2, weights))
+    ok = keep & (con > min_contrast) & (cov > 2.0) & (cov < 2 * _H2 - 1.0)
+    if check_bounds:
+        ok &= (uc >= _H2) & (uc + _H2 < pg[:, _P_LIM])
+    isv = table[:, _P_ISV].tolist()
+    xy = np.empty((total, 2))
+    for k in range(4):
+        i, j = (0, 1) if isv[k] > 0.5 else (1, 0)
+        xy[sl[k], i] = cr[sl[k]]
+        xy[sl[k], j] = t[sl[k]]
+    if lens is not None:
+        und = np.asarray(lens.undistort_pixels(xy), dtype=np.float64)
+        if und.shape != (total, 2):
+            raise ValueError('lens.undistort_pixels must return an (N, 2) array')
+        ft = np.empty(total)
+        fu = np.empty(total)
+        for k in range(4):
+            i, j = (0, 1) if isv[k] > 0.5 else (1, 0)
+            fu[sl[k]] = und[sl[k], i]
+            ft[sl[k]] = und[sl[k], j]
+    else:
+        ft, fu = t, cr
+    v = np.empty((total, 5))
+    v[:, 0] = 1.0
+    tc = np.subtract(ft, pg[:, _P_TMID], out=v[:, 1])
+    np.multiply(tc, tc, out=v[:, 2])
+    v[:, 3] = fu
+    np.multiply(tc, fu, out=v[:, 4])
+    w = ok.astype(np.float64)
+    a, b, s0 = _fit_lines(gm, w, v)
+    res = (fu - gm @ a - (gm @ b) * tc) * w
+    lim = np.sqrt((res * res) @ gm / np.maximum(s0, 1.0))
+    ok &= np.abs(res) <= gm @ np.maximum(_REJECT_SIGMA * lim, _REJECT_FLOOR_PX)
+    w = ok.astype(np.float64)
+    a, b, s0 = _fit_lines(gm, w, v)
+    res = (fu - gm @ a - (gm @ b) * tc) * w
+    rms = np.sqrt((res * res) @ gm / np.maximum(s0, 1.0))
+
+    edges = tuple(xy[sl[k]][ok[sl[k]]] for k in range(4))
+    s0l, npl = s0.tolist(), counts
+    for k in range(4):
+        if s0l[k] < max(_MIN_EDGE_POINTS, _MIN_INLIER_FRACTION * npl[k]):
+            raise _Reject(DetectionStatus.NOT_SQUARE,
+                          f'side {k}: only {int(s0l[k])} of {npl[k]} edge points fit a line',
+                          edges)
+    rmsl = rms.tolist()
+    if not max(rmsl) <= _MAX_EDGE_RMS_PX:
+        k = int(np.nanargmax(rms))
+        raise _Reject(DetectionStatus.NOT_SQUARE,
+                      f'side {k} is not straight: edge residual {rmsl[k]:.2f} px RMS '
+                      f'> {_MAX_EDGE_RMS_PX} px', edges)
+    # lines as (p, q, r): p x + q y + r = 0
+    lines = []
+    for k, (ak, bk, tm, v) in enumerate(zip(a.tolist(), b.tolist(), table[:, _P_TMID].tolist(),
+                                            table[:, _P_ISV].tolist())):
+        c0 = ak - bk * tm
+        lines.append((1.0, -bk, -c0) if v > 0.5 else (-bk, 1.0, -c0))
+    corners = []
+    for k in range(4):
+        p1, q1, r1 = lines[k - 1]
+        p2, q2, r2 = lines[k]
+        z = p1 * q2 - q1 * p2
+        if abs(z) < 1e-9:
+            raise _Reject(DetectionStatus.NOT_SQUARE, 'adjacent sides are parallel', edges)
+        corners.append(((q1 * r2 - r1 * q2) / z, (r1 * p2 - p1 * r2) / z))
+    return corners, edges
+
+
+def _check_square(q, max_ratio, blob_area, perim):
+    """Reason why the quadrilateral ``q`` (list of 4 (x, y)) is not a plausible square, or
+    None."""
+    e = [(q[(i + 1) % 4][0] - q[i][0], q[(i + 1) % 4][1] - q[i][1]) for i in range(4)]
+    cross = [e[i][0] * e[(i + 1) % 4][1] - e[i][1] * e[(i + 1) % 4][0] for i in range(4)]
+    if not (min(cross) > 0 or max(cross) < 0):
+        return 'fitted quadrilateral is not convex'
+    side = [math.hypot(*v) for v in e]
+    if max(side) > max_ratio * min(side):
+        return (f'side lengths {", ".join(f"{v:.1f}" for v in side)} px differ by more than '
+                f'max_side_ratio={max_ratio:g}')
+    d1 = math.hypot(q[2][0] - q[0][0], q[2][1] - q[0][1])
+    d2 = math.hypot(q[3][0] - q[1][0], q[3][1] - q[1][1])
+    if max(d1, d2) > max_ratio * min(d1, d2):
+        return f'diagonals {d1:.1f} and {d2:.1f} px differ by more than max_side_ratio'
+    for i in range(4):
+        j = (i + 1) % 4
+        cosang = -(e[i][0] * e[j][0] + e[i][1] * e[j][1]) / (side[i] * side[j])
+        dev = abs(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))) - 90.0)
+        if dev > _MAX_ANGLE_DEV_DEG:
+            return f'a corner angle is {dev:.0f} deg away from 90 deg'
+    area = abs(_area_centroid(q)[0])
+    if abs(blob_area - area) > _MAX_AREA_MISMATCH * area + perim:
+        return (f'blob area {blob_area:.0f} px^2 does not match the fitted quadrilateral '
+                f'({area:.0f} px^2)')
+    return None
+
+
+# --------------------------------------------------------------------------------------------
+# ROI stage
+# --------------------------------------------------------------------------------------------
+
+def _score_weights(cfg):
+    return np.asarray(cfg.colour_weights, dtype=np.float32)
+
+
+def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
+    """Fine stage in ``roi``.  mode: 'coarse' (may grow the ROI once), 'search' or 'final'.
+
+    The blob outline comes from a half-resolution mask of the ROI (every second row and
+    column); the edges are then measured from full-resolution pixels.
+    """
+    H, W = image.shape[:2]
+    x0, y0, x1, y1 = roi
+    mw, mh = (x1 - x0 + 1) // 2, (y1 - y0 + 1) // 2
+    half = cv2.resize(image[y0:y1, x0:x1], (mw, mh), interpolation=cv2.INTER_NEAREST)
+    score = half.reshape(-1, 3).astype(np.float32).dot(w32).reshape(mh, mw)
+    mask = np.greater(score, cfg.score_threshold).view(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return _fail(DetectionStatus.NOT_FOUND, 'no pixel of the marker colour in the region',
+                     roi, hits)
+    cnt = contours[0] if len(contours) == 1 else max(contours, key=cv2.contourArea)
+    perim = cv2.arcLength(cnt, True)
+    # outline through (half-resolution) pixel centres -> area of the pixel set, full-res px^2
+    blob_area = 4.0 * (cv2.contourArea(cnt) + 0.5 * perim + 1.0)
+    if blob_area < cfg.min_area_px:
+        return _fail(DetectionStatus.NOT_FOUND,
+                     f'largest blob is {blob_area:.0f} px^2 < min_area_px={cfg.min_area_px:g}',
+                     roi, hits)
+    bx, by, bw, bh = cv2.boundingRect(cnt)
+    gx0, gy0 = x0 + 2 * bx, y0 + 2 * by
+    gx1, gy1 = x0 + 2 * (bx + bw - 1), y0 + 2 * (by + bh - 1)
+    if gx0 <= _BORDER_PX or gy0 <= _BORDER_PX or gx1 >= W - 1 - _BORDER_PX \
+            or gy1 >= H - 1 - _BORDER_PX:
+        return _fail(DetectionStatus.CUT_BY_BORDER,
+                     f'blob touches the image border (bbox x {gx0}..{gx1}, y {gy0}..{gy1} in '
+                     f'a {W}x{H} image)', roi, hits)
+    t_left, t_top = bx == 0 and x0 > 0, by == 0 and y0 > 0
+    t_right, t_bottom = bx + bw == mw and x1 < W, by + bh == mh and y1 < H
+    if t_left or t_top or t_right or t_bottom:
+        if mode != 'coarse':
+            status = DetectionStatus.NOT_FOUND if mode == 'search' \
+                else DetectionStatus.NOT_SQUARE
+            return _fail(status, 'blob extends beyond the scanned region', roi, hits)
+        ext = cfg.scale_factor + cfg.roi_margin_px
+        new = (max(x0 - ext * t_left, 0), max(y0 - ext * t_top, 0),
+               min(x1 + ext * t_right, W), min(y1 + ext * t_bottom, H))
+        return _measure_roi(image, new, cfg, w32, lens, hits, 'final')
+    quad = None
+    for eps in (0.02, 0.035, 0.05):
+        ap = cv2.approxPolyDP(cnt, eps * perim, True)
+        if len(ap) == 4 and cv2.isContourConvex(ap):
+            quad = (ap.reshape(4, 2) * 2 + (x0, y0)).tolist()
+            break
+    if quad is None:
+        return _fail(DetectionStatus.NOT_SQUARE,
+                     f'blob outline is not a quadrilateral ({len(ap)} vertices)', roi, hits)
+    quad = [quad[i] for i in _order_idx(quad)]
+    m = _H1 + 2
+    near_border = gx0 < m or gy0 < m or gx1 >= W - m or gy1 >= H - m
+    try:
+        corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
+                                         cfg.colour_weights, near_border)
+    except _Reject as r:
+        return _fail(r.status, r.message, roi, hits, r.edges)
+    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, 2.0 * perim)
+    if why is not None:
+        return _fail(DetectionStatus.NOT_SQUARE, why, roi, hits, edges)
+    area, cen = _area_centroid(corners_u)
+    area = abs(area)
+    if lens is not None:
+        back = np.asarray(lens.distort_pixels(np.array(corners_u + [cen])), dtype=np.float64)
+        corners, cen = back[:4].tolist(), back[4].tolist()
+    else:
+        corners = corners_u
+    dev = max(math.hypot(c[0] - r[0], c[1] - r[1]) for c, r in zip(corners, quad))
+    if dev > 6.0 + 0.05 * math.sqrt(area):
+        return _fail(DetectionStatus.NOT_SQUARE,
+                     f'fitted corners are {dev:.1f} px away from the blob outline', roi, hits,
+                     edges)
+    if area < cfg.min_area_px:
+        return _fail(DetectionStatus.NOT_FOUND,
+                     f'marker area {area:.0f} px^2 < min_area_px={cfg.min_area_px:g}', roi, hits)
+    order = _order_idx(corners, cen)
+    return MarkerDetection(DetectionStatus.FOUND, np.array([corners[i] for i in order]),
+                           np.array(cen, dtype=np.float64), float(area), roi, hits, edges, '')
+
+
+# --------------------------------------------------------------------------------------------
+# Public entry points
+# --------------------------------------------------------------------------------------------
+
+_GRID_INDEX = {}
+
+
+def _coarse_scores(image, s, w32):
+    """Colour score of the samples ``image[s//2::s, s//2::s]`` (only those pixels are read)."""
+    off = s // 2
+    H, W = image.shape[:2]
+    if s == 1 or not image.flags.c_contiguous:
+        return image[off::s, off::s] @ w32
+    key = (H, W, s)
+    idx = _GRID_INDEX.get(key)
+    if idx is None:
+        idx = (np.arange(off, H, s)[:, None] * W + np.arange(off, W, s)).ravel()
+        if len(_GRID_INDEX) > 16:
+            _GRID_INDEX.clear()
+        _GRID_INDEX[key] = idx
+    # gathering the samples with a cached index is much faster than numpy's strided copy
+    px = image.reshape(-1, 3).take(idx, axis=0)
+    return px.astype(np.float32).dot(w32).reshape(len(range(off, H, s)), len(range(off, W, s)))
+
+
+def _coarse_groups(image, cfg, w32):
+    s = cfg.scale_factor if cfg.coarse_enabled else 1
+    off = s // 2
+    hits = np.greater(_coarse_scores(image, s, w32), cfg.score_threshold)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(hits.view(np.uint8), connectivity=8)
+    if n < 2:
+        return _EMPTY2, []
+    iy, ix = np.nonzero(hits)
+    hits_xy = np.empty((iy.size, 2), dtype=np.float64)
+    hits_xy[:, 0] = ix * s + off
+    hits_xy[:, 1] = iy * s + off
+    st = stats[1:].tolist()
+    if n > 2:   # largest group first, ties: most square bounding box, then scan order
+        st.sort(key=lambda r: (-r[4], -min(r[2], r[3]) / max(r[2], r[3])))
+    H, W = image.shape[:2]
+    grow = s + cfg.roi_margin_px
+    rois = []
+    for gx, gy, gw, gh, _ in st[:_MAX_CANDIDATES]:
+        rois.append((max(off + gx * s - grow, 0), max(off + gy * s - grow, 0),
+                     min(off + (gx + gw - 1) * s + grow + 1, W),
+                     min(off + (gy + gh - 1) * s + grow + 1, H)))
+    return hits_xy, rois
+
+
+def _clip_roi(search_roi, shape):
+    try:
+        x0, y0, x1, y1 = (int(v) for v in search_roi)
+    except (TypeError, ValueError):
+        raise ValueError(f'search_roi must be (x0, y0, x1, y1) integers, got {search_roi!r}')
+    if x1 <= x0 or y1 <= y0:
+        raise ValueError(f'search_roi {search_roi!r} is empty: need x0 < x1 and y0 < y1')
+    H, W = shape[:2]
+    return (min(max(x0, 0), W), min(max(y0, 0), H), min(max(x1, 0), W), min(max(y1, 0), H))
+
+
+def detect_marker(image: np.ndarray, config: DetectorConfig, search_roi=None,
+                  lens=None) -> MarkerDetection:
+    """Detect and measure the marker in an RGB uint8 image.
+
+    ``search_roi`` (x0, y0, x1, y1), x1/y1 exclusive: skip the coarse scan and measure directly
+    in this region (used by :class:`MarkerTracker`); a blob reaching the region's boundary then
+    gives NOT_FOUND.  ``lens``: see the module docstring.
+    """
+    _check_image(image)
+    config.validate()
+    w32 = _score_weights(config)
+    if search_roi is not None:
+        roi = _clip_roi(search_roi, image.shape)
+        if roi[2] - roi[0] < 3 or roi[3] - roi[1] < 3:
+            return _fail(DetectionStatus.NOT_FOUND, 'search_roi lies outside the image', roi,
+                         _EMPTY2)
+        return _measure_roi(image, roi, config, w32, lens, _EMPTY2, 'search')
+    hits_xy, rois = _coarse_groups(image, config, w32)
+    if not rois:
+        return _fail(DetectionStatus.NOT_FOUND,
+                     f'no coarse sample scores above {config.score_threshold:g} (marker colour '
+                     f'absent, or smaller than the scan step {config.scale_factor} px)',
+                     None, hits_xy)
+    first = None
+    for roi in rois:
+        det = _measure_roi(image, roi, config, w32, lens, hits_xy, 'coarse')
+        if det.status in (DetectionStatus.FOUND, DetectionStatus.CUT_BY_BORDER):
+            return det
+        if first is None:
+            first = det
+    return first
+
+
+class MarkerTracker:
+    """Per-camera detector state.
+
+    Once the marker is found, the next frame is first measured in the region where it was
+    (its bounding box grown by ``scale_factor + roi_margin_px``), skipping the coarse scan; if
+    that fails the full coarse scan runs.  ``last_used_tracking`` tells whether the last call
+    succeeded from the tracked region.
+    """
+
+    def __init__(self, config: DetectorConfig):
+        config.validate()
+        self.config = config
+        self.last_used_tracking = False
+        self._last: Optional[MarkerDetection] = None
+
+    def reset(self) -> None:
+        self._last = None
+        self.last_used_tracking = False
+
+    def tracked_roi(self, shape) -> Optional[Tuple[int, int, int, int]]:
+        if self._last is None:
+            return None
+        c = self._last.corners
+        g = self.config.scale_factor + self.config.roi_margin_px
+        return _clip_roi((math.floor(c[:, 0].min()) - g, math.floor(c[:, 1].min()) - g,
+                          math.ceil(c[:, 0].max()) + g + 1, math.ceil(c[:, 1].max()) + g + 1),
+                         shape)
+
+    def detect(self, image: np.ndarray, lens=None) -> MarkerDetection:
+        _check_image(image)
+        if self._last is not None:
+            det = detect_marker(image, self.config, search_roi=self.tracked_roi(image.shape),
+                                lens=lens)
+            if det.found:
+                self._last = det
+                self.last_used_tracking = True
+                return det
+        self.last_used_tracking = False
+        det = detect_marker(image, self.config, lens=lens)
+        self._last = det if det.found else None
+        return det
+
+
+_STATUS_COLOURS = {
+    DetectionStatus.FOUND: (0, 255, 0),
+    DetectionStatus.NOT_FOUND: (255, 0, 0),
+    DetectionStatus.CUT_BY_BORDER: (255, 160, 0),
+    DetectionStatus.NOT_SQUARE: (255, 0, 255),
+}
+
+
+def draw_overlay(image: np.ndarray, detection: MarkerDetection) -> np.ndarray:
+    """Return an RGB copy of ``image`` with the detection drawn on it (debug view)."""
+    _check_image(image)
+    out = np.ascontiguousarray(image).copy()
+    H, W = out.shape[:2]
+    lw = max(1, round(max(H, W) / 640))
+    sh = 4
+    f = float(1 << sh)
+
+    def pt(p):
+        return (int(round(p[0] * f)), int(round(p[1] * f)))
+
+    for x, y in np.asarray(detection.coarse_hits).reshape(-1, 2):
+        cv2.circle(out, pt((x, y)), int(2 * lw * f), (255, 255, 0), -1, cv2.LINE_AA, sh)
+    if detection.roi is not None:
+        x0, y0, x1, y1 = detection.roi
+        cv2.rectangle(out, (x0, y0), (x1 - 1, y1 - 1), (0, 200, 255), lw)
+    for pts in detection.edge_points:
+        for p in np.asarray(pts).reshape(-1, 2)[::2]:
+            cv2.circle(out, pt(p), int(lw * f), (255, 0, 0), -1, cv2.LINE_AA, sh)
+    colour = _STATUS_COLOURS.get(detection.status, (255, 255, 255))
+    if detection.corners is not None:
+        c = detection.corners
+        for k in range(4):
+            a, b = c[k], c[(k + 1) % 4]
+            d = b - a
+            cv2.line(out, pt(a - 0.1 * d), pt(b + 0.1 * d), colour, lw, cv2.LINE_AA, sh)
+        for k, p in enumerate(c):
+            cv2.circle(out, pt(p), int(4 * lw * f), (255, 255, 255), lw, cv2.LINE_AA, sh)
+            cv2.putText(out, str(k), (int(p[0]) + 6 * lw, int(p[1]) - 6 * lw),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.4 * lw, (255, 255, 255), lw, cv2.LINE_AA)
+    if detection.centroid is not None:
+        cx, cy = detection.centroid
+        r = 6 * lw
+        cv2.line(out, pt((cx - r, cy)), pt((cx + r, cy)), (255, 255, 255), lw, cv2.LINE_AA, sh)
+        cv2.line(out, pt((cx, cy - r)), pt((cx, cy + r)), (255, 255, 255), lw, cv2.LINE_AA, sh)
+    text = detection.status.value
+    if detection.found:
+        text += f'  area {detection.area:.1f} px^2'
+    elif detection.message:
+        text += ': ' + detection.message
+    cv2.putText(out, text[:90], (5, 15 * lw), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * lw, colour, lw,
+                cv2.LINE_AA)
+    return out
