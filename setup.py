@@ -15,6 +15,10 @@ EXECUTABLES = {
     'inverse_kinematics': 'stewart_vision.nodes.ik_node:main',
     'leg_controller': 'stewart_vision.nodes.controller_node:main',
     'monitor': 'stewart_vision.nodes.monitor_node:main',
+    'calibrate_intrinsics': 'stewart_vision.tools.calibrate_intrinsics:main',
+    'calibrate_extrinsics': 'stewart_vision.tools.calibrate_extrinsics:main',
+    'calibrate_paper': 'stewart_vision.tools.calibrate_paper:main',
+    'print_markers': 'stewart_vision.tools.print_markers:main',
 }
 
 setup(

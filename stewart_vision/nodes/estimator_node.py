@@ -26,12 +26,11 @@ from stewart_vision.nodes.common import (
 from stewart_vision.parameter_spec import Param
 from stewart_vision.platform import load_platform
 from stewart_vision.polygon import polygon_area_centroid
-from stewart_vision.estimators import METHOD_NAMES, make_estimator
-from stewart_vision.pose_estimation import MarkerMeasurement
+from stewart_vision.pose_estimation import METHODS, MarkerMeasurement, make_estimator
 
 SPECS = (
     Param('method', 'multiview', 'multiview: calibrated reprojection fit of all twelve corners; '
-          'paper: the paper\'s section 2.3.1', choices=METHOD_NAMES),
+          'paper: the paper\'s section 2.3.1', choices=tuple(METHODS)),
     Param('cameras', ('camera_a', 'camera_b', 'camera_c'), 'Cameras looking at A, B, C'),
     Param('platform_file', '', 'Platform description YAML; empty: the shipped platform.yaml'),
     Param('max_age_s', 0.5, 'Marker sets older than this (node clock) are not fused',
@@ -93,12 +92,12 @@ class EstimatorNode(Node):
                      tuple(self.poses[c].quaternion)) for c in self.cameras)
         if key != self._estimator_key:
             models = {c: camera_from_info(self.infos[c], c, self.poses[c]) for c in self.cameras}
-            self.estimator = make_estimator(
-                self.p['method'], self.platform, models,
-                min_markers=self.p['min_markers'],
-                max_rms_residual_px=self.p['max_rms_residual_px'],
-                corner_noise_px=self.p['corner_noise_px'],
-                paper_calibration_file=self.p['paper_calibration_file'] or None)
+            options = {'min_markers': self.p['min_markers'],
+                       'max_rms_residual_px': self.p['max_rms_residual_px'],
+                       'corner_noise_px': self.p['corner_noise_px']}
+            if self.p['method'] == 'paper':
+                options['paper_calibration_file'] = self.p['paper_calibration_file'] or None
+            self.estimator = make_estimator(self.p['method'], self.platform, models, **options)
             self._estimator_key = key
         return True
 

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# The whole test suite from a fresh clone: venv + pinned packages, lint, unit and integration
+# tests, and every benchmark at a small size. DDS stays on loopback in a domain of its own.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((101 + $$ % 100))}
+# shellcheck source=dev/bootstrap.sh
+source dev/bootstrap.sh
+echo "== flake8"
+python -m flake8 stewart_vision test benchmarks setup.py
+echo "== benchmarks (small size)"
+python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames 20
+python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
+python benchmarks/bench_latency.py --frames 20 --width 640 --height 480
+echo "== tests"
+python -m pytest -q test "$@"
