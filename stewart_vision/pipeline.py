@@ -39,7 +39,9 @@ def parse(argv):
     return parser.parse_args(user)
 
 
-def build_nodes(opts, printer=print) -> list:
+def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
+    """The pipeline's nodes. ``overrides`` (rclpy Parameters) go to every node; a node uses
+    those it declares."""
     from stewart_vision.nodes.camera_node import CameraNode
     from stewart_vision.nodes.controller_node import ControllerNode
     from stewart_vision.nodes.detector_node import DetectorNode
@@ -49,21 +51,20 @@ def build_nodes(opts, printer=print) -> list:
     from stewart_vision.nodes.sim_node import SimNode
     from stewart_vision.platform import load_platform
 
-    sim_time = [] if opts.no_sim else [Parameter('use_sim_time', value=True)]
+    common = list(overrides)
+    sim_time = common + ([] if opts.no_sim else [Parameter('use_sim_time', value=True)])
     nodes = []
     if not opts.no_sim:
         mode = [Parameter('mode', value='command')] if opts.closed_loop else []
-        nodes.append(SimNode(parameter_overrides=mode))
+        nodes.append(SimNode(context=context, parameter_overrides=common + mode))
     for name in load_platform().cameras.names:
-        nodes.append(CameraNode(camera_name=name, parameter_overrides=[
-            Parameter('camera_name', value=name), *sim_time]))
-    nodes += [DetectorNode(parameter_overrides=sim_time),
-              EstimatorNode(parameter_overrides=sim_time),
-              IkNode(parameter_overrides=sim_time)]
-    if opts.closed_loop:
-        nodes.append(ControllerNode(parameter_overrides=sim_time))
+        nodes.append(CameraNode(camera_name=name, context=context, parameter_overrides=[
+            *sim_time, Parameter('camera_name', value=name)]))
+    for factory in (DetectorNode, EstimatorNode, IkNode) + (
+            (ControllerNode,) if opts.closed_loop else ()):
+        nodes.append(factory(context=context, parameter_overrides=sim_time))
     if not opts.quiet:
-        nodes.append(MonitorNode(printer=printer, parameter_overrides=[]))
+        nodes.append(MonitorNode(printer=printer, context=context, parameter_overrides=sim_time))
     return nodes
 
 
