@@ -38,7 +38,7 @@ class IkNode(Node):
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(PoseStamped, 'pose', self._on_pose, RESULT_QOS)
+        self.create_subscription(PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS)
         self.published = self.out_of_stroke = self.invalid = 0
         self.last_problem = 'no pose yet'
         self.create_timer(1.0, self._publish_diagnostics)
