@@ -1,0 +1,93 @@
+"""calibrate_paper: the paper method's calibration (px/mm gains, the cameras' "0" points and
+the rising gain of eq. 8) from a sweep through known heights and X/Y moves.
+
+Two sources:
+  --sim                     drive the MuJoCo platform through the sweep and detect its markers;
+  --records sweep.yaml      a real platform's recorded sweep: the platform was driven by its own
+                            controller to known leg extensions, and each camera saved an image:
+                            ``records: [{leg_extensions_m: [6 numbers], images: {camera_a:
+                            a.png, camera_b: ..., camera_c: ...}}, ...]`` (paths relative to
+                            the YAML). Poses come from forward kinematics of the extensions.
+``calibrate_paper --print-sweep`` lists the sweep's leg extensions to drive the platform to.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+import yaml
+
+
+def _records_from_file(platform, path, detector_config):
+    from stewart_vision.camera_sources import CameraSourceError, read_image_file
+    from stewart_vision.kinematics import forward_kinematics
+    from stewart_vision.marker_detection import detect_marker
+    from stewart_vision.pose_estimation import measurement_from_detection
+    with open(path, encoding='utf-8') as f:
+        doc = yaml.safe_load(f)
+    base = os.path.dirname(os.path.abspath(path))
+    records = []
+    for i, rec in enumerate(doc.get('records', [])):
+        lengths = np.asarray(rec['leg_extensions_m'], float) + platform.leg_offsets_m
+        fk = forward_kinematics(platform, lengths)
+        if not fk.converged:
+            raise ValueError(f'record {i}: {fk.message}')
+        meas = {}
+        for cam in platform.cameras.names:
+            try:
+                image = read_image_file(os.path.join(base, rec['images'][cam]))
+            except CameraSourceError as exc:
+                raise ValueError(f'record {i}: {exc}') from None
+            meas[cam] = measurement_from_detection(cam, detect_marker(image, detector_config))
+        records.append((fk.pose, meas))
+    if not records:
+        raise ValueError(f'{path} has no records')
+    return records
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='calibrate_paper', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument('--sim', action='store_true', help='calibrate on the MuJoCo platform')
+    src.add_argument('--records', help='YAML of a recorded sweep on a real platform')
+    src.add_argument('--print-sweep', action='store_true',
+                     help='print the sweep poses as leg extensions (m) and exit')
+    parser.add_argument('--platform', default=None, help='platform description YAML')
+    parser.add_argument('--width', type=int, default=640)
+    parser.add_argument('--height', type=int, default=480)
+    parser.add_argument('--output', '-o', default='paper_calibration.yaml')
+    args = parser.parse_args(argv)
+    from stewart_vision.kinematics import inverse_kinematics
+    from stewart_vision.marker_detection import DetectorConfig
+    from stewart_vision.paper_method import (calibrate_paper_from_records, simulation_measure_fn,
+                                             sweep_poses)
+    from stewart_vision.platform import load_platform
+    try:
+        platform = load_platform(args.platform)
+        if args.print_sweep:
+            for pose in sweep_poses(platform):
+                ext = inverse_kinematics(platform, pose).extensions_m[0]
+                print(' '.join(f'{v:.6f}' for v in ext))
+            return 0
+        if args.sim:
+            from stewart_vision.simulation import PlatformSimulation
+            with PlatformSimulation(platform, args.width, args.height) as sim:
+                measure = simulation_measure_fn(sim)
+                records = [(pose, measure(pose)) for pose in sweep_poses(platform)]
+        else:
+            records = _records_from_file(platform, args.records, DetectorConfig())
+        calibration = calibrate_paper_from_records(platform, records)
+        calibration.save(args.output)
+    except (ValueError, OSError, KeyError) as exc:
+        print(f'calibrate_paper: {exc}', file=sys.stderr)
+        return 2
+    print(f'calibrate_paper: {len(records)} sweep poses fitted; wrote {args.output}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
