@@ -1,0 +1,57 @@
+# Parameters of every node of the pipeline, at their defaults. Generated from the
+# nodes' specs by `python -m stewart_vision.node_specs --write`; edit a copy and
+# pass it with `--ros-args --params-file <file>`.
+/stewart/sim:
+  ros__parameters: {platform_file: '', mode: demo, frame_rate_hz: 10.0, tick_rate_hz: 100.0,
+    real_time_factor: 1.0, demo_fraction: 0.8, start_time_s: 1.0}
+/stewart/camera_a:
+  ros__parameters: {camera_name: camera_a, backend: mujoco, width: 640, height: 480,
+    rate_hz: 10.0, qos: sensor_data, supersample: 1, platform_file: '', device: /dev/video0,
+    camera_info_file: '', extrinsics_file: '', file_path: '', loop: true}
+/stewart/camera_b:
+  ros__parameters: {camera_name: camera_b, backend: mujoco, width: 640, height: 480,
+    rate_hz: 10.0, qos: sensor_data, supersample: 1, platform_file: '', device: /dev/video0,
+    camera_info_file: '', extrinsics_file: '', file_path: '', loop: true}
+/stewart/camera_c:
+  ros__parameters: {camera_name: camera_c, backend: mujoco, width: 640, height: 480,
+    rate_hz: 10.0, qos: sensor_data, supersample: 1, platform_file: '', device: /dev/video0,
+    camera_info_file: '', extrinsics_file: '', file_path: '', loop: true}
+/stewart/marker_detector:
+  ros__parameters:
+    cameras: [camera_a, camera_b, camera_c]
+    qos: sensor_data
+    use_distortion: true
+    tracking: true
+    detector:
+      scale_factor: 30
+      score_threshold: 40.0
+      colour_weights: [-0.5, 1.0, -0.5]
+      min_area_px: 200.0
+      roi_margin_px: 8
+/stewart/pose_estimator:
+  ros__parameters:
+    method: multiview
+    cameras: [camera_a, camera_b, camera_c]
+    platform_file: ''
+    max_age_s: 0.5
+    extrinsics_file: ''
+    paper_calibration_file: ''
+    min_markers: 3
+    max_rms_residual_px: 0.5
+    corner_noise_px: 0.03
+    base_frame: base_link
+/stewart/inverse_kinematics:
+  ros__parameters: {platform_file: ''}
+/stewart/leg_controller:
+  ros__parameters:
+    platform_file: ''
+    target_xyz_m: [0.0, 0.0, 0.0]
+    target_rpy_rad: [0.0, 0.0, 0.0]
+    gain_per_s: 2.0
+    max_correction_m: 0.005
+    feedback_timeout_s: 1.0
+    command_rate_hz: 20.0
+/stewart/monitor:
+  ros__parameters:
+    cameras: [camera_a, camera_b, camera_c]
+    period_s: 1.0

@@ -1,0 +1,41 @@
+"""The shipped YAML and the README's parameter tables follow the nodes' specs; CI runs the
+README's test command."""
+
+import os
+
+import yaml
+
+from stewart_vision import node_specs
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def read(*parts):
+    with open(os.path.join(ROOT, *parts), encoding='utf-8') as f:
+        return f.read()
+
+
+def test_pipeline_yaml_is_generated_from_the_specs():
+    assert read('config', 'pipeline.yaml') == node_specs.pipeline_yaml(), \
+        'run: python -m stewart_vision.node_specs --write'
+
+
+def test_pipeline_yaml_is_a_ros_params_file():
+    doc = yaml.safe_load(read('config', 'pipeline.yaml'))
+    assert set(doc) >= {'/stewart/sim', '/stewart/camera_a', '/stewart/camera_c',
+                        '/stewart/marker_detector', '/stewart/pose_estimator'}
+    assert doc['/stewart/camera_b']['ros__parameters']['camera_name'] == 'camera_b'
+    assert doc['/stewart/marker_detector']['ros__parameters']['detector']['scale_factor'] == 30
+
+
+def test_readme_parameter_tables_follow_the_specs():
+    text = read('README.md')
+    assert node_specs.readme_with_tables(text) == text, \
+        'run: python -m stewart_vision.node_specs --write'
+    for node in node_specs.all_specs():
+        assert node in text
+
+
+def test_ci_runs_the_readme_test_command():
+    assert 'dev/test.sh' in read('README.md')
+    assert './dev/test.sh' in read('.ci', 'run')
