@@ -52,8 +52,8 @@ def load_frames(folder):
         sets.append({c: d[f'image_{c}'] for c in platform.cameras.names})
         if cameras is None:
             cameras = {c: CameraModel(c, d[f'image_{c}'].shape[1], d[f'image_{c}'].shape[0],
-                                      d[f'k_{c}'], None, Pose(d[f'cam_pos_{c}'],
-                                                             d[f'cam_quat_{c}']))
+                                      d[f'k_{c}'], None,
+                                      Pose(d[f'cam_pos_{c}'], d[f'cam_quat_{c}']))
                        for c in platform.cameras.names}
     return platform, cameras, sets
 
@@ -142,8 +142,8 @@ def main(argv=None) -> int:
             for c in names:
                 header.frame_id = f'{c}_optical_frame'
                 info_pubs[c].publish(camera_info_msg(cameras[c], header))
-            msgs = {c: image_to_msg(frame_set[c], Header(stamp=header.stamp,
-                                                          frame_id=f'{c}_optical_frame'))
+            msgs = {c: image_to_msg(frame_set[c],
+                                    Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'))
                     for c in names}
             for c in names:
                 img_pubs[c].publish(msgs[c])

@@ -12,9 +12,15 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  "$venv/bin/python" -m pip install -q --upgrade pip
-  "$venv/bin/python" -m pip install -q -r "$root/requirements.txt"
-  "$venv/bin/python" -m pip install -q --no-deps -e "$root"
+  echo "bootstrap: installing requirements.txt into $venv (log: $venv/install.log)" >&2
+  if ! { "$venv/bin/python" -m pip install -q --upgrade pip &&
+         "$venv/bin/python" -m pip install -q -r "$root/requirements.txt" &&
+         "$venv/bin/python" -m pip install -q --no-deps -e "$root"; } >"$venv/install.log" 2>&1
+  then
+    tail -n 40 "$venv/install.log" >&2
+    echo "bootstrap: pip install failed (full log: $venv/install.log)" >&2
+    exit 1
+  fi
   echo "$want" >"$stamp"
 fi
 # DDS discovery stays on this machine; each caller picks its own domain.

@@ -165,7 +165,7 @@ def save_camera_info(camera: CameraModel, path: str) -> None:
         f.write(camera_info_to_yaml(camera))
 
 
-# --- extrinsics YAML (what calibrate_extrinsics writes and the estimator loads) -------------------
+# --- extrinsics YAML (what calibrate_extrinsics writes and the estimator loads) ---------------
 def extrinsics_to_yaml(poses: dict[str, Pose], parent_frame: str = 'base_link') -> str:
     doc = {name: {'parent_frame': parent_frame, 'child_frame': f'{name}_optical_frame',
                   'translation_m': [float(v) for v in pose.position],

@@ -38,7 +38,7 @@ def default_platform_file() -> str:
 
 @dataclass(frozen=True)
 class Envelope:
-    """Motion envelope about the home pose: +-translation_m on x, y, z; +-rotation_rad on r, p, y."""
+    """Motion envelope about home: +-translation_m on x, y, z; +-rotation_rad on r, p, y."""
 
     translation_m: float
     rotation_rad: float

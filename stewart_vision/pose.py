@@ -94,7 +94,8 @@ class Pose:
              else np.asarray(self.quaternion, dtype=float).reshape(4))
         norm = np.linalg.norm(q)
         if not (np.all(np.isfinite(p)) and np.isfinite(norm) and norm > 0):
-            raise ValueError(f'Pose needs a finite position and a non-zero quaternion, got {p}, {q}')
+            raise ValueError(f'Pose needs a finite position and a non-zero quaternion, got '
+                             f'{p}, {q}')
         object.__setattr__(self, 'position', p)
         object.__setattr__(self, 'quaternion', q / norm)
 
