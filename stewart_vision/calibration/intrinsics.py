@@ -253,12 +253,15 @@ def calibrate_images(frames, board, name: str = 'camera', max_views: int = 40,
     return result
 
 
-def undistortion_error_px(estimated: CameraModel, truth: CameraModel, step: int = 8) -> float:
-    """Largest difference (px) over the image between where the two models put the same ray:
-    pixels of ``truth`` are undistorted with truth and re-distorted with ``estimated``."""
-    from stewart_vision.lens_distortion import undistort_normalized
-    u, v = np.meshgrid(np.arange(0, truth.width, step), np.arange(0, truth.height, step))
+def undistortion_error_px(estimated: CameraModel, truth: CameraModel, step: int = 8,
+                          margin_px: int = 0) -> float:
+    """Largest difference (px) over the image (less a border of margin_px) between the
+    undistorted positions that the two models give the same raw pixel (each with its own K):
+    how far a corner undistorted with the calibration lands from where the true lens puts it.
+    """
+    from stewart_vision.lens_distortion import undistort_pixels
+    u, v = np.meshgrid(np.arange(margin_px, truth.width - margin_px, step),
+                       np.arange(margin_px, truth.height - margin_px, step))
     pixels = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)
-    xy = undistort_normalized(truth, pixels)
-    back = estimated.project_optical(np.hstack([xy, np.ones((len(xy), 1))]))
-    return float(np.max(np.linalg.norm(back - pixels, axis=1)))
+    diff = undistort_pixels(estimated, pixels) - undistort_pixels(truth, pixels)
+    return float(np.max(np.linalg.norm(diff, axis=1)))

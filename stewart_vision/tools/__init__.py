@@ -1,0 +1,1 @@
+"""Command-line tools (calibration, marker sheet); each module has main(argv=None)."""

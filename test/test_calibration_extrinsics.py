@@ -1,0 +1,157 @@
+"""Camera extrinsics from rendered images of the platform's markers at known leg lengths:
+the poses must come out within 0.5 mm and 0.05 degree of the simulation's cameras."""
+
+import os
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from stewart_vision.calibration import CalibrationError
+from stewart_vision.calibration.extrinsics import (
+    SQUARE_PERMUTATIONS, envelope_calibration_poses, estimate_camera_pose, home_extensions,
+    marker_observation, observations_from_images, plate_poses_from_extensions)
+from stewart_vision.camera_model import load_extrinsics, save_camera_info
+from stewart_vision.camera_rig import nominal_camera_poses
+from stewart_vision.kinematics import inverse_kinematics
+from stewart_vision.lens_distortion import WEBCAM_DISTORTION, DistortedSimulationCameras
+from stewart_vision.platform import load_platform
+from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.tools import calibrate_extrinsics
+
+W, H = 640, 480
+N_POSES = 16
+MAX_POSITION_M = 0.5e-3
+MAX_ANGLE_RAD = np.radians(0.05)
+
+
+def _capture(distorted: bool):
+    """Drive the platform (kinematically) to the leg extensions of N_POSES calibration poses
+    (home first); plate poses come from FK of those extensions, as on the real platform."""
+    platform = load_platform()
+    poses = envelope_calibration_poses(platform, N_POSES, np.random.default_rng(1))
+    extensions = np.array([inverse_kinematics(platform, p).extensions_m[0] for p in poses])
+    plate_poses = plate_poses_from_extensions(platform, extensions)
+    with PlatformSimulation(platform, W, H) as sim:
+        truth = sim.cameras()
+        lens = DistortedSimulationCameras(sim, WEBCAM_DISTORTION) if distorted else None
+        cameras = lens.cameras() if lens else truth
+        frames = {n: [] for n in platform.cameras.names}
+        for i, pose in enumerate(plate_poses):
+            sim.set_pose(pose)
+            for name in platform.cameras.names:
+                image = lens.render(name) if lens else sim.render(name)
+                frames[name].append((f'{i:03d}.png', image))
+        if lens:
+            lens.close()
+    intrinsics = {n: replace(c, pose=None) for n, c in cameras.items()}
+    return platform, extensions, plate_poses, truth, intrinsics, frames
+
+
+@pytest.fixture(scope='module')
+def pinhole_capture():
+    return _capture(False)
+
+
+@pytest.fixture(scope='module')
+def distorted_capture():
+    return _capture(True)
+
+
+def _calibrate(capture, n=None):
+    platform, _, plate_poses, truth, intrinsics, frames = capture
+    prior = nominal_camera_poses(platform)
+    out = {}
+    for index, name in enumerate(platform.cameras.names):
+        obs, skipped = observations_from_images(platform, intrinsics[name], index,
+                                                frames[name][:n], plate_poses[:n])
+        assert not skipped
+        out[name] = estimate_camera_pose(intrinsics[name], obs, prior[name])
+    return out
+
+
+@pytest.mark.parametrize('capture', ['pinhole_capture', 'distorted_capture'])
+def test_several_known_poses_give_the_camera_poses(capture, request):
+    capture = request.getfixturevalue(capture)
+    truth = capture[3]
+    for name, result in _calibrate(capture).items():
+        dp, da = result.pose.distance_to(truth[name].pose)
+        print(f'{result.summary()}\n  error {1e3 * dp:.4f} mm, {np.degrees(da):.5f} deg')
+        assert dp < MAX_POSITION_M and da < MAX_ANGLE_RAD
+        assert not result.ambiguous
+        assert result.rms_px < 0.1 and result.max_px < 0.3
+        assert np.max(result.std_position_m) < 0.1e-3
+
+
+def test_home_pose_alone_is_ambiguous_and_weak(pinhole_capture):
+    """One head-on square: the 4-fold symmetry is resolved by the designed rig (prior), and
+    the stated uncertainty says that tilt is weakly determined."""
+    truth = pinhole_capture[3]
+    for name, result in _calibrate(pinhole_capture, 1).items():
+        dp, da = result.pose.distance_to(truth[name].pose)
+        assert result.ambiguous
+        assert dp < 2e-3 and da < np.radians(0.5)      # right pose, but not to 0.05 degree
+        assert np.degrees(np.max(result.std_rotation_rad)) > 0.05
+
+
+def test_corner_order_and_flip_do_not_matter():
+    platform = load_platform()
+    with PlatformSimulation(platform, W, H) as sim:
+        truth = sim.cameras()
+    rng = np.random.default_rng(3)
+    poses = envelope_calibration_poses(platform, 6, rng)
+    for index, name in enumerate(platform.cameras.names):
+        camera = replace(truth[name], pose=None)
+        obs = []
+        for k, pose in enumerate(poses):
+            px = truth[name].project(platform.marker_corners_base(pose)[index])
+            perm = SQUARE_PERMUTATIONS[rng.integers(8)]
+            obs.append(marker_observation(platform, index, pose, px[list(perm)], str(k)))
+        result = estimate_camera_pose(camera, obs, prior=None)
+        dp, da = result.pose.distance_to(truth[name].pose)
+        assert dp < 1e-7 and da < 1e-7 and result.rms_px < 1e-4
+
+
+def test_leg_lengths_that_do_not_assemble_are_refused():
+    platform = load_platform()
+    with pytest.raises(CalibrationError, match='pose 0'):
+        plate_poses_from_extensions(platform, [[0.0, 0.14, 0.0, 0.14, 0.0, 2.0]])
+    home = plate_poses_from_extensions(platform, home_extensions(platform))[0]
+    assert home.distance_to(platform.home_pose)[0] < 1e-9
+
+
+def test_cli_writes_loadable_accurate_extrinsics(tmp_path, distorted_capture, capsys):
+    platform, extensions, _, truth, intrinsics, frames = distorted_capture
+    args = ['--intrinsics']
+    for name, camera in intrinsics.items():
+        save_camera_info(camera, str(tmp_path / f'{name}.yaml'))
+        args.append(f'{name}={tmp_path / name}.yaml')
+    args.append('--images')
+    for name, views in frames.items():
+        folder = tmp_path / name
+        folder.mkdir()
+        for file, rgb in views:
+            cv2.imwrite(str(folder / file), rgb[..., ::-1])
+        args.append(f'{name}={folder}')
+    with open(tmp_path / 'legs.yaml', 'w') as f:
+        yaml.safe_dump({'extensions_m': extensions.tolist()}, f)
+    out = tmp_path / 'extrinsics.yaml'
+    args += ['--legs', str(tmp_path / 'legs.yaml'), '-o', str(out)]
+    code = calibrate_extrinsics.main(args)
+    assert code == 0, capsys.readouterr().err
+    poses = load_extrinsics(str(out))
+    assert set(poses) == set(platform.cameras.names)
+    for name, pose in poses.items():
+        dp, da = pose.distance_to(truth[name].pose)
+        assert dp < MAX_POSITION_M and da < MAX_ANGLE_RAD
+
+
+def test_cli_missing_input_is_exit_2_with_one_line(tmp_path, capsys):
+    code = calibrate_extrinsics.main([
+        '--intrinsics', f'camera_a={tmp_path / "a.yaml"}', '--images',
+        f'camera_a={tmp_path}', '-o', str(tmp_path / 'e.yaml')])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count('\n') == 1 and 'does not exist' in err
+    assert not os.path.exists(tmp_path / 'e.yaml')
