@@ -227,7 +227,7 @@ def _window_kernel(h, nlev, weights):
     return k
 
 
-def _edge_pass(img_flat, pg, t, bdi, centre, h, kernel):
+def _edge_pass(img_flat, pg, at, dh_b, offs, centre, h, kernel):
     """Edge crossing on every scanline (vectorised; one gather of RGB windows).
 
     A window of ``2h + 1`` pixels across the edge, centred on ``centre`` (crossing coordinate,
@@ -236,22 +236,21 @@ def _edge_pass(img_flat, pg, t, bdi, centre, h, kernel):
     sum, rounded centre).
     """
     n = 2 * h + 1
-    dirs = pg[:, _P_DIR]
     uc = np.rint(centre)
-    base = (pg[:, _P_A] * t + pg[:, _P_B] * (uc - dirs * h)).astype(np.intp)
-    flat = base[:, None] + bdi[:, None] * _ARI[h]
+    base = (at + pg[:, _P_B] * uc - dh_b).astype(np.intp)        # outermost pixel
+    flat = base[:, None] + offs                                   # (M, n) pixel indices
     px = img_flat.take(flat, axis=0, mode='clip')                 # (M, n, 3) uint8
     lev = px.reshape(flat.shape[0], 3 * n) @ kernel               # (M, 3) float32
     s_out = lev[:, 0]
     contrast = lev[:, 1] - s_out
     cov = (lev[:, 2] - n * s_out) / np.maximum(contrast, 1e-6)
-    return uc + dirs * (h + 0.5 - cov), contrast, cov, uc
+    return uc + pg[:, _P_DIR] * (h + 0.5 - cov), contrast, cov, uc
 
 
-def _fit_lines(gm, w, v):
+def _fit_lines(gmt, w, v):
     """Weighted least squares ``u = a + b tc`` per side; ``v`` = columns (1, tc, tc^2, u, tc u),
-    ``gm`` the (M, 4) one-hot side membership.  Returns a, b (arrays) and the weight sums."""
-    sums = (gm * w[:, None]).T @ v
+    ``gmt`` the (4, M) one-hot side membership.  Returns a, b (arrays) and the weight sums."""
+    sums = (gmt * w) @ v
     a, b = [], []
     for s0, s1, s2, sy, sty in sums.tolist():
         det = s0 * s2 - s1 * s1
@@ -308,27 +307,32 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
         counts.append(n)
         total += n
     table = np.array(rows)
-    pg = np.repeat(table, counts, axis=0)
-    t = np.arange(total, dtype=np.float64) + pg[:, _P_T]
-    centre = pg[:, _P_OFF] + t * pg[:, _P_SLOPE]
-    bdi = (pg[:, _P_B] * pg[:, _P_DIR]).astype(np.intp)
     sl = []
-    gm = np.zeros((total, 4))
+    gmt = np.zeros((4, total))
     start = 0
     for k in range(4):
         sl.append(slice(start, start + counts[k]))
-        gm[sl[k], k] = 1.0
+        gmt[k, sl[k]] = 1.0
         start += counts[k]
+    pg = gmt.T @ table
+    t = np.arange(total, dtype=np.float64) + pg[:, _P_T]
+    centre = pg[:, _P_OFF] + t * pg[:, _P_SLOPE]
+    at = pg[:, _P_A] * t
+    bd = (table[:, _P_B] * table[:, _P_DIR]).astype(np.intp)[:, None]
+    offs1 = np.repeat(bd * _ARI[_H1], counts, axis=0)
+    offs2 = np.repeat(bd * _ARI[_H2], counts, axis=0)
+    bdh = pg[:, _P_B] * pg[:, _P_DIR]
     min_contrast = 0.5 * thr
 
     # Pass 1: wide windows centred on the rough quad, only to re-centre pass 2.
-    cr1, con1, cov1, uc1 = _edge_pass(img_flat, pg, t, bdi, centre, _H1,
+    cr1, con1, cov1, uc1 = _edge_pass(img_flat, pg, at, bdh * _H1, offs1, centre, _H1,
                                       _window_kernel(_H1, _LEVEL1, weights))
-    keep = (con1 > min_contrast) & (cov1 > 1.0) & (cov1 < 2 * _H1)
+    # the level pixels are clean while the edge is within _H1 - _LEVEL1 - 1 px of the centre
+    keep = (con1 > min_contrast) & (np.abs(cov1 - (_H1 + 0.5)) < _H1 - _LEVEL1 - 0.5)
     if check_bounds:
         inb = (uc1 >= _H1) & (uc1 + _H1 < pg[:, _P_LIM])
         keep &= inb
-    cnt = (keep @ gm).tolist()
+    cnt = (gmt @ keep).tolist()
     if min(cnt) < _MIN_EDGE_POINTS:
         k = cnt.index(min(cnt))
         if check_bounds and np.count_nonzero(~inb[sl[k]]) * 2 >= counts[k]:
@@ -339,9 +343,10 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
                       'edge')
 
     # Pass 2: narrow windows centred on the pass-1 crossings: the measurement.
-    cr, con, cov, uc = _edge_pass(img_flat, pg, t, bdi, np.where(keep, cr1, centre), _H2,
+    cr, con, cov, uc = _edge_pass(img_flat, pg, at, bdh * _H2, offs2,
+                                  np.where(keep, cr1, centre), _H2,
                                   _window_kernel(_H2, _LEVEL2, weights))
-    ok = keep & (con > min_contrast) & (cov > 2.0) & (cov < 2 * _H2 - 1.0)
+    ok = keep & (con > min_contrast) & (np.abs(cov - (_H2 + 0.5)) < _H2 - _LEVEL2)
     if check_bounds:
         ok &= (uc >= _H2) & (uc + _H2 < pg[:, _P_LIM])
     isv = table[:, _P_ISV].tolist()
@@ -369,17 +374,23 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
     v[:, 3] = fu
     np.multiply(tc, fu, out=v[:, 4])
     w = ok.astype(np.float64)
-    a, b, s0 = _fit_lines(gm, w, v)
-    res = (fu - gm @ a - (gm @ b) * tc) * w
-    lim = np.sqrt((res * res) @ gm / np.maximum(s0, 1.0))
-    ok &= np.abs(res) <= gm @ np.maximum(_REJECT_SIGMA * lim, _REJECT_FLOOR_PX)
-    w = ok.astype(np.float64)
-    a, b, s0 = _fit_lines(gm, w, v)
-    res = (fu - gm @ a - (gm @ b) * tc) * w
-    rms = np.sqrt((res * res) @ gm / np.maximum(s0, 1.0))
+    a, b, s0 = _fit_lines(gmt, w, v)
+    res = (fu - a @ gmt - (b @ gmt) * tc) * w
+    rms = np.sqrt(gmt @ (res * res) / np.maximum(s0, 1.0))
+    inlier = np.abs(res) <= np.maximum(_REJECT_SIGMA * rms, _REJECT_FLOOR_PX) @ gmt
+    if not inlier.all():   # one reweighting pass without the outliers
+        ok &= inlier
+        w = ok.astype(np.float64)
+        a, b, s0 = _fit_lines(gmt, w, v)
+        res = (fu - a @ gmt - (b @ gmt) * tc) * w
+        rms = np.sqrt(gmt @ (res * res) / np.maximum(s0, 1.0))
 
-    edges = tuple(xy[sl[k]][ok[sl[k]]] for k in range(4))
     s0l, npl = s0.tolist(), counts
+    pts = np.compress(ok, xy, axis=0)
+    e0 = round(s0l[0])
+    e1 = e0 + round(s0l[1])
+    e2 = e1 + round(s0l[2])
+    edges = (pts[:e0], pts[e0:e1], pts[e1:e2], pts[e2:])
     for k in range(4):
         if s0l[k] < max(_MIN_EDGE_POINTS, _MIN_INLIER_FRACTION * npl[k]):
             raise _Reject(DetectionStatus.NOT_SQUARE,
@@ -496,7 +507,7 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
     if quad is None:
         return _fail(DetectionStatus.NOT_SQUARE,
                      f'blob outline is not a quadrilateral ({len(ap)} vertices)', roi, hits)
-    quad = [quad[i] for i in _order_idx(quad)]
+    # any cyclic vertex order works: the final corners are put in the documented order
     m = _H1 + 2
     near_border = gx0 < m or gy0 < m or gx1 >= W - m or gy1 >= H - m
     try:
@@ -507,6 +518,11 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
     why = _check_square(corners_u, cfg.max_side_ratio, blob_area, 2.0 * perim)
     if why is not None:
         return _fail(DetectionStatus.NOT_SQUARE, why, roi, hits, edges)
+    return _finish(corners_u, edges, quad, lens, cfg, roi, hits)
+
+
+def _finish(corners_u, edges, quad, lens, cfg, roi, hits):
+    """Area, centroid, mapping back through the lens, last checks, ordered result."""
     area, cen = _area_centroid(corners_u)
     area = abs(area)
     if lens is not None:
@@ -555,17 +571,23 @@ def _coarse_scores(image, s, w32):
 def _coarse_groups(image, cfg, w32):
     s = cfg.scale_factor if cfg.coarse_enabled else 1
     off = s // 2
-    hits = np.greater(_coarse_scores(image, s, w32), cfg.score_threshold)
-    n, _, stats, _ = cv2.connectedComponentsWithStats(hits.view(np.uint8), connectivity=8)
-    if n < 2:
+    hits = np.greater(_coarse_scores(image, s, w32), cfg.score_threshold).view(np.uint8)
+    # outer contours of the 8-connected hit groups (cheaper than connectedComponentsWithStats)
+    groups, _ = cv2.findContours(hits, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not groups:
         return _EMPTY2, []
     iy, ix = np.nonzero(hits)
     hits_xy = np.empty((iy.size, 2), dtype=np.float64)
     hits_xy[:, 0] = ix * s + off
     hits_xy[:, 1] = iy * s + off
-    st = stats[1:].tolist()
-    if n > 2:   # largest group first, ties: most square bounding box, then scan order
-        st.sort(key=lambda r: (-r[4], -min(r[2], r[3]) / max(r[2], r[3])))
+    st = []
+    for c in groups:
+        gx, gy, gw, gh = cv2.boundingRect(c)
+        # hit count of the group ~ outline area + half its perimeter + 1 (Pick)
+        size = cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 if len(groups) > 1 else 1
+        st.append((gx, gy, gw, gh, size))
+    if len(st) > 1:   # largest group first, ties: most square bounding box, then scan order
+        st.sort(key=lambda r: (-round(r[4]), -min(r[2], r[3]) / max(r[2], r[3]), r[1], r[0]))
     H, W = image.shape[:2]
     grow = s + cfg.roi_margin_px
     rois = []
@@ -620,13 +642,39 @@ def detect_marker(image: np.ndarray, config: DetectorConfig, search_roi=None,
     return first
 
 
+def _refine_tracked(image, prev, cfg, lens):
+    """Measure directly from the previous frame's corners (no coarse scan, no mask).
+
+    The first edge pass re-centres the windows, so this succeeds while the marker moved less
+    than about 3 px; otherwise (or near the image border) it returns None.
+    """
+    H, W = image.shape[:2]
+    c = prev.corners
+    m = _H1 + 4
+    if c[:, 0].min() < m or c[:, 1].min() < m or c[:, 0].max() > W - 1 - m \
+            or c[:, 1].max() > H - 1 - m:
+        return None
+    quad = c.tolist()
+    try:
+        corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
+                                         cfg.colour_weights, False)
+    except _Reject:
+        return None
+    perim = sum(math.hypot(c[k][0] - c[k - 1][0], c[k][1] - c[k - 1][1]) for k in range(4))
+    if _check_square(corners_u, cfg.max_side_ratio, prev.area, perim) is not None:
+        return None
+    det = _finish(corners_u, edges, quad, lens, cfg, prev.roi, _EMPTY2)
+    return det if det.found else None
+
+
 class MarkerTracker:
     """Per-camera detector state.
 
-    Once the marker is found, the next frame is first measured in the region where it was
-    (its bounding box grown by ``scale_factor + roi_margin_px``), skipping the coarse scan; if
-    that fails the full coarse scan runs.  ``last_used_tracking`` tells whether the last call
-    succeeded from the tracked region.
+    Once the marker is found, the next frame is first measured from the previous corners
+    (re-centring edge pass; works for motion up to ~3 px), then, if that fails, in the region
+    where it was (its bounding box grown by ``scale_factor + roi_margin_px``, coarse scan
+    skipped); if that fails too the full coarse scan runs.  ``last_used_tracking`` tells whether
+    the last call succeeded from the tracked state.
     """
 
     def __init__(self, config: DetectorConfig):
@@ -650,9 +698,11 @@ class MarkerTracker:
 
     def detect(self, image: np.ndarray, lens=None) -> MarkerDetection:
         _check_image(image)
-        if self._last is not None:
-            det = detect_marker(image, self.config, search_roi=self.tracked_roi(image.shape),
-                                lens=lens)
+        if self._last is not None and self._last.corners is not None:
+            det = _refine_tracked(image, self._last, self.config, lens)
+            if det is None:
+                det = detect_marker(image, self.config, search_roi=self.tracked_roi(image.shape),
+                                    lens=lens)
             if det.found:
                 self._last = det
                 self.last_used_tracking = True
