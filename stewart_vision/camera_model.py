@@ -77,9 +77,9 @@ class CameraModel:
         if not self.has_distortion:
             return pixels.copy()
         import cv2
-        out = cv2.undistortPointsIter(
-            pixels.reshape(-1, 1, 2), self.k, self.d, None, self.k,
-            (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+        out = cv2.undistortPoints(
+            pixels.reshape(-1, 1, 2), self.k, self.d, R=np.eye(3), P=self.k,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
         return out.reshape(-1, 2)
 
     def distort_pixels(self, pixels: np.ndarray) -> np.ndarray:

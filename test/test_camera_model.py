@@ -1,0 +1,35 @@
+import numpy as np
+import pytest
+
+from stewart_vision.camera_model import (CameraModel, intrinsics_from_fovy, load_camera_info,
+                                         load_extrinsics, extrinsics_to_yaml, save_camera_info)
+from stewart_vision.pose import Pose
+
+K = intrinsics_from_fovy(640, 480, np.radians(50))
+
+
+def test_distortion_round_trip_and_projection():
+    cam = CameraModel('c', 640, 480, K, [-0.28, 0.09, 0.001, -0.0005, 0.0])
+    rng = np.random.default_rng(0)
+    px = rng.uniform([20, 20], [620, 460], (50, 2))
+    ideal = cam.undistort_pixels(px)
+    assert np.allclose(cam.distort_pixels(ideal), px, atol=1e-6)
+    # project() of a point on the ray through an undistorted pixel lands on the pixel.
+    rays = cam.pixels_to_rays(px)
+    assert np.allclose(cam.project_optical(rays * 0.3), px, atol=1e-6)
+
+
+def test_calibration_files_round_trip(tmp_path):
+    cam = CameraModel('camera_b', 640, 480, K, [0.1, -0.02, 0, 0, 0.003])
+    save_camera_info(cam, str(tmp_path / 'c.yaml'))
+    back = load_camera_info(str(tmp_path / 'c.yaml'))
+    assert back.name == 'camera_b' and np.allclose(back.k, K) and np.allclose(back.d, cam.d)
+    poses = {'camera_a': Pose.from_rpy(0.1, 0.2, 0.45, 3.1, 0.01, 0.5)}
+    (tmp_path / 'e.yaml').write_text(extrinsics_to_yaml(poses))
+    assert np.allclose(load_extrinsics(str(tmp_path / 'e.yaml'))['camera_a'].matrix(),
+                       poses['camera_a'].matrix())
+    (tmp_path / 'bad.yaml').write_text('image_width: 3\n')
+    with pytest.raises(ValueError, match='camera_calibration_parsers'):
+        load_camera_info(str(tmp_path / 'bad.yaml'))
+    with pytest.raises(ValueError, match='cannot read'):
+        load_camera_info(str(tmp_path / 'missing.yaml'))
