@@ -5,17 +5,53 @@
   ros__parameters: {platform_file: '', mode: demo, frame_rate_hz: 10.0, tick_rate_hz: 100.0,
     real_time_factor: 1.0, demo_fraction: 0.8, start_time_s: 1.0}
 /stewart/camera_a:
-  ros__parameters: {camera_name: camera_a, backend: mujoco, width: 640, height: 480,
-    rate_hz: 10.0, qos: sensor_data, supersample: 1, platform_file: '', device: /dev/video0,
-    camera_info_file: '', extrinsics_file: '', file_path: '', loop: true}
+  ros__parameters:
+    camera_name: camera_a
+    backend: mujoco
+    width: 640
+    height: 480
+    rate_hz: 10.0
+    qos: sensor_data
+    supersample: 1
+    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    platform_file: ''
+    device: /dev/video0
+    camera_info_file: ''
+    extrinsics_file: ''
+    file_path: ''
+    loop: true
 /stewart/camera_b:
-  ros__parameters: {camera_name: camera_b, backend: mujoco, width: 640, height: 480,
-    rate_hz: 10.0, qos: sensor_data, supersample: 1, platform_file: '', device: /dev/video0,
-    camera_info_file: '', extrinsics_file: '', file_path: '', loop: true}
+  ros__parameters:
+    camera_name: camera_b
+    backend: mujoco
+    width: 640
+    height: 480
+    rate_hz: 10.0
+    qos: sensor_data
+    supersample: 1
+    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    platform_file: ''
+    device: /dev/video0
+    camera_info_file: ''
+    extrinsics_file: ''
+    file_path: ''
+    loop: true
 /stewart/camera_c:
-  ros__parameters: {camera_name: camera_c, backend: mujoco, width: 640, height: 480,
-    rate_hz: 10.0, qos: sensor_data, supersample: 1, platform_file: '', device: /dev/video0,
-    camera_info_file: '', extrinsics_file: '', file_path: '', loop: true}
+  ros__parameters:
+    camera_name: camera_c
+    backend: mujoco
+    width: 640
+    height: 480
+    rate_hz: 10.0
+    qos: sensor_data
+    supersample: 1
+    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    platform_file: ''
+    device: /dev/video0
+    camera_info_file: ''
+    extrinsics_file: ''
+    file_path: ''
+    loop: true
 /stewart/marker_detector:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]

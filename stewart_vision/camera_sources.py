@@ -26,20 +26,37 @@ class MujocoSource:
     """Renders one camera of the simulated platform at a given plate pose."""
 
     def __init__(self, platform: Platform, name: str, width: int, height: int,
-                 supersample: int = 1):
+                 supersample: int = 1, distortion=None):
         from stewart_vision.simulation import PlatformSimulation
         if name not in platform.cameras.names:
             raise CameraSourceError(f'camera {name!r} is not in the platform description '
                                     f'(cameras.names = {list(platform.cameras.names)})')
         self.name = name
         self.sim = PlatformSimulation(platform, width, height, supersample)
-        self.camera = self.sim.camera_model(name)
+        self.distortion = None if distortion is None or not np.any(distortion) else \
+            np.asarray(distortion, dtype=float)
+        self._lens_renderer = None
+        if self.distortion is None:
+            self.camera = self.sim.camera_model(name)
+        else:
+            from stewart_vision.lens_distortion import simulation_lens
+            self.camera = simulation_lens(self.sim, name, self.distortion)
 
     def render(self, pose: Pose) -> np.ndarray:
         self.sim.set_pose(pose)
-        return self.sim.render(self.name)
+        if self.distortion is None:
+            return self.sim.render(self.name)
+        if self._lens_renderer is None:     # created on the rendering thread (GL context)
+            from stewart_vision.lens_distortion import DistortedSimulationCameras
+            self._lens_renderer = DistortedSimulationCameras(self.sim, self.distortion)
+        return self._lens_renderer.render(self.name)
 
     def close(self) -> None:
+        if self._lens_renderer is not None:
+            try:
+                self._lens_renderer.close()
+            except Exception:  # noqa: BLE001 - GL context owned by a finished thread
+                pass
         self.sim.close()
 
 

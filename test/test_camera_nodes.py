@@ -137,3 +137,34 @@ def test_image_conversion_round_trip():
     msg.encoding = '16UC1'
     with pytest.raises(ValueError, match='not supported'):
         msg_to_image(msg)
+
+
+def test_distorted_sim_camera_publishes_its_lens_in_camera_info(ros_context):
+    d = [-0.2, 0.05, 0.0, 0.0, 0.0]
+    sim = SimNode(context=ros_context)
+    cam = small_camera(ros_context, 'camera_b', distortion=d)
+    probe = cam.__class__.__mro__[1]('probe4', context=ros_context)
+    infos, images = [], []
+    probe.create_subscription(CameraInfo, '/stewart/camera_b/camera_info', infos.append,
+                              SENSOR_QOS)
+    probe.create_subscription(Image, '/stewart/camera_b/image_raw', images.append, SENSOR_QOS)
+    spin = Spinner(ros_context, [sim, cam, probe])
+    try:
+        assert spin.wait_for(lambda: len(images) >= 2 and infos, 30.0)
+    finally:
+        spin.stop()
+    assert np.allclose(infos[-1].d, d)
+    assert msg_to_image(images[-1]).shape == (120, 160, 3)
+
+
+@pytest.mark.skipif(not __import__('glob').glob('/dev/video*'),
+                    reason='no /dev/video* device on this machine')
+def test_v4l2_backend_captures_from_a_present_device():
+    from stewart_vision.camera_sources import V4l2Source
+    device = sorted(__import__('glob').glob('/dev/video*'))[0]
+    source = V4l2Source(device, 640, 480, 30.0)
+    try:
+        frame = source.read()
+    finally:
+        source.close()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8

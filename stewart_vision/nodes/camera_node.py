@@ -36,6 +36,8 @@ SPECS = (
     Param('qos', 'sensor_data', 'QoS of image_raw and camera_info', choices=QOS_CHOICES),
     Param('supersample', 1, 'mujoco: render this many times larger and average down '
           '(pixel-area integration)', min_value=1, max_value=4),
+    Param('distortion', (0.0, 0.0, 0.0, 0.0, 0.0), 'mujoco: render through a plumb_bob lens '
+          '(k1, k2, p1, p2, k3); camera_info carries the same coefficients'),
     Param('platform_file', '', 'Platform description YAML; empty: the shipped platform.yaml'),
     Param('device', '/dev/video0', 'v4l2: capture device'),
     Param('camera_info_file', '', 'v4l2/file: camera_calibration_parsers YAML (required)'),
@@ -63,8 +65,11 @@ class CameraNode(Node):
         self.frames = 0
         backend = self.p['backend']
         if backend == 'mujoco':
+            if len(self.p['distortion']) != 5:
+                raise ValueError('distortion needs five plumb_bob coefficients k1 k2 p1 p2 k3')
             self.source = MujocoSource(load_platform(self.p['platform_file'] or None), self.name,
-                                       self.p['width'], self.p['height'], self.p['supersample'])
+                                       self.p['width'], self.p['height'], self.p['supersample'],
+                                       self.p['distortion'])
             self.camera = self.source.camera
             self.create_subscription(PoseStamped, 'ground_truth/pose', self._on_scene_state,
                                      RESULT_QOS)
