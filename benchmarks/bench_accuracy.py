@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Accuracy of the pose estimators on rendered images: MuJoCo renders -> detector -> estimate -> IK.
+"""Accuracy of the pose estimators on rendered images: MuJoCo -> detector -> estimate -> IK.
 
 For N random poses of the motion envelope the three cameras are rendered
 (PlatformSimulation.set_pose; ground truth = sim.plate_pose()), the markers detected, and the
@@ -61,7 +61,7 @@ def machine_info() -> str:
             f'MuJoCo {mujoco.__version__}')
 
 
-# --- frames: rendered live or replayed from disk -----------------------------------------------------
+# --- frames: rendered live or replayed from disk -------------------------------------------------
 class FrameSource:
     """Renders (and optionally saves) or replays the three cameras' images at given poses."""
 
@@ -116,7 +116,7 @@ class FrameSource:
             self.sim.close()
 
 
-# --- statistics ---------------------------------------------------------------------------------------
+# --- statistics ----------------------------------------------------------------------------------
 def rms(a) -> float:
     a = np.asarray(a, dtype=float)
     return float(np.sqrt(np.mean(a ** 2))) if a.size else float('nan')

@@ -83,11 +83,13 @@ With exact measurements over the motion envelope (±25 mm, ±8°) the remaining 
 perspective effects the method does not model (tilted squares' centroids and areas); it is
 measured by test/test_paper_method.py and bench_accuracy.py: with exact projections about
 0.02 mm / 0.03 deg RMS over the envelope (max 0.07 mm, and up to ~0.4 deg where one tilt is near
-zero while the others are large: residual perspective errors of ~0.03 mm pass through arccos), 0.03 mm / 0.07 deg RMS with
+zero while the others are large: residual perspective errors of ~0.03 mm pass through
+arccos), 0.03 mm / 0.07 deg RMS with
 0.02 px corner noise -- the arccos makes small tilts noise-sensitive -- several times the
 multiview fit's error. The returned covariance is a fixed diagonal from ``position_sigma_m`` and
 ``rotation_sigma_rad`` (defaults 0.1 mm and 2 mrad: about the method's per-axis RMS error over
-the envelope with 0.02-0.05 px corner noise at 1280x960), not a per-frame uncertainty; ``rms_residual_px`` is the RMS distance between the measured marker
+the envelope with 0.02-0.05 px corner noise at 1280x960), not a per-frame uncertainty;
+``rms_residual_px`` is the RMS distance between the measured marker
 centroids and the projected marker centres of the estimate when camera models are given (NaN
 otherwise) and is informational only (the paper has no residual test).
 """
@@ -111,7 +113,7 @@ from stewart_vision.pose_estimation import (
 MeasureFn = Callable[[Pose], dict]
 
 
-# --- calibration data -------------------------------------------------------------------------------
+# --- calibration data ----------------------------------------------------------------------------
 @dataclass
 class PaperCalibration:
     """Per camera (A, B, C order) and per sweep height: "0" point, px/mm gain, sqrt(area)."""
@@ -141,8 +143,8 @@ class PaperCalibration:
                             'or a measurement wrong?)')
         if not np.all(self.gain_px_per_mm > 0):
             problems.append('gains must be > 0')
-        if not all(np.all(np.isfinite(a)) for a in (self.zero_px, self.gain_px_per_mm,
-                                                     self.sqrt_area_px, self.image_to_base)):
+        arrays = (self.zero_px, self.gain_px_per_mm, self.sqrt_area_px, self.image_to_base)
+        if not all(np.all(np.isfinite(a)) for a in arrays):
             problems.append('non-finite values')
         if problems:
             raise ValueError('invalid paper calibration: ' + '; '.join(problems))
@@ -197,12 +199,12 @@ class PaperCalibration:
         return PaperCalibration.from_dict(doc)
 
 
-# --- calibration sweep ------------------------------------------------------------------------------
+# --- calibration sweep ---------------------------------------------------------------------------
 def default_sweep_heights(platform: Platform, levels: int = 21) -> np.ndarray:
     """Plate height changes covering the markers' height range over the envelope, reachable."""
     env = platform.envelope
-    reach = env.translation_m + np.max(np.linalg.norm(platform.upper_joints_plate[:, :2],
-                                                       axis=1)) * np.sin(env.rotation_rad) * 1.5
+    radius = np.max(np.linalg.norm(platform.upper_joints_plate[:, :2], axis=1))
+    reach = env.translation_m + radius * np.sin(env.rotation_rad) * 1.5
     heights = np.linspace(-reach, reach, levels)
     heights = np.union1d(heights, [0.0])
     ok = []
@@ -325,7 +327,7 @@ def simulation_measure_fn(sim, detector_config=None, lens: dict | None = None) -
     return measure
 
 
-# --- the estimator ----------------------------------------------------------------------------------
+# --- the estimator -------------------------------------------------------------------------------
 def _interp(x: float, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """Piecewise-linear interpolation of ys (K, ...) at x, extrapolated with the end segments."""
     if len(xs) == 1:
@@ -386,7 +388,8 @@ class PaperMethodEstimator:
             raise ValueError(f'calibration is for cameras {calibration.cameras}, the platform '
                              f'has {platform.cameras.names}')
         if centre not in ('diagonals', 'centroid'):
-            raise ValueError(f"paper-method centre must be 'diagonals' or 'centroid', got {centre!r}")
+            raise ValueError("paper-method centre must be 'diagonals' or 'centroid', "
+                             f'got {centre!r}')
         self.centre = centre
         self.platform, self.calibration, self.cameras = platform, calibration, cameras
         self.passes = max(1, int(passes))

@@ -7,8 +7,9 @@ Two estimators implement :class:`PoseEstimator` and are chosen by name through :
     Calibrated pinhole cameras (intrinsics, plumb_bob distortion, pose T_base_optical) and the
     platform's rigid marker layout. Levenberg-Marquardt over the six pose parameters minimises
     the reprojection error of all visible marker corners (twelve with three cameras), with an
-    analytic Jacobian through the distortion model. The rotation is a local perturbation about the
-    fixed base axes, ``R <- exp([w]x) R``, ``t <- t + dt``, which is also the parametrisation of the
+    analytic Jacobian through the distortion model. The rotation is a local perturbation about
+    the fixed base axes, ``R <- exp([w]x) R``, ``t <- t + dt``, which is also the
+    parametrisation of the
     returned covariance (ROS PoseWithCovariance: x, y, z, rot_x, rot_y, rot_z about the fixed
     base axes, m and rad).
 
@@ -40,7 +41,7 @@ from stewart_vision.platform import Platform
 from stewart_vision.pose import Pose, rotation_vector_to_matrix
 
 
-# --- shared types ---------------------------------------------------------------------------------
+# --- shared types --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class MarkerMeasurement:
     """One camera's view of its marker, in pixel coordinates of the raw (distorted) image."""
@@ -75,7 +76,7 @@ def rejected(reason: str, rms: float = float('nan'), iterations: int = 0) -> Pos
     return PoseEstimate(None, None, False, reason, float(rms), int(iterations))
 
 
-# --- measurement helpers --------------------------------------------------------------------------
+# --- measurement helpers -------------------------------------------------------------------------
 def polygon_area_centroid(corners: np.ndarray) -> tuple[float, np.ndarray]:
     """Shoelace area (px^2, unsigned) and area centroid of a polygon (N, 2)."""
     p = np.asarray(corners, dtype=float)
@@ -142,7 +143,7 @@ def _signed_area(p: np.ndarray) -> float:
 _ORDERINGS = np.array([np.roll(np.arange(4)[::d], -s) for d in (1, -1) for s in range(4)])
 
 
-# --- projection with an analytic Jacobian -----------------------------------------------------------
+# --- projection with an analytic Jacobian --------------------------------------------------------
 def project_with_jacobian(camera: CameraModel, rot_cb: np.ndarray, t_cb: np.ndarray,
                           points_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N, 2) of base-frame points and d pixel / d point_base (N, 2, 3).
@@ -179,7 +180,7 @@ def project_with_jacobian(camera: CameraModel, rot_cb: np.ndarray, t_cb: np.ndar
     return px, jac
 
 
-# --- the multiview estimator ------------------------------------------------------------------------
+# --- the multiview estimator ---------------------------------------------------------------------
 @dataclass
 class MultiviewConfig:
     min_markers: int = 3
@@ -251,7 +252,8 @@ class MultiviewEstimator:
         """Per-corner camera parameters of a set of cameras, stacked for one vectorised pass."""
         cached = self._stacks.get(names)
         if cached is None:
-            rep = lambda f: np.concatenate([np.repeat(f(n)[None], 4, axis=0) for n in names])
+            def rep(f):
+                return np.concatenate([np.repeat(f(n)[None], 4, axis=0) for n in names])
             cached = dict(
                 model=np.concatenate([self._model[n] for n in names]),
                 rcb=rep(lambda n: self._cam_rt[n][0]), tcb=rep(lambda n: self._cam_rt[n][1]),
@@ -322,7 +324,10 @@ class MultiviewEstimator:
         return out
 
     def _solve(self, observed: dict[str, np.ndarray], start: Pose):
-        """Levenberg-Marquardt from ``start``. Returns (pose, J, residual, iterations, converged)."""
+        """Levenberg-Marquardt from ``start``.
+
+        Returns (pose, J, residual, iterations, converged).
+        """
         names = list(observed)
         obs = np.concatenate([observed[n] for n in names])
         rot, t = start.rotation, start.position.copy()
@@ -492,7 +497,7 @@ class MultiviewEstimator:
         return PoseEstimate(pose, cov, True, '', rms, total_it)
 
 
-# --- the method table -------------------------------------------------------------------------------
+# --- the method table ----------------------------------------------------------------------------
 # Parameters of the paper method that a shared parameter set (a node) may pass to either method.
 _PAPER_ONLY = ('calibration', 'paper_calibration_file', 'passes', 'correct_marker_height',
                'position_sigma_m', 'rotation_sigma_rad', 'centre')

@@ -184,7 +184,8 @@ def test_rejections_never_raise(platform, cameras):
     moved = home['camera_b'].corners.copy()
     moved[0] += [20.0, 0.0]
     r = est.estimate(with_corners('camera_b', moved))
-    assert not r.valid and r.pose is None and 'rms residual' in r.reason and r.rms_residual_px > 0.5
+    assert not r.valid and r.pose is None and 'rms residual' in r.reason
+    assert r.rms_residual_px > 0.5
     # Out of the workspace (legs beyond their stroke) but well seen by the cameras.
     high = Pose.from_rpy(0, 0, platform.home_height_m + 0.09, 0, 0, 0)
     r = est.estimate(synthetic_measurements(platform, cameras, high))
