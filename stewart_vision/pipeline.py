@@ -17,7 +17,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-USAGE = '''pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet] [--ros-args ...]
+USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet] [--ros-args ...]
 
   --duration S    stop after S wall-clock seconds (default: run until Ctrl-C)
   --closed-loop   also run leg_controller, and the sim in command mode: the platform holds
