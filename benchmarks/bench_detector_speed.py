@@ -4,7 +4,7 @@
 Single-threaded OpenCV (cv2.setNumThreads(1)).  Rows: the detector with a fresh coarse scan per
 frame, the per-camera tracker, the same detector scanning every pixel (coarse_enabled=False),
 cv2.aruco.ArucoDetector (DICT_4X4_50) on a same-size frame with a same-size ArUco marker (grey
-and RGB input), and one full-frame ``img.copy()`` for scale.  Each method runs on blocks of 10
+and RGB input), and one full-frame ``img.copy()`` for scale.  Each method runs on blocks of 50
 consecutive frames, the blocks of all methods alternating so that machine load affects them
 alike; the table gives the median and the 90th percentile per frame.
 
@@ -157,7 +157,7 @@ def main(argv=None):
     full = lambda x: detect_marker(x, full_cfg)            # noqa: E731
     # Each method runs on a block of consecutive frames (as in a per-camera loop); the blocks
     # of all methods alternate so that machine load drifts affect them alike.
-    block = 10
+    block = 50
     for b0 in range(0, len(order), block):
         idx = order[b0:b0 + block]
         for i in idx:

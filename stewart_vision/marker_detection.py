@@ -2,23 +2,24 @@
 
 Pure numpy/OpenCV, no ROS.  The detector runs in two stages:
 
-1. Coarse scan: only the strided view ``image[s//2::s, s//2::s]`` (``s = scale_factor``) is read,
-   i.e. about ``1/s**2`` of the pixels.  Each sample gets the colour score ``w . rgb`` (grey -> 0)
+1. Coarse scan: only the samples ``image[s//2::s, s//2::s]`` (``s = scale_factor``) are read,
+   i.e. about ``1/s**2`` of the pixels (gathered with a cached index: same pixels, faster than
+   numpy's strided copy).  Each sample gets the colour score ``w . rgb`` (grey -> 0)
    and samples above ``score_threshold`` are hits.  Hits are grouped by 8-connected components on
    that tiny grid and the groups are tried largest first (ties: the most square bounding box);
    the first group that measures as a marker (or is cut by the border) gives the answer, so a
    smaller same-coloured distractor cannot move it.
 2. Fine measurement in the ROI = hit group bounding box grown by ``scale_factor + roi_margin_px``:
-   the colour score of the ROI, a binary mask and its outer contour give a rough quadrilateral
-   (``cv2.approxPolyDP``).  Each side is then measured at sub-pixel precision: near-vertical sides
-   are crossed by image rows, near-horizontal sides by image columns (a few pixels near the
-   corners are skipped).  For every scanline a short window across the edge is read; the score is
-   turned into area coverage in [0, 1] with inside/outside levels measured locally at the two ends
-   of that very window (robust to uneven light), and for an area-sampled straight edge
-   ``window_end - sum(coverage)`` is exactly the edge position at the scanline centre.  A first
-   wide-window pass re-centres the windows, a second narrow pass measures.  A least-squares line
-   is fitted per side (edge position as a function of the scanline coordinate), one reweighting
-   pass drops outliers, and adjacent lines are intersected to give the corners.
+   the colour score of every second pixel of the ROI, a binary mask and its outer contour give a
+   rough quadrilateral (``cv2.approxPolyDP``). Each side is then measured at sub-pixel precision:
+   near-vertical sides are crossed by image rows, near-horizontal sides by image columns (a few
+   pixels near the corners are skipped). For every scanline a short window across the edge is read;
+   the score is turned into area coverage in [0, 1] with inside/outside levels measured locally at
+   the two ends of that very window (robust to uneven light), and for an area-sampled straight edge
+   ``window_end - sum(coverage)`` is exactly the edge position at the scanline centre. A first
+   wide-window pass re-centres the windows, a second narrow pass measures. A least-squares line is
+   fitted per side (edge position as a function of the scanline coordinate), one reweighting pass
+   drops outliers, and adjacent lines are intersected to give the corners.
 
 Conventions
 -----------
@@ -37,6 +38,13 @@ Conventions
   pixels); ``edge_points`` stay in raw pixels.
 * The coverage model assumes pixel values that are linear in the covered area (MuJoCo's MSAA
   resolve, a linear camera).  A gamma-encoded image biases the edges by a small amount.
+
+Statuses: CUT_BY_BORDER when the blob comes within 2 px of the image border (or an edge is too
+close to it to be measured); NOT_SQUARE when the outline is not a convex quadrilateral, a side is
+not straight (edge residual), sides or diagonals differ by more than ``max_side_ratio``, a corner
+angle is more than 35 deg from 90 deg, or the blob area does not match the fitted quadrilateral;
+NOT_FOUND when no blob of the colour (of at least ``min_area_px``) is there.  With several hit
+groups, up to three are tried, largest first, and the first FOUND or CUT_BY_BORDER wins.
 
 Nothing is ever guessed: a result is either ``FOUND`` with all measurements, or a status with a
 message and ``corners``/``centroid`` set to ``None``.
