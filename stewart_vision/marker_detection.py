@@ -463,6 +463,24 @@ def _score_weights(cfg):
     return np.asarray(cfg.colour_weights, dtype=np.float32)
 
 
+def _full_resolution_quad(image, roi, cfg, w32):
+    """Quadrilateral outline of the largest blob from the full-resolution mask, or None."""
+    x0, y0, x1, y1 = roi
+    patch = np.ascontiguousarray(image[y0:y1, x0:x1])
+    score = patch.reshape(-1, 3).astype(np.float32).dot(w32).reshape(patch.shape[:2])
+    mask = np.greater(score, cfg.score_threshold).view(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return None
+    cnt = max(contours, key=cv2.contourArea)
+    perim = cv2.arcLength(cnt, True)
+    for eps in (0.01, 0.02, 0.035):
+        ap = cv2.approxPolyDP(cnt, eps * perim, True)
+        if len(ap) == 4 and cv2.isContourConvex(ap):
+            return (ap.reshape(4, 2) + (x0, y0)).tolist()
+    return None
+
+
 def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
     """Fine stage in ``roi``.  mode: 'coarse' (may grow the ROI once), 'search' or 'final'.
 
@@ -522,7 +540,17 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
         corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
                                          cfg.colour_weights, near_border)
     except _Reject as r:
-        return _fail(r.status, r.message, roi, hits, r.edges)
+        # The half-resolution outline can put a vertex too far off for the edge windows
+        # (steep slants near the envelope's corners): retry once from a full-resolution one.
+        full = _full_resolution_quad(image, roi, cfg, w32)
+        if full is None:
+            return _fail(r.status, r.message, roi, hits, r.edges)
+        quad = full
+        try:
+            corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
+                                             cfg.colour_weights, near_border)
+        except _Reject as r2:
+            return _fail(r2.status, r2.message, roi, hits, r2.edges)
     why = _check_square(corners_u, cfg.max_side_ratio, blob_area, 2.0 * perim)
     if why is not None:
         return _fail(DetectionStatus.NOT_SQUARE, why, roi, hits, edges)
