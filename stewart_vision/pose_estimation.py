@@ -38,6 +38,7 @@ import numpy as np
 from stewart_vision.camera_model import CameraModel
 from stewart_vision.kinematics import inverse_kinematics
 from stewart_vision.platform import Platform
+from stewart_vision.polygon import polygon_area_centroid
 from stewart_vision.pose import Pose, rotation_vector_to_matrix
 
 
@@ -77,18 +78,6 @@ def rejected(reason: str, rms: float = float('nan'), iterations: int = 0) -> Pos
 
 
 # --- measurement helpers -------------------------------------------------------------------------
-def polygon_area_centroid(corners: np.ndarray) -> tuple[float, np.ndarray]:
-    """Shoelace area (px^2, unsigned) and area centroid of a polygon (N, 2)."""
-    p = np.asarray(corners, dtype=float)
-    q = np.roll(p, -1, axis=0)
-    cross = p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]
-    a = cross.sum() / 2.0
-    if abs(a) < 1e-300:
-        return 0.0, p.mean(axis=0)
-    c = ((p + q) * cross[:, None]).sum(axis=0) / (6.0 * a)
-    return float(abs(a)), c
-
-
 def measurement_from_corners(camera: str, corners: np.ndarray | None) -> MarkerMeasurement:
     """A measurement whose area and centroid are those of the corner quadrilateral."""
     if corners is None:

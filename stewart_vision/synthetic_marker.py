@@ -15,6 +15,8 @@ from typing import Iterable, Optional, Sequence, Tuple
 
 import numpy as np
 
+from stewart_vision.polygon import polygon_area_centroid  # noqa: F401 (used by the tests)
+
 MARKER_RGB = (38, 178, 64)      # ~ (0.15, 0.70, 0.25) * 255
 PLATE_RGB = (128, 128, 128)
 
@@ -170,15 +172,6 @@ def render_marker(width: int, height: int, corners, colour=MARKER_RGB, backgroun
                   extra_layers=(), **kw) -> np.ndarray:
     return render(width, height, [(Polygon(corners), colour)] + list(extra_layers),
                   background=background, **kw)
-
-
-def polygon_area_centroid(corners) -> Tuple[float, np.ndarray]:
-    p = np.asarray(corners, dtype=np.float64)
-    x, y = p[:, 0], p[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cr = x * yn - xn * y
-    a2 = cr.sum()
-    return abs(0.5 * a2), np.array([((x + xn) * cr).sum(), ((y + yn) * cr).sum()]) / (3 * a2)
 
 
 class RadialLens:

@@ -25,8 +25,7 @@ from stewart_vision.nodes.common import (
     diagnostic, diagnostic_array, msg_to_pose, pose_to_msg, run_node, stamp_to_ns)
 from stewart_vision.parameter_spec import Param
 from stewart_vision.platform import load_platform
-from stewart_vision.polygon import polygon_area_centroid
-from stewart_vision.pose_estimation import METHODS, MarkerMeasurement, make_estimator
+from stewart_vision.pose_estimation import METHODS, make_estimator, measurement_from_corners
 
 SPECS = (
     Param('method', 'multiview', 'multiview: calibrated reprojection fit of all twelve corners; '
@@ -104,11 +103,8 @@ class EstimatorNode(Node):
     def _on_marker(self, cam: str, msg: PolygonStamped) -> None:
         try:
             pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
-            if len(pts) == 4 and np.all(np.isfinite(pts)):
-                area, centroid = polygon_area_centroid(pts)
-                meas = MarkerMeasurement(cam, pts, centroid, area)
-            else:
-                meas = MarkerMeasurement(cam, None, None, float('nan'))
+            found = len(pts) == 4 and np.all(np.isfinite(pts))
+            meas = measurement_from_corners(cam, pts if found else None)
             now = self.get_clock().now().nanoseconds
             frame_set = self.sync.add(cam, stamp_to_ns(msg.header.stamp), meas, now)
             if frame_set is not None:
