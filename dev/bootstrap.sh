@@ -8,6 +8,16 @@ python=${PYTHON:-python3.11}
 command -v "$python" >/dev/null || python=python3
 stamp="$venv/.requirements.sha"
 want=$(sha256sum "$root/requirements.txt" "$root/setup.py" | sha256sum | cut -d' ' -f1)
+# MuJoCo renders offscreen through EGL (Mesa on the CPU); Debian images normally have it.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
+  if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
+    echo "bootstrap: installing EGL/Mesa (libegl1 libegl-mesa0 libgl1-mesa-dri)" >&2
+    apt-get update -qq >/dev/null && apt-get install -y -qq libegl1 libegl-mesa0 \
+      libgl1-mesa-dri >/dev/null
+  else
+    echo "bootstrap: libEGL.so.1 is missing; install libegl1 and libegl-mesa0" >&2
+  fi
+fi
 if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
