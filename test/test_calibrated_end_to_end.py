@@ -25,10 +25,8 @@ BOARD = ChessboardSpec(8, 6, 0.02)
 N_BOARD_VIEWS = 20
 N_CALIBRATION_POSES = 12
 N_TEST_POSES = 8
-# The issue asks for <= 2x the exact-calibration RMS; measured here it is about 3.5x (a
-# +0.1..0.3 % focal-length bias of the intrinsic calibration that the extrinsics absorb), so
-# this test guards the absolute figure the tools reach today. Issue 5 stays open on the 2x bar.
-LEG_RMS_LIMIT_M = 0.05e-3
+# The bar: the tools' calibration files may at most double the exact-calibration leg error.
+MAX_RATIO = 2.0
 DIST = (0.2, 0.45)
 TILT = 0.8
 
@@ -101,7 +99,7 @@ def _leg_rms_m(platform, cameras, folders, truth_extensions):
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
-def test_tool_calibration_through_the_file_backend_gives_accurate_legs(tmp_path):
+def test_tool_calibration_keeps_leg_error_within_twice_exact(tmp_path):
     platform = load_platform()
     names = platform.cameras.names
     intrinsics = _calibrate_intrinsics(tmp_path, platform)
@@ -132,4 +130,4 @@ def test_tool_calibration_through_the_file_backend_gives_accurate_legs(tmp_path)
     print(f'leg RMS error: exact calibration {1e3 * exact_rms:.4f} mm, '
           f'tool calibration {1e3 * calibrated_rms:.4f} mm')
     assert exact_rms < 0.02e-3
-    assert calibrated_rms <= LEG_RMS_LIMIT_M
+    assert calibrated_rms <= MAX_RATIO * exact_rms
