@@ -3,8 +3,11 @@
 known-pose captures) instead of the simulation's exact camera models: the multiview leg-length
 RMS error must stay within 2x of the figure with the exact calibration."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
+import pytest
 import yaml
 
 from stewart_vision.calibration.board_scene import (
@@ -14,6 +17,8 @@ from stewart_vision.calibration.extrinsics import (
 from stewart_vision.camera_model import load_camera_info, load_extrinsics
 from stewart_vision.camera_sources import FileSource
 from stewart_vision.kinematics import inverse_kinematics
+from stewart_vision.lens_distortion import (
+    WEBCAM_DISTORTION, DistortedSimulationCameras, DistortingRenderer)
 from stewart_vision.marker_detection import DetectorConfig, detect_marker
 from stewart_vision.platform import load_platform
 from stewart_vision.pose_estimation import make_estimator, measurement_from_detection
@@ -35,18 +40,23 @@ def _write_png(path, rgb):
     assert cv2.imwrite(str(path), rgb[..., ::-1])
 
 
-def _calibrate_intrinsics(tmp_path, platform):
+def _calibrate_intrinsics(tmp_path, platform, distortion):
     """The three cameras share one fovy and image size (the board scene renders with exactly
     that camera), so one intrinsic calibration serves all three: run the tool once."""
     folder = tmp_path / 'board'
     folder.mkdir()
     with BoardScene.for_platform(platform, BOARD, W, H) as scene:
-        poses = sample_board_poses(BOARD, scene.camera_model(), N_BOARD_VIEWS,
+        lens = replace(scene.camera_model(), d=distortion) if distortion is not None else None
+        renderer = DistortingRenderer(scene.model, scene.data, 'camera', lens, 2) \
+            if lens is not None else scene
+        poses = sample_board_poses(BOARD, lens or scene.camera_model(), N_BOARD_VIEWS,
                                    np.random.default_rng(4), distance_m=DIST,
                                    max_tilt_rad=TILT)
         for i, pose in enumerate(poses):
             scene.set_board_pose(pose)
-            _write_png(folder / f'view_{i:02d}.png', scene.render())
+            _write_png(folder / f'view_{i:02d}.png', renderer.render())
+        if lens is not None:
+            renderer.close()
     out = tmp_path / 'intrinsics.yaml'
     code = calibrate_intrinsics.main([str(folder), '-o', str(out), '--camera-name', 'camera',
                                       '--cols', '8', '--rows', '6', '--square-mm', '20'])
@@ -54,7 +64,7 @@ def _calibrate_intrinsics(tmp_path, platform):
     return out
 
 
-def _calibrate_extrinsics(tmp_path, platform, sim, intrinsics):
+def _calibrate_extrinsics(tmp_path, platform, render, intrinsics):
     """Known-pose captures: leg extensions of envelope poses, plate poses by FK (as on the
     real platform), one image per camera per pose; then the tool."""
     poses = envelope_calibration_poses(platform, N_CALIBRATION_POSES,
@@ -66,9 +76,8 @@ def _calibrate_extrinsics(tmp_path, platform, sim, intrinsics):
         (tmp_path / 'capture' / name).mkdir(parents=True)
         args.append(f'{name}={tmp_path / "capture" / name}')
     for i, pose in enumerate(plate_poses_from_extensions(platform, extensions)):
-        sim.set_pose(pose)
         for name in platform.cameras.names:
-            _write_png(tmp_path / 'capture' / name / f'{i:03d}.png', sim.render(name))
+            _write_png(tmp_path / 'capture' / name / f'{i:03d}.png', render(pose, name))
     legs = tmp_path / 'legs.yaml'
     legs.write_text(yaml.safe_dump({'extensions_m': extensions.tolist()}))
     out = tmp_path / 'extrinsics.yaml'
@@ -99,13 +108,19 @@ def _leg_rms_m(platform, cameras, folders, truth_extensions):
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
-def test_tool_calibration_keeps_leg_error_within_twice_exact(tmp_path):
+@pytest.mark.parametrize('distortion', [None, WEBCAM_DISTORTION], ids=['pinhole', 'webcam_lens'])
+def test_tool_calibration_keeps_leg_error_within_twice_exact(tmp_path, distortion):
     platform = load_platform()
     names = platform.cameras.names
-    intrinsics = _calibrate_intrinsics(tmp_path, platform)
+    intrinsics = _calibrate_intrinsics(tmp_path, platform, distortion)
     with PlatformSimulation(platform, W, H) as sim:
-        exact = sim.cameras()
-        extrinsics = _calibrate_extrinsics(tmp_path, platform, sim, intrinsics)
+        lens = DistortedSimulationCameras(sim, distortion) if distortion is not None else None
+        exact = lens.cameras() if lens else sim.cameras()
+
+        def render(pose, name):
+            sim.set_pose(pose)
+            return lens.render(name) if lens else sim.render(name)
+        extrinsics = _calibrate_extrinsics(tmp_path, platform, render, intrinsics)
         # The file backend's input: a folder of PNG frames per camera.
         folders = {n: tmp_path / n for n in names}
         for folder in folders.values():
@@ -114,10 +129,11 @@ def test_tool_calibration_keeps_leg_error_within_twice_exact(tmp_path):
         poses = platform.envelope.sample(np.random.default_rng(7), platform.home_pose,
                                          N_TEST_POSES)
         for i, pose in enumerate(poses):
-            sim.set_pose(pose)
-            truth.append(inverse_kinematics(platform, sim.plate_pose()).extensions_m[0])
             for name in names:
-                _write_png(folders[name] / f'{i:03d}.png', sim.render(name))
+                _write_png(folders[name] / f'{i:03d}.png', render(pose, name))
+            truth.append(inverse_kinematics(platform, sim.plate_pose()).extensions_m[0])
+        if lens:
+            lens.close()
     camera_poses = load_extrinsics(str(extrinsics))
     calibrated = {n: load_camera_info(str(intrinsics), n).with_pose(camera_poses[n])
                   for n in names}
