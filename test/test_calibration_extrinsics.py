@@ -155,3 +155,39 @@ def test_cli_missing_input_is_exit_2_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count('\n') == 1 and 'does not exist' in err
     assert not os.path.exists(tmp_path / 'e.yaml')
+
+
+def test_a_board_on_the_plate_at_home_pins_down_the_camera():
+    """Home pose only, as in the user's first step, plus a chessboard laid on the plate beside
+    marker A: many points at known positions fix the tilt that one square cannot."""
+    from stewart_vision.calibration.board_scene import ChessboardSpec
+    from stewart_vision.calibration.extrinsics import board_observation
+    from stewart_vision.camera_rig import nominal_cameras
+    from stewart_vision.pose import Pose
+    platform = load_platform()
+    camera = nominal_cameras(platform, W, H)['camera_a']
+    board = ChessboardSpec(5, 4, 0.01)
+    # Board on the plate top, centred 3 cm inboard of A, turned by 20 degrees; its z points
+    # into the plate (the printed side faces up, towards the camera).
+    a = platform.marker_centres_plate()[0]
+    t_plate_board = Pose.from_matrix(
+        Pose.from_rpy(0, 0, 0, np.pi, 0, 0.35).rotation,
+        a + [-0.02, -0.045, -0.000002])
+    home = platform.home_pose
+    rng = np.random.default_rng(2)
+    pts = home.compose(t_plate_board).transform(board.object_points())
+    corners = camera.project(pts) + rng.normal(0, 0.03, (len(pts), 2))
+    square = camera.project(platform.marker_corners_base(home)[0]) + rng.normal(0, 0.03, (4, 2))
+    observations = [marker_observation(platform, 0, home, square, 'square'),
+                    board_observation(home, t_plate_board, board.object_points(), corners,
+                                      'board')]
+    intrinsics = replace(camera, pose=None)
+    result = estimate_camera_pose(intrinsics, observations, nominal_camera_poses(platform)[
+        'camera_a'])
+    dp, da = result.pose.distance_to(camera.pose)
+    assert not result.ambiguous
+    assert dp < MAX_POSITION_M and da < MAX_ANGLE_RAD
+    # The square alone, same noise: far weaker.
+    alone = estimate_camera_pose(intrinsics, observations[:1],
+                                 nominal_camera_poses(platform)['camera_a'])
+    assert alone.pose.distance_to(camera.pose)[1] > da
