@@ -72,6 +72,7 @@ _H2 = 4                   # half window of the measuring pass
 _LEVEL1 = 2               # pixels at each window end used as local levels, first pass
 _LEVEL2 = 3               # ... measuring pass
 _MIN_EDGE_POINTS = 6      # per side
+_PASS1_STEP = 4           # pass 1 reads every 4th scanline
 _MIN_INLIER_FRACTION = 0.5
 _MAX_EDGE_RMS_PX = 0.5    # RMS residual of the edge points about the fitted line
 _MAX_ANGLE_DEV_DEG = 35.0  # interior angles must lie within 90 +- this
@@ -332,29 +333,48 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
     bdh = pg[:, _P_B] * pg[:, _P_DIR]
     min_contrast = 0.5 * thr
 
-    # Pass 1: wide windows centred on the rough quad, only to re-centre pass 2.
-    cr1, con1, cov1, uc1 = _edge_pass(img_flat, pg, at, bdh * _H1, offs1, centre, _H1,
-                                      _window_kernel(_H1, _LEVEL1, weights))
+    # Pass 1: wide windows centred on the rough quad, on every _PASS1_STEP-th scanline only:
+    # it just re-centres pass 2, through a line fitted per side to its crossings.
+    sel = np.arange(0, total, _PASS1_STEP)
+    pg1, gmt1 = pg[sel], gmt[:, sel]
+    cr1, con1, cov1, uc1 = _edge_pass(img_flat, pg1, at[sel], bdh[sel] * _H1, offs1[sel],
+                                      centre[sel], _H1, _window_kernel(_H1, _LEVEL1, weights))
     # the level pixels are clean while the edge is within _H1 - _LEVEL1 - 1 px of the centre
     keep = (con1 > min_contrast) & (np.abs(cov1 - (_H1 + 0.5)) < _H1 - _LEVEL1 - 0.5)
     if check_bounds:
-        inb = (uc1 >= _H1) & (uc1 + _H1 < pg[:, _P_LIM])
+        inb = (uc1 >= _H1) & (uc1 + _H1 < pg1[:, _P_LIM])
         keep &= inb
-    cnt = (gmt @ keep).tolist()
-    if min(cnt) < _MIN_EDGE_POINTS:
+    cnt = (gmt1 @ keep).tolist()
+    cnt1 = gmt1.sum(axis=1).tolist()
+    need1 = max(3, _MIN_EDGE_POINTS // _PASS1_STEP)
+    if min(cnt) < need1:
         k = cnt.index(min(cnt))
-        if check_bounds and np.count_nonzero(~inb[sl[k]]) * 2 >= counts[k]:
+        if check_bounds and np.count_nonzero(~inb & (gmt1[k] > 0)) * 2 >= cnt1[k]:
             raise _Reject(DetectionStatus.CUT_BY_BORDER,
                           f'side {k} lies too close to the image border to measure its edge')
         raise _Reject(DetectionStatus.NOT_SQUARE,
-                      f'side {k}: only {int(cnt[k])} of {counts[k]} scanlines cross a clean '
-                      'edge')
+                      f'side {k}: only {int(cnt[k])} of {int(cnt1[k])} sampled scanlines cross '
+                      'a clean edge')
+    v1 = np.empty((len(sel), 5))
+    v1[:, 0] = 1.0
+    tc1 = np.subtract(t[sel], pg1[:, _P_TMID], out=v1[:, 1])
+    np.multiply(tc1, tc1, out=v1[:, 2])
+    v1[:, 3] = cr1
+    np.multiply(tc1, cr1, out=v1[:, 4])
+    a1, b1, _ = _fit_lines(gmt1, keep.astype(np.float64), v1)
+    # one robust step: refit without crossings more than 1 px off the first line
+    off1 = np.abs(cr1 - a1 @ gmt1 - (b1 @ gmt1) * tc1)
+    keep &= off1 < 1.0
+    if min((gmt1 @ keep).tolist()) >= need1:
+        a1, b1, _ = _fit_lines(gmt1, keep.astype(np.float64), v1)
+    centre2 = a1 @ gmt + (b1 @ gmt) * (t - pg[:, _P_TMID])
+    if not np.all(np.isfinite(centre2)):
+        raise _Reject(DetectionStatus.NOT_SQUARE, 'an edge could not be located')
 
-    # Pass 2: narrow windows centred on the pass-1 crossings: the measurement.
-    cr, con, cov, uc = _edge_pass(img_flat, pg, at, bdh * _H2, offs2,
-                                  np.where(keep, cr1, centre), _H2,
+    # Pass 2: narrow windows centred on the pass-1 lines: the measurement.
+    cr, con, cov, uc = _edge_pass(img_flat, pg, at, bdh * _H2, offs2, centre2, _H2,
                                   _window_kernel(_H2, _LEVEL2, weights))
-    ok = keep & (con > min_contrast) & (np.abs(cov - (_H2 + 0.5)) < _H2 - _LEVEL2)
+    ok = (con > min_contrast) & (np.abs(cov - (_H2 + 0.5)) < _H2 - _LEVEL2)
     if check_bounds:
         ok &= (uc >= _H2) & (uc + _H2 < pg[:, _P_LIM])
     isv = table[:, _P_ISV].tolist()
