@@ -191,3 +191,63 @@ def test_a_board_on_the_plate_at_home_pins_down_the_camera():
     alone = estimate_camera_pose(intrinsics, observations[:1],
                                  nominal_camera_poses(platform)['camera_a'])
     assert alone.pose.distance_to(camera.pose)[1] > da
+
+
+def _board_on_plate_image(camera, spec, plate_pose, t_plate_board, px_per_m=8000.0):
+    """Exact pinhole view of a chessboard lying on the plate (grey BGR), area-sampled."""
+    margin = 1
+    cols, rows = spec.cols + 1 + 2 * margin, spec.rows + 1 + 2 * margin
+    side = int(round(spec.square_m * px_per_m))
+    flat = np.full((rows * side, cols * side), 255, np.uint8)
+    for j in range(margin, rows - margin):
+        for i in range(margin, cols - margin):
+            if (i + j) % 2 == 0:
+                flat[j * side:(j + 1) * side, i * side:(i + 1) * side] = 0
+    # Flat-image pixel (u, v) -> board frame (m): the first inner corner is at
+    # ((margin + 1) * side - 0.5, ...) in pixel-centre coordinates.
+    o = (margin + 1) * side - 0.5
+    to_board = np.array([[1 / px_per_m, 0, -o / px_per_m], [0, 1 / px_per_m, -o / px_per_m],
+                         [0, 0, 1]])
+    t = camera.pose.inverse().compose(plate_pose).compose(t_plate_board)
+    r = t.rotation
+    hom = camera.k @ np.column_stack([r[:, 0], r[:, 1], t.position]) @ to_board
+    s = np.array([[4.0, 0, 1.5], [0, 4.0, 1.5], [0, 0, 1]])
+    big = cv2.warpPerspective(flat, s @ hom, (4 * camera.width, 4 * camera.height),
+                              flags=cv2.INTER_LINEAR, borderValue=128)
+    return cv2.cvtColor(cv2.resize(big, (camera.width, camera.height),
+                                   interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2BGR)
+
+
+def test_cli_board_on_the_plate_with_the_home_pose_only(tmp_path, capsys):
+    from stewart_vision.calibration.board_scene import ChessboardSpec
+    from stewart_vision.pose import Pose
+    platform = load_platform()
+    spec = ChessboardSpec(8, 5, 0.01)
+    a = platform.marker_centres_plate()[0]
+    # Printed side up (roll = pi), beside marker A.
+    pose_args = [a[0] - 0.11, a[1] + 0.01, a[2], np.pi, 0.0, 0.0]
+    t_plate_board = Pose.from_rpy(*pose_args)
+    with PlatformSimulation(platform, W, H) as sim:
+        truth = sim.camera_model('camera_a')
+        (tmp_path / 'markers').mkdir()
+        (tmp_path / 'board').mkdir()
+        cv2.imwrite(str(tmp_path / 'markers' / '000.png'), sim.render('camera_a')[..., ::-1])
+    cv2.imwrite(str(tmp_path / 'board' / '000.png'),
+                _board_on_plate_image(truth, spec, platform.home_pose, t_plate_board))
+    save_camera_info(replace(truth, pose=None), str(tmp_path / 'a.yaml'))
+    common = ['--intrinsics', f'camera_a={tmp_path / "a.yaml"}',
+              '--images', f'camera_a={tmp_path / "markers"}']
+    out = tmp_path / 'extrinsics.yaml'
+    code = calibrate_extrinsics.main(
+        common + ['--board-images', f'camera_a={tmp_path / "board"}', '--board', '8x5',
+                  '--square-mm', '10', '--board-pose', *[str(v) for v in pose_args],
+                  '-o', str(out)])
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    assert 'AMBIGUOUS' not in printed.out
+    dp, da = load_extrinsics(str(out))['camera_a'].distance_to(truth.pose)
+    assert dp < MAX_POSITION_M and da < MAX_ANGLE_RAD
+    # Without --board-pose the board cannot be placed: a usage error.
+    code = calibrate_extrinsics.main(
+        common + ['--board-images', f'camera_a={tmp_path / "board"}', '-o', str(out)])
+    assert code == 2 and '--board-pose' in capsys.readouterr().err

@@ -13,6 +13,12 @@ i-th entry of the legs file. The legs file is YAML with one of
 ``lengths_m: [[L1..L6], ...]`` (joint to joint); without it every frame is the home pose.
 The plate pose of each entry comes from forward kinematics.
 
+With a chessboard lying on the top plate at a known place, ``--board-images`` adds its corners
+(taken at the home pose) to each camera's fit: many points at known positions fix the tilt that
+one head-on square cannot. ``--board 9x6 --square-mm 25 --board-pose X Y Z ROLL PITCH YAW``
+give the board and its frame in the plate frame (m, rad; origin at the first inner corner, x
+along a row, z into the board, so a board lying printed side up has roll = pi).
+
 Exit codes: 0 written; 1 calibration failed or ambiguous (message says why); 2 usage error.
 """
 
@@ -64,6 +70,37 @@ def load_legs(path: str, platform) -> np.ndarray:
     return ext
 
 
+def _board(args):
+    """(ChessboardSpec, T_plate_board) from the --board options; ValueError if incomplete."""
+    from stewart_vision.calibration.board_scene import ChessboardSpec
+    from stewart_vision.pose import Pose
+    cols, sep, rows = args.board.lower().partition('x')
+    if not sep or not cols.isdigit() or not rows.isdigit():
+        raise ValueError(f'--board is COLSxROWS inner corners, e.g. 9x6, got {args.board!r}')
+    if args.board_pose is None:
+        raise ValueError('--board-images needs --board-pose X Y Z ROLL PITCH YAW (the board '
+                         'frame in the plate frame, m and rad)')
+    return ChessboardSpec(int(cols), int(rows), args.square_mm / 1000.0), \
+        Pose.from_rpy(*args.board_pose)
+
+
+def _board_observations(platform, board, path):
+    """Observations of the board on the plate (home pose) in each frame of ``path``."""
+    from stewart_vision.calibration import iter_frames
+    from stewart_vision.calibration.extrinsics import board_observation
+    from stewart_vision.calibration.intrinsics import find_chessboard
+    spec, t_plate_board = board
+    obs, skipped = [], []
+    for name, image in iter_frames(path):
+        corners = find_chessboard(image, spec)
+        if corners is None:
+            skipped.append((name, 'chessboard not found'))
+            continue
+        obs.append(board_observation(platform.home_pose, t_plate_board, spec.object_points(),
+                                     corners, f'board {name}'))
+    return obs, skipped
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG, description='Find each camera\'s pose in the base frame from images of '
@@ -77,6 +114,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--platform', help='platform description YAML (default: the shipped one)')
     p.add_argument('--prior', help='extrinsics YAML of rough poses to resolve ambiguities '
                    '(default: the designed rig)')
+    p.add_argument('--board-images', nargs='+', metavar='NAME=PATH',
+                   help='frames of a chessboard lying on the plate, at the home pose')
+    p.add_argument('--board', default='9x6', help='chessboard inner corners COLSxROWS')
+    p.add_argument('--square-mm', type=float, default=25.0, help='chessboard square (mm)')
+    p.add_argument('--board-pose', nargs=6, type=float, metavar=('X', 'Y', 'Z', 'R', 'P', 'YAW'),
+                   help='board frame in the plate frame (m, rad)')
     p.add_argument('--max-rms-px', type=float, default=1.0,
                    help='fail when a camera\'s residual RMS is above this')
     p.add_argument('-o', '--output', required=True, help='extrinsics YAML to write')
@@ -101,10 +144,12 @@ def main(argv=None) -> int:
     try:
         intrinsics = _pairs(args.intrinsics, '--intrinsics')
         images = _pairs(args.images, '--images')
+        board_images = _pairs(args.board_images, '--board-images')
+        board = _board(args) if board_images else None
     except ValueError as exc:
         return fail(2, str(exc))
-    for path in [*intrinsics.values(), *images.values(), args.legs, args.prior,
-                 args.platform]:
+    for path in [*intrinsics.values(), *images.values(), *board_images.values(), args.legs,
+                 args.prior, args.platform]:
         if path and not os.path.exists(path):
             return fail(2, f'input {path!r} does not exist')
     if not os.path.isdir(os.path.dirname(os.path.abspath(args.output))):
@@ -133,6 +178,11 @@ def main(argv=None) -> int:
             frames = ((n, img[..., ::-1].copy()) for n, img in iter_frames(images[name]))
             obs, skipped = observations_from_images(
                 platform, camera, names.index(name), frames, plate_poses)
+            if name in board_images:
+                board_obs, board_skipped = _board_observations(
+                    platform, board, board_images[name])
+                obs += board_obs
+                skipped += board_skipped
             for frame, why in skipped:
                 print(f'  {name} {frame}: {why}')
             result = estimate_camera_pose(camera, obs, prior.get(name), name)
