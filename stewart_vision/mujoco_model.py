@@ -24,14 +24,15 @@ MARKER_THICKNESS_M = 2e-6
 TIMESTEP_S = 0.001
 
 
-def _vec(v) -> str:
+def mjcf_vector(v) -> str:
+    """MJCF attribute text of a vector (12 significant digits)."""
     return ' '.join(f'{float(x):.12g}' for x in np.ravel(v))
 
 
 def _mj_quat(rotation: np.ndarray) -> str:
     """MuJoCo quaternion text (w x y z) of a rotation matrix."""
     x, y, z, w = matrix_to_quaternion(rotation)
-    return _vec([w, x, y, z])
+    return mjcf_vector([w, x, y, z])
 
 
 def rotation_z_to(direction: np.ndarray) -> np.ndarray:
@@ -68,7 +69,7 @@ def build_mjcf(platform: Platform, width: int, height: int, supersample: int = 1
         raise ValueError('build_mjcf needs width, height > 0 and supersample >= 1')
     fovy_deg = np.degrees(camera_fovy(platform, width, height))
     lo, hi = platform.stroke_m
-    mr, pr = _vec(platform.marker_rgb), _vec(platform.plate_rgb)
+    mr, pr = mjcf_vector(platform.marker_rgb), mjcf_vector(platform.plate_rgb)
     plate_top = platform.marker_height_m - MARKER_THICKNESS_M
     directions = home_leg_directions(platform)
     base_radius = np.max(np.linalg.norm(platform.lower_joints_base[:, :2], axis=1)) + 0.05
@@ -77,7 +78,7 @@ def build_mjcf(platform: Platform, width: int, height: int, supersample: int = 1
         housing = platform.lower_joint_height_m[i] + platform.motor_min_length_m[i]
         offset = platform.leg_offsets_m[i]
         legs.append(f'''
-    <body name="{name}_lower" pos="{_vec(platform.lower_joints_base[i])}"
+    <body name="{name}_lower" pos="{mjcf_vector(platform.lower_joints_base[i])}"
           quat="{_mj_quat(rotation_z_to(directions[i]))}">
       <joint name="{name}_base" type="ball" damping="0.05" armature="0.001"/>
       <geom type="capsule" fromto="0 0 0 0 0 {housing:.9g}" size="0.012" mass="0.3"
@@ -91,17 +92,17 @@ def build_mjcf(platform: Platform, width: int, height: int, supersample: int = 1
       </body>
     </body>''')
     joints = ''.join(
-        f'\n      <site name="joint_{n}" pos="{_vec(j)}" size="0.006"/>'
+        f'\n      <site name="joint_{n}" pos="{mjcf_vector(j)}" size="0.006"/>'
         for n, j in zip(UPPER_JOINT_NAMES, platform.upper_joints_plate))
     markers = ''.join(
         f'\n      <geom name="marker_{n}" type="box" material="marker" '
-        f'pos="{_vec(c - [0, 0, MARKER_THICKNESS_M / 2])}" quat="{_mj_quat(r)}" '
+        f'pos="{mjcf_vector(c - [0, 0, MARKER_THICKNESS_M / 2])}" quat="{_mj_quat(r)}" '
         f'size="{platform.marker_side_m / 2:.12g} {platform.marker_side_m / 2:.12g} '
         f'{MARKER_THICKNESS_M / 2:.12g}" mass="0"/>'
         for n, c, r in zip(UPPER_JOINT_NAMES, platform.marker_centres_plate(),
                            platform.marker_rotations_plate()))
     cameras = ''.join(
-        f'\n    <camera name="{name}" pos="{_vec(pose.position)}" '
+        f'\n    <camera name="{name}" pos="{mjcf_vector(pose.position)}" '
         f'quat="{_mj_quat(pose.rotation @ MUJOCO_TO_OPTICAL)}" fovy="{fovy_deg:.12g}"/>'
         for name, pose in nominal_camera_poses(platform).items())
     equalities = ''.join(
@@ -137,7 +138,7 @@ def build_mjcf(platform: Platform, width: int, height: int, supersample: int = 1
            specular="0 0 0" castshadow="false"/>
     <geom name="base" type="cylinder" pos="0 0 -0.01" size="{base_radius:.9g} 0.01"
           material="base"/>{''.join(legs)}
-    <body name="plate" pos="{_vec(platform.home_pose.position)}">
+    <body name="plate" pos="{mjcf_vector(platform.home_pose.position)}">
       <freejoint name="plate"/>
       <geom name="plate" type="cylinder" pos="0 0 {plate_top - 0.005:.12g}"
             size="{platform.plate_radius_m:.9g} 0.005" mass="{platform.plate_mass_kg:.9g}"

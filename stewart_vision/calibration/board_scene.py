@@ -25,6 +25,7 @@ import mujoco  # noqa: E402  (MUJOCO_GL must be set first)
 
 from stewart_vision.camera_model import (  # noqa: E402
     CameraModel, MUJOCO_TO_OPTICAL, intrinsics_from_fovy)
+from stewart_vision.mujoco_model import mjcf_vector  # noqa: E402
 from stewart_vision.pose import (  # noqa: E402
     Pose, matrix_to_quaternion, rotation_vector_to_matrix)
 
@@ -64,10 +65,6 @@ class ChessboardSpec:
         return np.array([[lo, lo, 0], [hi[0], lo, 0], [hi[0], hi[1], 0], [lo, hi[1], 0]])
 
 
-def _vec(v) -> str:
-    return ' '.join(f'{float(x):.12g}' for x in np.ravel(v))
-
-
 def board_mjcf(board: ChessboardSpec, width: int, height: int, fovy_rad: float,
                offscreen_scale: int = 4) -> str:
     """MJCF text of the board scene (camera at the origin, board on a mocap body)."""
@@ -80,15 +77,15 @@ def board_mjcf(board: ChessboardSpec, width: int, height: int, fovy_rad: float,
             if (a + b) % 2:
                 continue
             centre = [(a - 0.5) * s, (b - 0.5) * s, SQUARE_THICKNESS_M / 2]
-            geoms.append(f'\n      <geom type="box" material="black" pos="{_vec(centre)}" '
+            geoms.append(f'\n      <geom type="box" material="black" pos="{mjcf_vector(centre)}" '
                          f'size="{s / 2:.12g} {s / 2:.12g} {SQUARE_THICKNESS_M / 2:.12g}"/>')
     outline = board.outline(1.0)
     size = (outline[2, :2] - outline[0, :2]) / 2
     centre = (outline[2, :2] + outline[0, :2]) / 2
     # The white plate lies just behind the squares (board z points away from the camera).
     white_centre = [*centre, SQUARE_THICKNESS_M + 0.0025]
-    white = (f'\n      <geom type="box" material="white" pos="{_vec(white_centre)}" '
-             f'size="{_vec([*size, 0.0025])}"/>')
+    white = (f'\n      <geom type="box" material="white" pos="{mjcf_vector(white_centre)}" '
+             f'size="{mjcf_vector([*size, 0.0025])}"/>')
     fovy_deg = np.degrees(fovy_rad)
     return f'''<mujoco model="calibration_board">
   <compiler angle="radian"/>
