@@ -65,6 +65,7 @@ class SimNode(Node):
         self._frame_period = 1.0 / self.p['frame_rate_hz']
         self._next_frame = 0.0
         self.timer = self.create_timer(1.0 / self.p['tick_rate_hz'], self._tick)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'sim in {self.p["mode"]} mode, frames at '
                                f'{self.p["frame_rate_hz"]:g} Hz of sim time')
 
@@ -107,8 +108,10 @@ class SimNode(Node):
         legs.position = [float(v) for v in self.sim.leg_extensions()]
         legs.velocity = [float(v) for v in self.sim.leg_velocities()]
         self.legs_pub.publish(legs)
+
+    def _publish_diagnostics(self) -> None:
         level = OK if self._command_ok else WARN
-        if not np.all(np.isfinite(legs.position)):
+        if not np.all(np.isfinite(self.sim.leg_extensions())):
             level = ERROR
         self.diag_pub.publish(diagnostic_array(self, [diagnostic(
             self, 'simulation', level, 'running' if level == OK else 'command clipped/invalid',
