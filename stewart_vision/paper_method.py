@@ -200,6 +200,9 @@ class PaperCalibration:
 
 
 # --- calibration sweep ---------------------------------------------------------------------------
+HOME_ORIENTATION_TOLERANCE_RAD = 1e-4
+
+
 def default_sweep_heights(platform: Platform, levels: int = 21) -> np.ndarray:
     """Plate height changes covering the markers' height range over the envelope, reachable."""
     env = platform.envelope
@@ -250,8 +253,10 @@ def calibrate_paper_from_records(platform: Platform,
     home = platform.home_pose
     groups: dict[float, list] = {}
     for pose, meas in records:
-        if pose.distance_to(home)[1] > 1e-9:
-            raise ValueError('paper calibration records must have the home orientation')
+        # A real sweep's poses come from FK of commanded lengths: allow 1e-4 rad (0.006 deg).
+        if pose.distance_to(home)[1] > HOME_ORIENTATION_TOLERANCE_RAD:
+            raise ValueError('paper calibration records must have the home orientation '
+                             f'(within {HOME_ORIENTATION_TOLERANCE_RAD:g} rad)')
         dz = float(pose.position[2] - home.position[2])
         key = next((k for k in groups if abs(k - dz) < 1e-6), dz)
         groups.setdefault(key, []).append((pose, meas))

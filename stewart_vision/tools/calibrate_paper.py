@@ -71,7 +71,7 @@ def main(argv=None) -> int:
         if args.print_sweep:
             for pose in sweep_poses(platform):
                 ext = inverse_kinematics(platform, pose).extensions_m[0]
-                print(' '.join(f'{v:.6f}' for v in ext))
+                print(' '.join(f'{v:.9f}' for v in ext))
             return 0
         if args.sim:
             from stewart_vision.simulation import PlatformSimulation
