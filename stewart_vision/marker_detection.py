@@ -447,9 +447,10 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
     return corners, edges
 
 
-def _check_square(q, max_ratio, blob_area, perim):
+def _check_square(q, max_ratio, blob_area, perim, q_blob=None):
     """Reason why the quadrilateral ``q`` (list of 4 (x, y)) is not a plausible square, or
-    None."""
+    None. ``q_blob``: the same quadrilateral in the pixels blob_area was measured in (raw
+    pixels, when ``q`` is undistorted); default ``q``."""
     e = [(q[(i + 1) % 4][0] - q[i][0], q[(i + 1) % 4][1] - q[i][1]) for i in range(4)]
     cross = [e[i][0] * e[(i + 1) % 4][1] - e[i][1] * e[(i + 1) % 4][0] for i in range(4)]
     if not (min(cross) > 0 or max(cross) < 0):
@@ -468,7 +469,7 @@ def _check_square(q, max_ratio, blob_area, perim):
         dev = abs(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))) - 90.0)
         if dev > _MAX_ANGLE_DEV_DEG:
             return f'a corner angle is {dev:.0f} deg away from 90 deg'
-    area = abs(_area_centroid(q)[0])
+    area = abs(_area_centroid(q if q_blob is None else q_blob)[0])
     if abs(blob_area - area) > _MAX_AREA_MISMATCH * area + perim:
         return (f'blob area {blob_area:.0f} px^2 does not match the fitted quadrilateral '
                 f'({area:.0f} px^2)')
@@ -509,7 +510,15 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
     """
     H, W = image.shape[:2]
     x0, y0, x1, y1 = roi
-    mw, mh = (x1 - x0 + 1) // 2, (y1 - y0 + 1) // 2
+    # Every second row and column from (x0, y0). INTER_NEAREST at exactly half an even size
+    # samples source pixel 2j (for an odd size it would take 2j - 1): make the ROI even.
+    if (x1 - x0) % 2:
+        x1 = x1 + 1 if x1 < W else x1 - 1
+    if (y1 - y0) % 2:
+        y1 = y1 + 1 if y1 < H else y1 - 1
+    mw, mh = (x1 - x0) // 2, (y1 - y0) // 2
+    if mw < 2 or mh < 2:
+        return _fail(DetectionStatus.NOT_FOUND, 'search region too small', roi, hits)
     half = cv2.resize(image[y0:y1, x0:x1], (mw, mh), interpolation=cv2.INTER_NEAREST)
     score = half.reshape(-1, 3).astype(np.float32).dot(w32).reshape(mh, mw)
     mask = np.greater(score, cfg.score_threshold).view(np.uint8)
@@ -571,7 +580,9 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
                                              cfg.colour_weights, near_border)
         except _Reject as r2:
             return _fail(r2.status, r2.message, roi, hits, r2.edges)
-    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, 2.0 * perim)
+    corners_raw = None if lens is None else \
+        np.asarray(lens.distort_pixels(np.array(corners_u)), dtype=float).tolist()
+    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, 2.0 * perim, corners_raw)
     if why is not None:
         return _fail(DetectionStatus.NOT_SQUARE, why, roi, hits, edges)
     return _finish(corners_u, edges, quad, lens, cfg, roi, hits)

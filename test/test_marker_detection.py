@@ -418,3 +418,19 @@ def test_speed_benchmark_runs():
     assert out.returncode == 0, out.stderr
     assert '| coarse-to-fine (fresh scan each frame) |' in out.stdout
     assert 'Detection rate: coarse-to-fine 3/3' in out.stdout
+
+
+def test_strong_lens_far_from_the_centre_is_still_a_square():
+    """The blob (raw pixels) and the fitted square (undistorted) differ in area by the lens'
+    local magnification; the squareness check must compare like with like."""
+    lens = sm.RadialLens(centre=(320.0, 240.0), k1=-0.25, norm=400.0)
+    c, h = np.array([520.0, 360.0]), 55.0
+    a = np.radians(20.0)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    und = c + (np.array([[-h, -h], [h, -h], [h, h], [-h, h]]) @ rot.T)
+    img = sm.render(640, 480, [(sm.Polygon(und), sm.MARKER_RGB)], lens=lens)
+    det = detect_marker(img, CFG, lens=lens)
+    assert det.found, det.message
+    rms = math.sqrt(np.mean(np.sum((det.corners - truth_order(lens.distort_pixels(und))) ** 2,
+                                   axis=1)))
+    assert rms <= 0.05, rms
