@@ -62,3 +62,13 @@ def test_bad_inputs_are_one_line_and_exit_2(tmp_path, capsys):
     assert calibrate_paper.main(['--records', str(tmp_path / 'empty.yaml'),
                                  '-o', str(tmp_path / 'x.yaml')]) == 2
     assert 'no records' in capsys.readouterr().err
+
+
+def test_malformed_sweep_files_are_one_line_and_exit_2(tmp_path, capsys):
+    for name, text in (('broken.yaml', 'records: [\n'), ('list.yaml', '- 1\n- 2\n'),
+                       ('nolegs.yaml', 'records: [{images: {}}]\n')):
+        (tmp_path / name).write_text(text)
+        assert calibrate_paper.main(['--records', str(tmp_path / name),
+                                     '-o', str(tmp_path / 'x.yaml')]) == 2, name
+        err = capsys.readouterr().err
+        assert err.startswith('calibrate_paper:') and 'Traceback' not in err, err

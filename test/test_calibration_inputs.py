@@ -86,3 +86,13 @@ def test_frames_are_grabbed_from_an_image_topic():
     assert len(frames) == 3
     name, bgr = frames[0]
     assert bgr.shape == (48, 64, 3) and tuple(bgr[0, 0]) == (0, 0, 200)
+
+
+def test_charuco_markers_larger_than_squares_is_a_clear_error(tmp_path, capsys):
+    from stewart_vision.tools import calibrate_intrinsics
+    cv2.imwrite(str(tmp_path / 'view.png'), np.full((48, 64, 3), 200, np.uint8))
+    code = calibrate_intrinsics.main([str(tmp_path), '-o', str(tmp_path / 'c.yaml'),
+                                      '--board', 'charuco', '--square-mm', '25',
+                                      '--marker-mm', '30'])
+    err = capsys.readouterr().err
+    assert code in (1, 2) and 'smaller than its squares' in err and 'Traceback' not in err

@@ -35,6 +35,9 @@ class CharucoSpec:
     dictionary: str = 'DICT_4X4_50'
 
     def board(self):
+        if not 0 < self.marker_m < self.square_m:
+            raise CalibrationError(f'ChArUco markers ({self.marker_m * 1e3:g} mm) must be '
+                                   f'smaller than its squares ({self.square_m * 1e3:g} mm)')
         try:
             dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         except AttributeError as exc:

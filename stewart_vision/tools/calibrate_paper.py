@@ -17,34 +17,42 @@ import argparse
 import os
 import sys
 
-import numpy as np
 import yaml
 
 
 def _records_from_file(platform, path, detector_config):
+    """(plate pose, measurements) per record of a recorded sweep YAML; ValueError if bad."""
+    from stewart_vision.calibration.extrinsics import plate_poses_from_extensions
     from stewart_vision.camera_sources import CameraSourceError, read_image_file
-    from stewart_vision.kinematics import forward_kinematics
     from stewart_vision.marker_detection import detect_marker
     from stewart_vision.pose_estimation import measurement_from_detection
-    with open(path, encoding='utf-8') as f:
-        doc = yaml.safe_load(f)
+    try:
+        with open(path, encoding='utf-8') as f:
+            doc = yaml.safe_load(f)
+    except yaml.YAMLError as exc:
+        raise ValueError(f'{path} is not YAML: {exc}') from None
+    if not isinstance(doc, dict) or not isinstance(doc.get('records'), list):
+        raise ValueError(f'{path} needs a mapping with a list of records (see --help)')
+    if not doc['records']:
+        raise ValueError(f'{path} has no records')
+    try:
+        extensions = [rec['leg_extensions_m'] for rec in doc['records']]
+        poses = plate_poses_from_extensions(platform, extensions)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f'{path}: every record needs leg_extensions_m ({exc!r})') from None
     base = os.path.dirname(os.path.abspath(path))
     records = []
-    for i, rec in enumerate(doc.get('records', [])):
-        lengths = np.asarray(rec['leg_extensions_m'], float) + platform.leg_offsets_m
-        fk = forward_kinematics(platform, lengths)
-        if not fk.converged:
-            raise ValueError(f'record {i}: {fk.message}')
+    for i, (rec, pose) in enumerate(zip(doc['records'], poses)):
         meas = {}
         for cam in platform.cameras.names:
             try:
                 image = read_image_file(os.path.join(base, rec['images'][cam]))
             except CameraSourceError as exc:
                 raise ValueError(f'record {i}: {exc}') from None
+            except (KeyError, TypeError):
+                raise ValueError(f'record {i}: no image for {cam}') from None
             meas[cam] = measurement_from_detection(cam, detect_marker(image, detector_config))
-        records.append((fk.pose, meas))
-    if not records:
-        raise ValueError(f'{path} has no records')
+        records.append((pose, meas))
     return records
 
 
@@ -63,7 +71,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from stewart_vision.kinematics import inverse_kinematics
     from stewart_vision.marker_detection import DetectorConfig
-    from stewart_vision.paper_method import (calibrate_paper_from_records, simulation_measure_fn,
+    from stewart_vision.paper_method import (calibrate_paper_from_records,
+                                             calibrate_paper_method, simulation_measure_fn,
                                              sweep_poses)
     from stewart_vision.platform import load_platform
     try:
@@ -76,16 +85,17 @@ def main(argv=None) -> int:
         if args.sim:
             from stewart_vision.simulation import PlatformSimulation
             with PlatformSimulation(platform, args.width, args.height) as sim:
-                measure = simulation_measure_fn(sim)
-                records = [(pose, measure(pose)) for pose in sweep_poses(platform)]
+                calibration = calibrate_paper_method(platform, simulation_measure_fn(sim))
+            count = len(sweep_poses(platform))
         else:
             records = _records_from_file(platform, args.records, DetectorConfig())
-        calibration = calibrate_paper_from_records(platform, records)
+            calibration = calibrate_paper_from_records(platform, records)
+            count = len(records)
         calibration.save(args.output)
-    except (ValueError, OSError, KeyError) as exc:
+    except (ValueError, OSError) as exc:
         print(f'calibrate_paper: {exc}', file=sys.stderr)
         return 2
-    print(f'calibrate_paper: {len(records)} sweep poses fitted; wrote {args.output}')
+    print(f'calibrate_paper: {count} sweep poses fitted; wrote {args.output}')
     return 0
 
 
