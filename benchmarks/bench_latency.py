@@ -39,22 +39,26 @@ def render_frames(n, width, height, seed):
 
 
 def load_frames(folder):
+    """Frame sets saved by ``bench_accuracy.py --save-frames DIR``: meta.npz holds the cameras,
+    every other .npz one frame set (an image per camera)."""
     from stewart_vision.camera_model import CameraModel
     from stewart_vision.platform import load_platform
     from stewart_vision.pose import Pose
     platform = load_platform()
-    files = sorted(glob.glob(os.path.join(folder, '*.npz')))
-    if not files:
-        raise SystemExit(f'no .npz frame sets in {folder}')
-    sets, cameras = [], None
+    names = platform.cameras.names
+    meta_path = os.path.join(folder, 'meta.npz')
+    files = sorted(f for f in glob.glob(os.path.join(folder, '*.npz')) if f != meta_path)
+    if not os.path.exists(meta_path) or not files:
+        raise SystemExit(f'{folder} holds no frames saved by bench_accuracy.py --save-frames')
+    meta = np.load(meta_path)
+    w, h = int(meta['width']), int(meta['height'])
+    cameras = {n: CameraModel(n, w, h, meta[f'{n}_k'], None,
+                              Pose(meta[f'{n}_position'], meta[f'{n}_quaternion']))
+               for n in names}
+    sets = []
     for f in files:
         d = np.load(f)
-        sets.append({c: d[f'image_{c}'] for c in platform.cameras.names})
-        if cameras is None:
-            cameras = {c: CameraModel(c, d[f'image_{c}'].shape[1], d[f'image_{c}'].shape[0],
-                                      d[f'k_{c}'], None,
-                                      Pose(d[f'cam_pos_{c}'], d[f'cam_quat_{c}']))
-                       for c in platform.cameras.names}
+        sets.append({n: d[n] for n in names})
     return platform, cameras, sets
 
 
@@ -81,7 +85,8 @@ def main(argv=None) -> int:
     parser.add_argument('--width', type=int, default=1280)
     parser.add_argument('--height', type=int, default=960)
     parser.add_argument('--rate', type=float, default=10.0, help='frame sets per second')
-    parser.add_argument('--frames-dir', default='', help='replay .npz sets from this folder')
+    parser.add_argument('--frames-dir', default='',
+                        help='replay frame sets saved by bench_accuracy.py --save-frames')
     parser.add_argument('--seed', type=int, default=7)
     args = parser.parse_args(argv)
 
