@@ -376,17 +376,19 @@ class MultiviewEstimator:
             return None, j, r, it, False
         return Pose.from_matrix(rot, t), j, r, it, converged
 
-    def _starts(self, observed: dict[str, np.ndarray]) -> list[Pose]:
-        home = self.platform.home_pose
-        starts = []
+    def _starts(self, observed: dict[str, np.ndarray]):
+        """Start poses, best first, made only when asked for: the warm start (last pose) usually
+        converges, and the linear start costs a ray back-projection per marker."""
+        if self._last is not None:
+            yield self._last
         lin = self._linear_init(observed)
         if lin is not None:
-            starts.append(lin)
-        starts.append(home)
+            yield lin
+        home = self.platform.home_pose
+        yield home
         a = self.platform.envelope.rotation_rad or 0.1
         for sx, sy in itertools.product((-1, 1), repeat=2):
-            starts.append(Pose.from_rpy(*home.position, sx * a, sy * a, 0.0))
-        return starts
+            yield Pose.from_rpy(*home.position, sx * a, sy * a, 0.0)
 
     def _linear_init(self, observed: dict[str, np.ndarray]) -> Pose | None:
         """Marker centres from back-projected centroids at the depth their apparent size implies,
@@ -443,10 +445,9 @@ class MultiviewEstimator:
             return rejected(f'{len(observed)} usable markers, need {cfg.min_markers}'
                             + (f' ({"; ".join(notes)})' if notes else ''))
         n_corners = 4 * len(observed)
-        starts = ([self._last] if self._last is not None else []) + self._starts(observed)
         best = None
         total_it = 0
-        for start in starts:
+        for start in self._starts(observed):
             pose, j, r, it, conv = self._fit(observed, start)
             total_it += it
             if pose is None:
