@@ -47,9 +47,10 @@ class MujocoSource:
         if self.distortion is None:
             return self.sim.render(self.name)
         if self._lens_renderer is None:     # created on the rendering thread (GL context)
-            from stewart_vision.lens_distortion import DistortedSimulationCameras
-            self._lens_renderer = DistortedSimulationCameras(self.sim, self.distortion)
-        return self._lens_renderer.render(self.name)
+            from stewart_vision.lens_distortion import DistortingRenderer
+            self._lens_renderer = DistortingRenderer(self.sim.model, self.sim.data, self.name,
+                                                     self.camera)
+        return self._lens_renderer.render()
 
     def close(self) -> None:
         if self._lens_renderer is not None:
