@@ -71,16 +71,25 @@ class CameraModel:
                              'extrinsics (calibrate_extrinsics) or use the simulated rig')
         return self.project_optical(self.pose.inverse().transform(points_base))
 
+    def undistort_normalized(self, pixels: np.ndarray) -> np.ndarray:
+        """Distorted pixels (N, 2) to undistorted normalised coordinates (x/z, y/z), iterated
+        to convergence (OpenCV's undistortPoints with termination criteria)."""
+        pixels = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if not self.has_distortion:
+            kinv = np.linalg.inv(self.k)
+            return pixels @ kinv[:2, :2].T + kinv[:2, 2]
+        import cv2
+        out = cv2.undistortPoints(
+            pixels.reshape(-1, 1, 2), self.k, self.d, R=np.eye(3), P=np.eye(3),
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
+        return out.reshape(-1, 2)
+
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Distorted pixels (N, 2) to the pixels an ideal pinhole with the same K would see."""
         pixels = np.asarray(pixels, dtype=float).reshape(-1, 2)
         if not self.has_distortion:
             return pixels.copy()
-        import cv2
-        out = cv2.undistortPoints(
-            pixels.reshape(-1, 1, 2), self.k, self.d, R=np.eye(3), P=self.k,
-            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
-        return out.reshape(-1, 2)
+        return self.undistort_normalized(pixels) @ self.k[:2, :2].T + self.k[:2, 2]
 
     def distort_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Ideal pinhole pixels (N, 2) to distorted pixels; inverse of undistort_pixels."""

@@ -36,26 +36,6 @@ from stewart_vision.camera_model import CameraModel  # noqa: E402
 WEBCAM_DISTORTION = np.array([-0.28, 0.09, 0.0, 0.0, 0.0])
 
 
-def undistort_normalized(lens: CameraModel, pixels: np.ndarray) -> np.ndarray:
-    """Distorted pixels (N, 2) to undistorted normalised coordinates (N, 2), iterated to
-    convergence (OpenCV 5 folds the old undistortPointsIter into undistortPoints' criteria)."""
-    import cv2
-    pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-    if hasattr(cv2, 'undistortPointsIter'):
-        out = cv2.undistortPointsIter(pts, lens.k, lens.d, None, None, criteria)
-    else:
-        out = cv2.undistortPoints(pts, lens.k, lens.d, R=np.eye(3), P=np.eye(3),
-                                  criteria=criteria)
-    return out.reshape(-1, 2)
-
-
-def undistort_pixels(lens: CameraModel, pixels: np.ndarray) -> np.ndarray:
-    """Distorted pixels (N, 2) to the pixels an ideal pinhole with the same K would see."""
-    xy = undistort_normalized(lens, pixels)
-    return xy @ lens.k[:2, :2].T + lens.k[:2, 2]
-
-
 def ideal_rays(lens: CameraModel, oversample: int = 1) -> np.ndarray:
     """(H * s, W * s, 2) undistorted normalised coordinates (x/z, y/z) of the sample points of
     every output pixel; the samples of pixel (u, v) sit at u + (i + 0.5) / s - 0.5."""
@@ -66,8 +46,8 @@ def ideal_rays(lens: CameraModel, oversample: int = 1) -> np.ndarray:
     uu, vv = np.meshgrid(u, v)
     pixels = np.stack([uu.ravel(), vv.ravel()], axis=1).astype(np.float64)
     if lens.has_distortion:
-        xy = undistort_normalized(lens, pixels)
-        # undistortPointsIter gives up silently where the model folds over: check the result.
+        xy = lens.undistort_normalized(pixels)
+        # the iteration gives up silently where the model folds over: check the result.
         back = lens.distort_normalized(xy) @ lens.k[:2, :2].T + lens.k[:2, 2]
         worst = float(np.max(np.abs(back - pixels)))
         if worst > 0.01:

@@ -10,8 +10,7 @@ from stewart_vision.calibration.board_scene import (
     BoardScene, ChessboardSpec, sample_board_poses)
 from stewart_vision.calibration.intrinsics import find_chessboard
 from stewart_vision.lens_distortion import (
-    WEBCAM_DISTORTION, DistortedSimulationCameras, DistortingRenderer, ideal_rays,
-    undistort_pixels)
+    WEBCAM_DISTORTION, DistortedSimulationCameras, DistortingRenderer, ideal_rays)
 from stewart_vision.marker_detection import DetectorConfig, detect_marker
 from stewart_vision.platform import load_platform
 from stewart_vision.simulation import PlatformSimulation
@@ -69,15 +68,8 @@ def test_marker_corners_in_distorted_view_match_projection():
         cams = DistortedSimulationCameras(sim, WEBCAM_DISTORTION)
         for index, name in enumerate(platform.cameras.names):
             model = cams.cameras()[name]
-
-            class Lens:
-                def undistort_pixels(self, px):
-                    return undistort_pixels(model, px)
-
-                def distort_pixels(self, px):
-                    return model.distort_pixels(px)
-
-            det = detect_marker(cams.render(name), DetectorConfig(), lens=Lens())
+            # a CameraModel is a detector lens (undistort_pixels / distort_pixels)
+            det = detect_marker(cams.render(name), DetectorConfig(), lens=model)
             assert det.found, det.message
             expected = model.project(platform.marker_corners_base(pose)[index])
             err = min(np.linalg.norm(np.roll(det.corners, k, axis=0)[::s] - expected,
@@ -99,6 +91,6 @@ def test_undistort_pixels_inverts_distort_pixels():
     with PlatformSimulation(platform, W, H) as sim:
         lens = replace(sim.camera_model('camera_a'), d=WEBCAM_DISTORTION)
     px = np.array([[0.0, 0.0], [639.0, 479.0], [320.0, 100.0]])
-    back = lens.distort_pixels(undistort_pixels(lens, px))
+    back = lens.distort_pixels(lens.undistort_pixels(px))
     assert np.abs(back - px).max() < 1e-6
     assert cv2.__version__

@@ -39,7 +39,6 @@ from scipy.optimize import least_squares
 from stewart_vision.calibration import CalibrationError
 from stewart_vision.camera_model import CameraModel
 from stewart_vision.kinematics import forward_kinematics
-from stewart_vision.lens_distortion import undistort_pixels
 from stewart_vision.platform import Platform
 from stewart_vision.pose import (Pose, matrix_to_rotation_vector, rotation_vector_to_matrix)
 
@@ -184,7 +183,7 @@ def _candidates(camera: CameraModel, observations: list[Observation], max_seed_v
     """Initial T_cam_base parameter vectors from IPPE on a few views, every assignment."""
     seeds = []
     for obs in observations[:max_seed_views]:
-        ideal = undistort_pixels(camera, obs.image_points)
+        ideal = camera.undistort_pixels(obs.image_points)
         for i in range(len(obs.permutations)):
             img = ideal[list(obs.permutations[i])]
             try:
@@ -300,24 +299,11 @@ def estimate_camera_pose(camera: CameraModel, observations: list[Observation],
 
 
 # --- images to observations --------------------------------------------------------------------
-class _Lens:
-    """The lens interface the marker detector takes (undistort/distort pixels)."""
-
-    def __init__(self, camera: CameraModel):
-        self.camera = camera
-
-    def undistort_pixels(self, pixels):
-        return undistort_pixels(self.camera, pixels)
-
-    def distort_pixels(self, pixels):
-        return self.camera.distort_pixels(pixels)
-
-
 def detect_marker_corners(image_rgb: np.ndarray, camera: CameraModel, config=None):
     """(4, 2) marker corners (raw px) in an RGB image, or None; uses marker_detection."""
     from stewart_vision.marker_detection import DetectorConfig, detect_marker
     det = detect_marker(image_rgb, config or DetectorConfig(),
-                        lens=_Lens(camera) if camera.has_distortion else None)
+                        lens=camera if camera.has_distortion else None)
     return np.asarray(det.corners, dtype=float) if det.found else None
 
 

@@ -264,9 +264,8 @@ def undistortion_error_px(estimated: CameraModel, truth: CameraModel, step: int 
     undistorted positions that the two models give the same raw pixel (each with its own K):
     how far a corner undistorted with the calibration lands from where the true lens puts it.
     """
-    from stewart_vision.lens_distortion import undistort_pixels
     u, v = np.meshgrid(np.arange(margin_px, truth.width - margin_px, step),
                        np.arange(margin_px, truth.height - margin_px, step))
     pixels = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)
-    diff = undistort_pixels(estimated, pixels) - undistort_pixels(truth, pixels)
+    diff = estimated.undistort_pixels(pixels) - truth.undistort_pixels(pixels)
     return float(np.max(np.linalg.norm(diff, axis=1)))
