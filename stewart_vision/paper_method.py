@@ -368,17 +368,12 @@ def _rz2(angle: float) -> np.ndarray:
 class PaperMethodEstimator:
     """Section 2.3.1 of the paper (see the module docstring for the readings)."""
 
-    # Parameters of the other method (and of the node) that do not apply here.
-    _IGNORED = ('min_markers', 'max_rms_residual_px', 'corner_noise_px', 'max_iterations',
-                'cold_start_rms_px', 'config')
-
     def __init__(self, platform: Platform, calibration: PaperCalibration | None = None,
                  cameras: dict[str, CameraModel] | None = None,
                  paper_calibration_file: str | None = None, passes: int = 3,
                  correct_marker_height: bool = True, check_workspace: bool = True,
                  position_sigma_m: float = 1e-4, rotation_sigma_rad: float = 2e-3,
-                 centre: str = 'diagonals', **ignored):
-        unknown = set(ignored) - set(self._IGNORED)
+                 centre: str = 'diagonals', **unknown):
         if unknown:
             raise ValueError(f'unknown paper-method parameters {sorted(unknown)}')
         if calibration is None and paper_calibration_file:

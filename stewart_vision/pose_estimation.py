@@ -488,22 +488,14 @@ class MultiviewEstimator:
 
 
 # --- the method table ----------------------------------------------------------------------------
-# Parameters of the paper method that a shared parameter set (a node) may pass to either method.
-_PAPER_ONLY = ('calibration', 'paper_calibration_file', 'passes', 'correct_marker_height',
-               'position_sigma_m', 'rotation_sigma_rad', 'centre')
-
-
 def _make_multiview(platform: Platform, cameras: dict[str, CameraModel], **params):
-    """MultiviewEstimator(platform, cameras, **MultiviewConfig fields); paper-only keys are
-    ignored so one parameter set can build either method."""
-    return MultiviewEstimator(platform, cameras,
-                              **{k: v for k, v in params.items() if k not in _PAPER_ONLY})
+    """MultiviewEstimator(platform, cameras, **MultiviewConfig fields)."""
+    return MultiviewEstimator(platform, cameras, **params)
 
 
 def _make_paper(platform: Platform, cameras: dict[str, CameraModel] | None = None, **params):
     """PaperMethodEstimator: ``calibration`` or ``paper_calibration_file``, else a calibration
-    derived from the camera models (exact projections of the sweep); multiview-only keys are
-    ignored."""
+    derived from the camera models (exact projections of the sweep)."""
     from stewart_vision.paper_method import PaperMethodEstimator
     return PaperMethodEstimator(platform, cameras=cameras, **params)
 

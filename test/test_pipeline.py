@@ -100,3 +100,19 @@ def test_closed_loop_holds_a_target_pose_with_vision_feedback_only(ros_context):
     # The servos alone sag by about a millimetre under gravity; the vision loop removes it.
     assert sag > 5e-4
     assert max(errors) < 1e-4, f'closed-loop error {max(errors) * 1e3:.3f} mm'
+
+
+def test_paper_method_runs_in_the_pipeline(ros_context):
+    overrides = SMALL + [Parameter('method', value='paper')]
+    nodes = build_nodes(opts(), context=ros_context, overrides=overrides)
+    listener = Listener(ros_context)
+    spin = Spinner(ros_context, [*nodes, listener])
+    try:
+        assert spin.wait_for(lambda: len(listener.legs) >= 10, 60.0), 'no leg lengths'
+    finally:
+        spin.stop()
+    errors = [np.array(m.position) - listener.truth[stamp_to_ns(m.header.stamp)]
+              for _, m in listener.legs if stamp_to_ns(m.header.stamp) in listener.truth]
+    assert len(errors) >= 10
+    # The paper's method is coarser than multiview (README: ~0.1 mm RMS at 1280x960).
+    assert np.sqrt(np.mean(np.square(errors))) < 1e-3

@@ -220,9 +220,11 @@ def test_method_table(platform, cameras):
     assert set(METHODS) == {'multiview', 'paper'}
     truth = Pose.from_rpy(0.005, -0.004, 0.252, 0.02, 0.01, -0.03)
     meas = synthetic_measurements(platform, cameras, truth)
+    options = {'multiview': {'min_markers': 3, 'max_rms_residual_px': 0.5,
+                             'corner_noise_px': 0.03},
+               'paper': {'paper_calibration_file': None}}
     for name in METHODS:
-        est = make_estimator(name, platform, cameras, min_markers=3, max_rms_residual_px=0.5,
-                             corner_noise_px=0.03, paper_calibration_file=None)
+        est = make_estimator(name, platform, cameras, **options[name])
         r = est.estimate(meas)
         assert r.valid and truth.distance_to(r.pose)[0] < 1e-4, (name, r)
         est.reset()
@@ -230,6 +232,8 @@ def test_method_table(platform, cameras):
         make_estimator('nonsense', platform, cameras)
     with pytest.raises(ValueError):
         make_estimator('multiview', platform, cameras, no_such_parameter=1)
+    with pytest.raises(ValueError):
+        make_estimator('paper', platform, cameras, min_markers=3)
 
 
 def test_measurement_helpers():

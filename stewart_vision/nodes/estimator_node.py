@@ -38,11 +38,12 @@ SPECS = (
           '<camera>/camera_pose topics'),
     Param('paper_calibration_file', '', 'paper: gains and zero points YAML; empty: calibrate '
           'from the nominal rig'),
-    Param('min_markers', 3, 'Fewest markers a pose is fitted from', min_value=2, max_value=3),
-    Param('max_rms_residual_px', 0.5, 'Reject fits whose RMS corner residual is larger',
-          min_value=0.0, unit='px'),
-    Param('corner_noise_px', 0.03, 'Expected corner noise (floor of the covariance scale)',
-          min_value=1e-6, unit='px'),
+    Param('min_markers', 3, 'multiview: fewest markers a pose is fitted from', min_value=2,
+          max_value=3),
+    Param('max_rms_residual_px', 0.5, 'multiview: reject fits whose RMS corner residual is '
+          'larger', min_value=0.0, unit='px'),
+    Param('corner_noise_px', 0.03, 'multiview: expected corner noise (floor of the covariance '
+          'scale)', min_value=1e-6, unit='px'),
     Param('base_frame', 'base_link', 'frame_id of the published pose'),
 )
 SUMMARY = 'pose_estimator: 6-DOF plate pose from the three markers (multiview or paper).'
@@ -91,11 +92,12 @@ class EstimatorNode(Node):
                      tuple(self.poses[c].quaternion)) for c in self.cameras)
         if key != self._estimator_key:
             models = {c: camera_from_info(self.infos[c], c, self.poses[c]) for c in self.cameras}
-            options = {'min_markers': self.p['min_markers'],
-                       'max_rms_residual_px': self.p['max_rms_residual_px'],
-                       'corner_noise_px': self.p['corner_noise_px']}
             if self.p['method'] == 'paper':
-                options['paper_calibration_file'] = self.p['paper_calibration_file'] or None
+                options = {'paper_calibration_file': self.p['paper_calibration_file'] or None}
+            else:
+                options = {'min_markers': self.p['min_markers'],
+                           'max_rms_residual_px': self.p['max_rms_residual_px'],
+                           'corner_noise_px': self.p['corner_noise_px']}
             self.estimator = make_estimator(self.p['method'], self.platform, models, **options)
             self._estimator_key = key
         return True
