@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from machine_info import cpu_model  # noqa: E402 (benchmarks/ is on sys.path)
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
@@ -41,17 +43,6 @@ from stewart_vision.pose_estimation import (  # noqa: E402
     MultiviewEstimator, measurement_from_detection)
 
 TARGETS = {'position_rms_mm': 0.02, 'rotation_rms_deg': 0.01, 'legs_rms_mm': 0.02}
-
-
-def cpu_model() -> str:
-    try:
-        with open('/proc/cpuinfo', encoding='utf-8') as f:
-            for line in f:
-                if line.startswith('model name'):
-                    return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return platform_module.processor() or 'unknown'
 
 
 def machine_info() -> str:

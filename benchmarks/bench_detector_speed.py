@@ -19,12 +19,13 @@ printed too.  --check exits with status 1 when a speed target is missed.
 import argparse
 import math
 import os
-import platform
 import sys
 import time
 
 import cv2
 import numpy as np
+
+from machine_info import cpu_model  # noqa: E402 (benchmarks/ is on sys.path)
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -35,17 +36,6 @@ from stewart_vision.marker_detection import (DetectorConfig, MarkerTracker,  # n
 TARGET_FULL_RES = 20.0     # coarse-to-fine at least this many times faster than full-res scan
 TARGET_ARUCO = 10.0        # ... than cv2.aruco
 # ... and faster than one img.copy() of the frame
-
-
-def cpu_model():
-    try:
-        with open('/proc/cpuinfo') as f:
-            for line in f:
-                if line.startswith('model name'):
-                    return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or 'unknown'
 
 
 def load_frames(folder):

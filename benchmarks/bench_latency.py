@@ -183,8 +183,8 @@ def main(argv=None) -> int:
         rows['transport (pose)'].append(ikt[stamp][0] - fuse[stamp][1])
         rows['inverse kinematics'].append(ikt[stamp][1] - ikt[stamp][0])
         rows['end to end'].append(ikt[stamp][1] - t_pub)
-    cpu = next((line.split(':', 1)[1].strip() for line in open('/proc/cpuinfo')
-                if line.startswith('model name')), 'unknown CPU')
+    from machine_info import cpu_model
+    cpu = cpu_model()
     print(f'\nLatency, {sets[0][names[0]].shape[1]}x{sets[0][names[0]].shape[0]} frames, '
           f'{args.rate:g} sets/s, {complete}/{len(published)} sets reached leg_lengths; '
           f'{cpu}, {os.cpu_count()} cores\n')

@@ -17,3 +17,9 @@ def polygon_area_centroid(points: np.ndarray) -> tuple[float, np.ndarray]:
     cx = ((x + xn) * cross).sum() / (6.0 * a)
     cy = ((y + yn) * cross).sum() / (6.0 * a)
     return float(abs(a)), np.array([cx, cy])
+
+
+# The 8 ways of assigning four detected corners of a square to its four known corners:
+# 4 cyclic shifts x 2 directions (rows are index orders).
+SQUARE_CORNER_ORDERINGS = np.array([np.roll(np.arange(4)[::d], -s) for d in (1, -1)
+                                    for s in range(4)])

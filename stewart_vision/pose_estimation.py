@@ -38,7 +38,7 @@ import numpy as np
 from stewart_vision.camera_model import CameraModel
 from stewart_vision.kinematics import inverse_kinematics
 from stewart_vision.platform import Platform
-from stewart_vision.polygon import polygon_area_centroid
+from stewart_vision.polygon import SQUARE_CORNER_ORDERINGS, polygon_area_centroid
 from stewart_vision.pose import Pose, rotation_vector_to_matrix
 
 
@@ -126,47 +126,6 @@ def _signed_area(p: np.ndarray) -> float:
     """Positive when the polygon runs clockwise on screen (image v axis down)."""
     q = np.roll(p, -1, axis=0)
     return float((p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]).sum() / 2.0)
-
-
-# The 8 ways to assign 4 detected corners to the 4 model corners (4 shifts x 2 directions).
-_ORDERINGS = np.array([np.roll(np.arange(4)[::d], -s) for d in (1, -1) for s in range(4)])
-
-
-# --- projection with an analytic Jacobian --------------------------------------------------------
-def project_with_jacobian(camera: CameraModel, rot_cb: np.ndarray, t_cb: np.ndarray,
-                          points_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (N, 2) of base-frame points and d pixel / d point_base (N, 2, 3).
-
-    ``rot_cb``, ``t_cb`` map base points into the camera's optical frame.
-    """
-    pc = points_base @ rot_cb.T + t_cb
-    z = pc[:, 2]
-    x, y = pc[:, 0] / z, pc[:, 1] / z
-    # d(x, y) / d pc
-    dn = np.zeros((len(pc), 2, 3))
-    dn[:, 0, 0] = 1 / z
-    dn[:, 0, 2] = -x / z
-    dn[:, 1, 1] = 1 / z
-    dn[:, 1, 2] = -y / z
-    if camera.has_distortion:
-        k1, k2, p1, p2, k3 = camera.d
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        jd = np.empty((len(pc), 2, 2))
-        jd[:, 0, 0] = radial + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
-        jd[:, 0, 1] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-        jd[:, 1, 0] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-        jd[:, 1, 1] = radial + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
-        dn = jd @ dn
-    else:
-        xd, yd = x, y
-    k2x2 = camera.k[:2, :2]
-    px = np.stack([xd, yd], axis=1) @ k2x2.T + camera.k[:2, 2]
-    jac = k2x2 @ dn @ rot_cb          # (N, 2, 3)
-    return px, jac
 
 
 # --- the multiview estimator ---------------------------------------------------------------------
@@ -307,9 +266,9 @@ class MultiviewEstimator:
             pr = pr - pr.mean(axis=0)
             obs = observed[n]
             oc = obs - obs.mean(axis=0)
-            cand = oc[_ORDERINGS]                             # (8, 4, 2)
+            cand = oc[SQUARE_CORNER_ORDERINGS]                             # (8, 4, 2)
             k = int(np.argmin(np.sum((cand - pr) ** 2, axis=(1, 2))))
-            out[n] = obs[_ORDERINGS[k]]
+            out[n] = obs[SQUARE_CORNER_ORDERINGS[k]]
         return out
 
     def _solve(self, observed: dict[str, np.ndarray], start: Pose):

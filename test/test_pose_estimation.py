@@ -11,7 +11,7 @@ from stewart_vision.pose import Pose, matrix_to_rotation_vector
 from stewart_vision.pose_estimation import (
     METHODS, MarkerMeasurement, MultiviewEstimator, PoseEstimate, make_estimator,
     measurement_from_corners, measurement_from_detection, polygon_area_centroid,
-    project_with_jacobian, synthetic_measurements)
+    synthetic_measurements)
 
 DISTORTION = np.array([-0.25, 0.08, 0.001, -0.0015, 0.002])
 
@@ -35,18 +35,6 @@ def pose_error(truth: Pose, est: Pose) -> np.ndarray:
     """[dx, dy, dz, rot_x, rot_y, rot_z] in the covariance's convention (base axes)."""
     return np.r_[est.position - truth.position,
                  matrix_to_rotation_vector(est.rotation @ truth.rotation.T)]
-
-
-def test_projection_jacobian_matches_finite_differences(platform, distorted):
-    cam = distorted['camera_b']
-    inv = cam.pose.inverse()
-    pts = platform.marker_corners_base(Pose.from_rpy(0.01, -0.02, 0.26, 0.1, -0.05, 0.1))[1]
-    px, jac = project_with_jacobian(cam, inv.rotation, inv.position, pts)
-    np.testing.assert_allclose(px, cam.project(pts), atol=1e-9)
-    e = 1e-7
-    num = np.stack([(cam.project(pts + e * d) - cam.project(pts - e * d)) / (2 * e)
-                    for d in np.eye(3)], axis=-1)
-    np.testing.assert_allclose(jac, num, rtol=1e-5, atol=1e-3)
 
 
 def test_pose_jacobian_matches_finite_differences(platform, distorted):

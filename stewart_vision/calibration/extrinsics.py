@@ -40,11 +40,11 @@ from stewart_vision.calibration import CalibrationError
 from stewart_vision.camera_model import CameraModel
 from stewart_vision.kinematics import forward_kinematics
 from stewart_vision.platform import Platform
+from stewart_vision.polygon import SQUARE_CORNER_ORDERINGS
 from stewart_vision.pose import (Pose, matrix_to_rotation_vector, rotation_vector_to_matrix)
 
 # The 8 ways of assigning 4 detected corners to a square's 4 known corners.
-SQUARE_PERMUTATIONS = tuple(
-    tuple(np.roll(order, shift)) for order in ((0, 1, 2, 3), (3, 2, 1, 0)) for shift in range(4))
+SQUARE_PERMUTATIONS = tuple(tuple(row) for row in SQUARE_CORNER_ORDERINGS.tolist())
 
 
 @dataclass
@@ -131,11 +131,6 @@ class ExtrinsicsResult:
             s += ('\n  AMBIGUOUS: other poses fit as well; the one nearest the designed rig was '
                   'taken. Add views at other plate poses (tilted, moved).')
         return s
-
-
-def _to_params(t_cam_base: Pose) -> np.ndarray:
-    return np.concatenate([matrix_to_rotation_vector(t_cam_base.rotation),
-                           t_cam_base.position])
 
 
 def _from_params(p: np.ndarray) -> Pose:
