@@ -194,7 +194,7 @@ def test_a_board_on_the_plate_at_home_pins_down_the_camera():
 
 
 def _board_on_plate_image(camera, spec, plate_pose, t_plate_board, px_per_m=8000.0):
-    """Exact pinhole view of a chessboard lying on the plate (grey BGR), area-sampled."""
+    """Exact pinhole view of a chessboard lying on the plate (grey RGB), area-sampled."""
     margin = 1
     cols, rows = spec.cols + 1 + 2 * margin, spec.rows + 1 + 2 * margin
     side = int(round(spec.square_m * px_per_m))
@@ -215,7 +215,7 @@ def _board_on_plate_image(camera, spec, plate_pose, t_plate_board, px_per_m=8000
     big = cv2.warpPerspective(flat, s @ hom, (4 * camera.width, 4 * camera.height),
                               flags=cv2.INTER_LINEAR, borderValue=128)
     return cv2.cvtColor(cv2.resize(big, (camera.width, camera.height),
-                                   interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2BGR)
+                                   interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2RGB)
 
 
 def test_cli_board_on_the_plate_with_the_home_pose_only(tmp_path, capsys):

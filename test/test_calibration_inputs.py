@@ -48,7 +48,7 @@ def charuco_views(n, seed):
         big = cv2.warpPerspective(flat, s @ hom, (4 * W, 4 * H), flags=cv2.INTER_LINEAR,
                                   borderValue=255)
         img = cv2.resize(big, (W, H), interpolation=cv2.INTER_AREA)
-        frames.append((f'view_{i:02d}', cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)))
+        frames.append((f'view_{i:02d}', cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)))
     return frames
 
 
@@ -66,7 +66,7 @@ def test_frames_are_grabbed_from_an_image_topic():
     node = rclpy.create_node('board_player', context=ctx)
     pub = node.create_publisher(Image, '/calibration_test/image_raw', 5)
     frame = np.zeros((48, 64, 3), np.uint8)
-    frame[..., 0] = 200                         # red in RGB: BGR (0, 0, 200) when grabbed
+    frame[..., 0] = 200                         # red, RGB
     stop = threading.Event()
 
     def publish():
@@ -84,8 +84,8 @@ def test_frames_are_grabbed_from_an_image_topic():
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     assert len(frames) == 3
-    name, bgr = frames[0]
-    assert bgr.shape == (48, 64, 3) and tuple(bgr[0, 0]) == (0, 0, 200)
+    name, rgb = frames[0]
+    assert rgb.shape == (48, 64, 3) and tuple(rgb[0, 0]) == (200, 0, 0)
 
 
 def test_charuco_markers_larger_than_squares_is_a_clear_error(tmp_path, capsys):

@@ -45,7 +45,7 @@ def _render_views(truth, distortion, seed):
         for i, pose in enumerate(poses):
             scene.set_board_pose(pose)
             rgb = renderer.render() if renderer else scene.render()
-            frames.append((f'view_{i:02d}.png', rgb[..., ::-1].copy()))
+            frames.append((f'view_{i:02d}.png', rgb))
         if renderer:
             renderer.close()
     return lens, frames
@@ -113,8 +113,8 @@ def test_cli_writes_a_loadable_accurate_yaml(tmp_path, truth, ideal_frames, caps
     _, frames = ideal_frames
     folder = tmp_path / 'frames'
     folder.mkdir()
-    for name, bgr in frames:
-        cv2.imwrite(str(folder / name), bgr)
+    for name, rgb in frames:
+        cv2.imwrite(str(folder / name), rgb[..., ::-1])
     out = tmp_path / 'camera_a.yaml'
     code = calibrate_intrinsics.main([str(folder), '-o', str(out), '--camera-name', 'camera_a',
                                       '--cols', '8', '--rows', '6', '--square-mm', '20'])

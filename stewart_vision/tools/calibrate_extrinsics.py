@@ -175,7 +175,7 @@ def main(argv=None) -> int:
             if name not in images:
                 continue
             camera = load_camera_info(intrinsics[name], name)
-            frames = ((n, img[..., ::-1].copy()) for n, img in iter_frames(images[name]))
+            frames = iter_frames(images[name])
             obs, skipped = observations_from_images(
                 platform, camera, names.index(name), frames, plate_poses)
             if name in board_images:

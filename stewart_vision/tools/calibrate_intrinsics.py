@@ -18,7 +18,7 @@ PROG = 'calibrate_intrinsics'
 
 
 def frames_from_topic(topic: str, count: int, period_s: float = 0.5, timeout_s: float = 120.0):
-    """Grab up to ``count`` frames (name, BGR image) from a ROS 2 image topic, one every
+    """Grab up to ``count`` frames (name, RGB image) from a ROS 2 image topic, one every
     period_s seconds (rclpy is imported only here)."""
     import time
 
@@ -36,7 +36,7 @@ def frames_from_topic(topic: str, count: int, period_s: float = 0.5, timeout_s: 
         now = time.monotonic()
         if now - last[0] >= period_s and len(frames) < count:
             last[0] = now
-            frames.append((f'frame_{len(frames):04d}', msg_to_image(msg)[..., ::-1].copy()))
+            frames.append((f'frame_{len(frames):04d}', msg_to_image(msg).copy()))
             print(f'{PROG}: grabbed frame {len(frames)}/{count}', file=sys.stderr)
 
     node.create_subscription(Image, topic, on_image, 5)
