@@ -39,21 +39,11 @@ TARGET_ARUCO = 10.0        # ... than cv2.aruco
 
 
 def load_frames(folder):
-    names = sorted(n for n in os.listdir(folder) if n.lower().endswith(('.png', '.npy')))
-    frames = []
-    for n in names:
-        path = os.path.join(folder, n)
-        if n.lower().endswith('.npy'):
-            img = np.load(path)
-        else:
-            img = cv2.imread(path, cv2.IMREAD_COLOR)
-            if img is None:
-                continue
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-        if img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8:
-            frames.append(np.ascontiguousarray(img))
+    """RGB frames of a folder, read as the camera node's file backend reads them."""
+    from stewart_vision.camera_sources import list_image_files, read_image_file
+    frames = [read_image_file(path) for path in list_image_files(folder)]
     if not frames:
-        raise SystemExit(f'no RGB uint8 .png/.npy frames in {folder}')
+        raise SystemExit(f'no RGB uint8 .png/.jpg/.npy frames in {folder}')
     return frames
 
 
