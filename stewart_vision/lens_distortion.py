@@ -31,6 +31,7 @@ os.environ.setdefault('MUJOCO_GL', 'egl')
 import mujoco  # noqa: E402  (MUJOCO_GL must be set first)
 
 from stewart_vision.camera_model import CameraModel  # noqa: E402
+from stewart_vision.simulation import new_offscreen_renderer, render_camera  # noqa: E402
 
 # A typical wide-angle webcam's barrel distortion (k1, k2, p1, p2, k3), for tests and demos.
 WEBCAM_DISTORTION = np.array([-0.28, 0.09, 0.0, 0.0, 0.0])
@@ -98,12 +99,12 @@ class DistortingRenderer:
             if vis.offwidth < self.render_width or vis.offheight < self.render_height:
                 vis.offwidth = max(vis.offwidth, self.render_width)
                 vis.offheight = max(vis.offheight, self.render_height)
-            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
+            self._renderer = new_offscreen_renderer(self.model, self.render_height,
+                                                    self.render_width)
         saved = float(self.model.cam_fovy[self.camera_id])
         try:
             self.model.cam_fovy[self.camera_id] = self.render_fovy_deg
-            self._renderer.update_scene(self.data, camera=self.camera_id)
-            return self._renderer.render()
+            return render_camera(self._renderer, self.data, self.camera_id)
         finally:
             self.model.cam_fovy[self.camera_id] = saved
 
@@ -122,8 +123,11 @@ class DistortingRenderer:
 
     def close(self) -> None:
         if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+            renderer, self._renderer = self._renderer, None
+            try:
+                renderer.close()
+            except Exception:  # noqa: BLE001 - GL context owned by another (finished) thread
+                pass
 
 
 def simulation_lens(sim, name: str, d) -> CameraModel:

@@ -53,6 +53,7 @@ message and ``corners``/``centroid`` set to ``None``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import enum
 import math
 from typing import Optional, Tuple
@@ -60,9 +61,11 @@ from typing import Optional, Tuple
 import cv2
 import numpy as np
 
+from stewart_vision import edge_kernels
+
 __all__ = [
     'DetectionStatus', 'DetectorConfig', 'MarkerDetection', 'MarkerTracker',
-    'detect_marker', 'draw_overlay', 'order_corners',
+    'detect_marker', 'draw_overlay', 'order_corners', 'warm_up',
 ]
 
 # Internal tuning (not part of the config: they follow from the method, not from the scene).
@@ -73,6 +76,7 @@ _LEVEL1 = 2               # pixels at each window end used as local levels, firs
 _LEVEL2 = 3               # ... measuring pass
 _MIN_EDGE_POINTS = 6      # per side
 _PASS1_STEP = 4           # pass 1 reads every 4th scanline
+_OUTLINE_STEP = 2         # the blob outline is traced on every 2nd row and column
 _MIN_INLIER_FRACTION = 0.5
 _MAX_EDGE_RMS_PX = 0.5    # RMS residual of the edge points about the fitted line
 _MAX_ANGLE_DEV_DEG = 35.0  # interior angles must lie within 90 +- this
@@ -212,66 +216,6 @@ def _area_centroid(pts):
 # Edge measurement
 # --------------------------------------------------------------------------------------------
 
-_AR4 = np.arange(4)
-_ARI = [np.arange(2 * h + 1, dtype=np.intp) for h in range(max(_H1, _H2) + 1)]
-# columns of the per-side parameter table (gathered per scanline with one fancy index)
-_P_T, _P_SLOPE, _P_OFF, _P_DIR, _P_A, _P_B, _P_TMID, _P_ISV, _P_LIM = range(9)
-_KERNELS = {}
-
-
-def _window_kernel(h, nlev, weights):
-    """(3n, 3) float32 matrix: RGB window (flattened) -> (outside level, inside level, sum)."""
-    key = (h, nlev, weights)
-    k = _KERNELS.get(key)
-    if k is None:
-        n = 2 * h + 1
-        wm = np.zeros((n, 3))
-        wm[:nlev, 0] = 1.0 / nlev
-        wm[n - nlev:, 1] = 1.0 / nlev
-        wm[:, 2] = 1.0
-        k = np.kron(wm, np.asarray(weights, dtype=np.float64)[:, None]).astype(np.float32)
-        if len(_KERNELS) > 64:
-            _KERNELS.clear()
-        _KERNELS[key] = k
-    return k
-
-
-def _edge_pass(img_flat, pg, at, dh_b, offs, centre, h, kernel):
-    """Edge crossing on every scanline (vectorised; one gather of RGB windows).
-
-    A window of ``2h + 1`` pixels across the edge, centred on ``centre`` (crossing coordinate,
-    image px), is read; ``nlev`` pixels at each end give the local outside/inside score levels
-    and ``window_end - sum(coverage)`` is the crossing.  Returns (crossing, contrast, coverage
-    sum, rounded centre).
-    """
-    n = 2 * h + 1
-    uc = np.rint(centre)
-    base = (at + pg[:, _P_B] * uc - dh_b).astype(np.intp)        # outermost pixel
-    flat = base[:, None] + offs                                   # (M, n) pixel indices
-    px = img_flat.take(flat, axis=0, mode='clip')                 # (M, n, 3) uint8
-    lev = px.reshape(flat.shape[0], 3 * n) @ kernel               # (M, 3) float32
-    s_out = lev[:, 0]
-    contrast = lev[:, 1] - s_out
-    cov = (lev[:, 2] - n * s_out) / np.maximum(contrast, 1e-6)
-    return uc + pg[:, _P_DIR] * (h + 0.5 - cov), contrast, cov, uc
-
-
-def _fit_lines(gmt, w, v):
-    """Weighted least squares ``u = a + b tc`` per side; ``v`` = columns (1, tc, tc^2, u, tc u),
-    ``gmt`` the (4, M) one-hot side membership.  Returns a, b (arrays) and the weight sums."""
-    sums = (gmt * w) @ v
-    a, b = [], []
-    for s0, s1, s2, sy, sty in sums.tolist():
-        det = s0 * s2 - s1 * s1
-        if det == 0.0:
-            a.append(math.nan)
-            b.append(math.nan)
-        else:
-            a.append((s2 * sy - s1 * sty) / det)
-            b.append((s0 * sty - s1 * sy) / det)
-    return np.array(a), np.array(b), sums[:, 0]
-
-
 class _Reject(Exception):
     def __init__(self, status, message, edges=_NO_EDGES):
         super().__init__(message)
@@ -282,139 +226,42 @@ class _Reject(Exception):
 
 def _measure_quad(image, quad, lens, thr, weights, check_bounds):
     """Sub-pixel corners (list of 4 (x, y), undistorted if ``lens``) and edge points from the
-    rough ordered quadrilateral ``quad`` (list of 4 (x, y), image px)."""
-    H, W = image.shape[:2]
-    img_flat = image.reshape(-1, 3)
-    cx = 0.25 * sum(p[0] for p in quad)
-    cy = 0.25 * sum(p[1] for p in quad)
-    skip = _H1 + 5
-    rows, counts = [], []
-    total = 0
-    for k in range(4):
-        px, py = quad[k]
-        qx, qy = quad[(k + 1) % 4]
-        dx, dy = qx - px, qy - py
-        if abs(dy) >= abs(dx):      # near-vertical side: crossed by rows, crossing is x
-            lo, hi = (py, qy) if py < qy else (qy, py)
-            slope = dx / dy
-            off = px - py * slope
-            d = 1.0 if cx > off + cy * slope else -1.0
-            par = [0.0, slope, off, d, W, 1.0, 0.5 * (lo + hi), 1.0, W]
-        else:                       # near-horizontal side: crossed by columns, crossing is y
-            lo, hi = (px, qx) if px < qx else (qx, px)
-            slope = dy / dx
-            off = py - px * slope
-            d = 1.0 if cy > off + cx * slope else -1.0
-            par = [0.0, slope, off, d, 1.0, W, 0.5 * (lo + hi), 0.0, H]
-        t0 = math.ceil(lo + skip)
-        n = math.floor(hi - skip) - t0 + 1
-        if n < _MIN_EDGE_POINTS:
-            raise _Reject(DetectionStatus.NOT_SQUARE,
-                          f'side {k} is only {hi - lo:.0f} px long; too short to measure')
-        par[_P_T] = t0 - total
-        rows.append(par)
-        counts.append(n)
-        total += n
-    table = np.array(rows)
-    sl = []
-    gmt = np.zeros((4, total))
-    start = 0
-    for k in range(4):
-        sl.append(slice(start, start + counts[k]))
-        gmt[k, sl[k]] = 1.0
-        start += counts[k]
-    pg = gmt.T @ table
-    t = np.arange(total, dtype=np.float64) + pg[:, _P_T]
-    centre = pg[:, _P_OFF] + t * pg[:, _P_SLOPE]
-    at = pg[:, _P_A] * t
-    bd = (table[:, _P_B] * table[:, _P_DIR]).astype(np.intp)[:, None]
-    offs1 = np.repeat(bd * _ARI[_H1], counts, axis=0)
-    offs2 = np.repeat(bd * _ARI[_H2], counts, axis=0)
-    bdh = pg[:, _P_B] * pg[:, _P_DIR]
-    min_contrast = 0.5 * thr
+    rough ordered quadrilateral ``quad`` (list of 4 (x, y), image px).
 
-    # Pass 1: wide windows centred on the rough quad, on every _PASS1_STEP-th scanline only:
-    # it just re-centres pass 2, through a line fitted per side to its crossings.
-    sel = np.arange(0, total, _PASS1_STEP)
-    pg1, gmt1 = pg[sel], gmt[:, sel]
-    cr1, con1, cov1, uc1 = _edge_pass(img_flat, pg1, at[sel], bdh[sel] * _H1, offs1[sel],
-                                      centre[sel], _H1, _window_kernel(_H1, _LEVEL1, weights))
-    # the level pixels are clean while the edge is within _H1 - _LEVEL1 - 1 px of the centre
-    keep = (con1 > min_contrast) & (np.abs(cov1 - (_H1 + 0.5)) < _H1 - _LEVEL1 - 0.5)
-    if check_bounds:
-        inb = (uc1 >= _H1) & (uc1 + _H1 < pg1[:, _P_LIM])
-        keep &= inb
-    cnt = (gmt1 @ keep).tolist()
-    cnt1 = gmt1.sum(axis=1).tolist()
-    need1 = max(3, _MIN_EDGE_POINTS // _PASS1_STEP)
-    if min(cnt) < need1:
-        k = cnt.index(min(cnt))
-        if check_bounds and np.count_nonzero(~inb & (gmt1[k] > 0)) * 2 >= cnt1[k]:
+    The per-scanline work runs compiled (``edge_kernels``): two edge passes, then a robust
+    line per side through the (undistorted) crossings, intersected at the corners.
+    """
+    outcome, side, t, xy, ok, tmid, isv, counts, info = edge_kernels.edge_points(
+        image, np.asarray(quad, dtype=np.float64), np.asarray(weights, dtype=np.float64),
+        float(thr), bool(check_bounds), _H1, _LEVEL1, _H2, _LEVEL2, _PASS1_STEP,
+        _MIN_EDGE_POINTS)
+    if outcome != edge_kernels.OK:
+        k, a, b = (int(v) for v in info)
+        if outcome == edge_kernels.SIDE_TOO_SHORT:
+            message = f'side {k} is only {a} px long; too short to measure'
+        elif outcome == edge_kernels.SIDE_AT_BORDER:
             raise _Reject(DetectionStatus.CUT_BY_BORDER,
                           f'side {k} lies too close to the image border to measure its edge')
-        raise _Reject(DetectionStatus.NOT_SQUARE,
-                      f'side {k}: only {int(cnt[k])} of {int(cnt1[k])} sampled scanlines cross '
-                      'a clean edge')
-    v1 = np.empty((len(sel), 5))
-    v1[:, 0] = 1.0
-    tc1 = np.subtract(t[sel], pg1[:, _P_TMID], out=v1[:, 1])
-    np.multiply(tc1, tc1, out=v1[:, 2])
-    v1[:, 3] = cr1
-    np.multiply(tc1, cr1, out=v1[:, 4])
-    a1, b1, _ = _fit_lines(gmt1, keep.astype(np.float64), v1)
-    # one robust step: refit without crossings more than 1 px off the first line
-    off1 = np.abs(cr1 - a1 @ gmt1 - (b1 @ gmt1) * tc1)
-    keep &= off1 < 1.0
-    if min((gmt1 @ keep).tolist()) >= need1:
-        a1, b1, _ = _fit_lines(gmt1, keep.astype(np.float64), v1)
-    centre2 = a1 @ gmt + (b1 @ gmt) * (t - pg[:, _P_TMID])
-    if not np.all(np.isfinite(centre2)):
-        raise _Reject(DetectionStatus.NOT_SQUARE, 'an edge could not be located')
-
-    # Pass 2: narrow windows centred on the pass-1 lines: the measurement.
-    cr, con, cov, uc = _edge_pass(img_flat, pg, at, bdh * _H2, offs2, centre2, _H2,
-                                  _window_kernel(_H2, _LEVEL2, weights))
-    ok = (con > min_contrast) & (np.abs(cov - (_H2 + 0.5)) < _H2 - _LEVEL2)
-    if check_bounds:
-        ok &= (uc >= _H2) & (uc + _H2 < pg[:, _P_LIM])
-    isv = table[:, _P_ISV].tolist()
-    xy = np.empty((total, 2))
-    for k in range(4):
-        i, j = (0, 1) if isv[k] > 0.5 else (1, 0)
-        xy[sl[k], i] = cr[sl[k]]
-        xy[sl[k], j] = t[sl[k]]
+        elif outcome == edge_kernels.SIDE_NOT_CLEAN:
+            message = f'side {k}: only {a} of {b} sampled scanlines cross a clean edge'
+        else:
+            message = 'an edge could not be located'
+        raise _Reject(DetectionStatus.NOT_SQUARE, message)
+    isv_l = isv.tolist()
     if lens is not None:
         und = np.asarray(lens.undistort_pixels(xy), dtype=np.float64)
-        if und.shape != (total, 2):
+        if und.shape != xy.shape:
             raise ValueError('lens.undistort_pixels must return an (N, 2) array')
-        ft = np.empty(total)
-        fu = np.empty(total)
-        for k in range(4):
-            i, j = (0, 1) if isv[k] > 0.5 else (1, 0)
-            fu[sl[k]] = und[sl[k], i]
-            ft[sl[k]] = und[sl[k], j]
     else:
-        ft, fu = t, cr
-    v = np.empty((total, 5))
-    v[:, 0] = 1.0
-    tc = np.subtract(ft, pg[:, _P_TMID], out=v[:, 1])
-    np.multiply(tc, tc, out=v[:, 2])
-    v[:, 3] = fu
-    np.multiply(tc, fu, out=v[:, 4])
-    w = ok.astype(np.float64)
-    a, b, s0 = _fit_lines(gmt, w, v)
-    res = (fu - a @ gmt - (b @ gmt) * tc) * w
-    rms = np.sqrt(gmt @ (res * res) / np.maximum(s0, 1.0))
-    inlier = np.abs(res) <= np.maximum(_REJECT_SIGMA * rms, _REJECT_FLOOR_PX) @ gmt
-    if not inlier.all():   # one reweighting pass without the outliers
-        ok &= inlier
-        w = ok.astype(np.float64)
-        a, b, s0 = _fit_lines(gmt, w, v)
-        res = (fu - a @ gmt - (b @ gmt) * tc) * w
-        rms = np.sqrt(gmt @ (res * res) / np.maximum(s0, 1.0))
-
-    s0l, npl = s0.tolist(), counts
-    pts = np.compress(ok, xy, axis=0)
+        und = xy
+    # per scanline: ft = scan coordinate, fu = crossing coordinate
+    rows_cross = isv[side]
+    ft = np.where(rows_cross, und[:, 1], und[:, 0])
+    fu = np.where(rows_cross, und[:, 0], und[:, 1])
+    a, b, s0, rms, ok = edge_kernels.fit_sides(ft, fu, side, tmid, ok, _REJECT_SIGMA,
+                                               _REJECT_FLOOR_PX)
+    s0l, npl = s0.tolist(), counts.tolist()
+    pts = xy[ok]
     e0 = round(s0l[0])
     e1 = e0 + round(s0l[1])
     e2 = e1 + round(s0l[2])
@@ -432,10 +279,9 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
                       f'> {_MAX_EDGE_RMS_PX} px', edges)
     # lines as (p, q, r): p x + q y + r = 0
     lines = []
-    for k, (ak, bk, tm, v) in enumerate(zip(a.tolist(), b.tolist(), table[:, _P_TMID].tolist(),
-                                            table[:, _P_ISV].tolist())):
+    for ak, bk, tm, v in zip(a.tolist(), b.tolist(), tmid.tolist(), isv_l):
         c0 = ak - bk * tm
-        lines.append((1.0, -bk, -c0) if v > 0.5 else (-bk, 1.0, -c0))
+        lines.append((1.0, -bk, -c0) if v else (-bk, 1.0, -c0))
     corners = []
     for k in range(4):
         p1, q1, r1 = lines[k - 1]
@@ -480,8 +326,19 @@ def _check_square(q, max_ratio, blob_area, perim, q_blob=None):
 # ROI stage
 # --------------------------------------------------------------------------------------------
 
-def _score_weights(cfg):
+@functools.lru_cache(maxsize=32)
+def _validated_weights_cached(cfg):
+    cfg.validate()
     return np.asarray(cfg.colour_weights, dtype=np.float32)
+
+
+def _validated_weights(cfg):
+    """Validate the config (once per distinct config); its colour weights as float32."""
+    try:
+        return _validated_weights_cached(cfg)
+    except TypeError:               # unhashable field values (e.g. a list): no caching
+        cfg.validate()
+        return np.asarray(cfg.colour_weights, dtype=np.float32)
 
 
 def _full_resolution_quad(image, roi, cfg, w32):
@@ -510,33 +367,30 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
     """
     H, W = image.shape[:2]
     x0, y0, x1, y1 = roi
-    # Every second row and column from (x0, y0). INTER_NEAREST at exactly half an even size
-    # samples source pixel 2j (for an odd size it would take 2j - 1): make the ROI even.
-    if (x1 - x0) % 2:
-        x1 = x1 + 1 if x1 < W else x1 - 1
-    if (y1 - y0) % 2:
-        y1 = y1 + 1 if y1 < H else y1 - 1
-    mw, mh = (x1 - x0) // 2, (y1 - y0) // 2
+    # Every o-th row and column from (x0, y0).
+    o = _OUTLINE_STEP
+    mw, mh = (x1 - x0 + o - 1) // o, (y1 - y0 + o - 1) // o
+    x1, y1 = x0 + o * (mw - 1) + 1, y0 + o * (mh - 1) + 1      # last sampled pixel + 1
     if mw < 2 or mh < 2:
         return _fail(DetectionStatus.NOT_FOUND, 'search region too small', roi, hits)
-    half = cv2.resize(image[y0:y1, x0:x1], (mw, mh), interpolation=cv2.INTER_NEAREST)
-    score = half.reshape(-1, 3).astype(np.float32).dot(w32).reshape(mh, mw)
-    mask = np.greater(score, cfg.score_threshold).view(np.uint8)
+    mask = edge_kernels.sampled_mask(image, x0, y0, o, mh, mw,
+                                     np.asarray(cfg.colour_weights, dtype=np.float64),
+                                     float(cfg.score_threshold))
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return _fail(DetectionStatus.NOT_FOUND, 'no pixel of the marker colour in the region',
                      roi, hits)
     cnt = contours[0] if len(contours) == 1 else max(contours, key=cv2.contourArea)
     perim = cv2.arcLength(cnt, True)
-    # outline through (half-resolution) pixel centres -> area of the pixel set, full-res px^2
-    blob_area = 4.0 * (cv2.contourArea(cnt) + 0.5 * perim + 1.0)
+    # outline through (subsampled) pixel centres -> area of the pixel set, full-res px^2
+    blob_area = o * o * (cv2.contourArea(cnt) + 0.5 * perim + 1.0)
     if blob_area < cfg.min_area_px:
         return _fail(DetectionStatus.NOT_FOUND,
                      f'largest blob is {blob_area:.0f} px^2 < min_area_px={cfg.min_area_px:g}',
                      roi, hits)
     bx, by, bw, bh = cv2.boundingRect(cnt)
-    gx0, gy0 = x0 + 2 * bx, y0 + 2 * by
-    gx1, gy1 = x0 + 2 * (bx + bw - 1), y0 + 2 * (by + bh - 1)
+    gx0, gy0 = x0 + o * bx, y0 + o * by
+    gx1, gy1 = x0 + o * (bx + bw - 1), y0 + o * (by + bh - 1)
     if gx0 <= _BORDER_PX or gy0 <= _BORDER_PX or gx1 >= W - 1 - _BORDER_PX \
             or gy1 >= H - 1 - _BORDER_PX:
         return _fail(DetectionStatus.CUT_BY_BORDER,
@@ -557,7 +411,7 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
     for eps in (0.02, 0.035, 0.05):
         ap = cv2.approxPolyDP(cnt, eps * perim, True)
         if len(ap) == 4 and cv2.isContourConvex(ap):
-            quad = (ap.reshape(4, 2) * 2 + (x0, y0)).tolist()
+            quad = (ap.reshape(4, 2) * o + (x0, y0)).tolist()
             break
     if quad is None:
         return _fail(DetectionStatus.NOT_SQUARE,
@@ -582,7 +436,7 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
             return _fail(r2.status, r2.message, roi, hits, r2.edges)
     corners_raw = None if lens is None else \
         np.asarray(lens.distort_pixels(np.array(corners_u)), dtype=float).tolist()
-    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, 2.0 * perim, corners_raw)
+    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, o * perim, corners_raw)
     if why is not None:
         return _fail(DetectionStatus.NOT_SQUARE, why, roi, hits, edges)
     return _finish(corners_u, edges, quad, lens, cfg, roi, hits)
@@ -685,8 +539,7 @@ def detect_marker(image: np.ndarray, config: DetectorConfig, search_roi=None,
     gives NOT_FOUND.  ``lens``: see the module docstring.
     """
     _check_image(image)
-    config.validate()
-    w32 = _score_weights(config)
+    w32 = _validated_weights(config)
     if search_roi is not None:
         roi = _clip_roi(search_roi, image.shape)
         if roi[2] - roi[0] < 3 or roi[3] - roi[1] < 3:
@@ -732,6 +585,14 @@ def _refine_tracked(image, prev, cfg, lens):
         return None
     det = _finish(corners_u, edges, quad, lens, cfg, prev.roi, _EMPTY2)
     return det if det.found else None
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the detector's kernels now, so that the first real
+    frame is not the one that pays for it; a node calls this while it starts."""
+    img = np.full((120, 160, 3), 110, np.uint8)
+    img[30:90, 50:110] = (40, 180, 60)
+    detect_marker(img, DetectorConfig(scale_factor=10))
 
 
 class MarkerTracker:

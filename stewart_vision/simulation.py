@@ -34,6 +34,22 @@ def _release_current_gl_context() -> None:
                            EGL.EGL_NO_CONTEXT)
 
 
+def new_offscreen_renderer(model, height: int, width: int):
+    """A mujoco.Renderer that leaves no GL context bound to the creating thread."""
+    renderer = mujoco.Renderer(model, height, width)
+    _release_current_gl_context()
+    return renderer
+
+
+def render_camera(renderer, data, camera) -> np.ndarray:
+    """Render ``camera`` holding the renderer's GL context only meanwhile, so that another
+    thread (a node's executor, or the one that closes the renderer) can use it next."""
+    gl = getattr(renderer, '_gl_context', None)
+    with gl.as_current() if hasattr(gl, 'as_current') else contextlib.nullcontext():
+        renderer.update_scene(data, camera=camera)
+        return renderer.render()
+
+
 def demo_pose(platform: Platform, t: float, fraction: float = 0.8) -> Pose:
     """A smooth multi-axis trajectory inside ``fraction`` of the envelope (t in seconds)."""
     tr, rot = platform.envelope.translation_m * fraction, platform.envelope.rotation_rad * fraction
@@ -152,15 +168,9 @@ class PlatformSimulation:
         larger and averaged over s x s blocks (the pixel-area integration of a real sensor)."""
         cid = self._camera_id(name)
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.height * self.supersample,
-                                             self.width * self.supersample)
-            _release_current_gl_context()
-        # Hold the GL context only while rendering, so that another thread (a node's executor,
-        # or the one that closes us) can use it next.
-        gl = getattr(self._renderer, '_gl_context', None)
-        with gl.as_current() if hasattr(gl, 'as_current') else contextlib.nullcontext():
-            self._renderer.update_scene(self.data, camera=cid)
-            img = self._renderer.render()
+            self._renderer = new_offscreen_renderer(self.model, self.height * self.supersample,
+                                                    self.width * self.supersample)
+        img = render_camera(self._renderer, self.data, cid)
         s = self.supersample
         if s > 1:
             img = img.reshape(self.height, s, self.width, s, 3).mean(axis=(1, 3))

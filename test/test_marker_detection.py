@@ -434,3 +434,15 @@ def test_strong_lens_far_from_the_centre_is_still_a_square():
     rms = math.sqrt(np.mean(np.sum((det.corners - truth_order(lens.distort_pixels(und))) ** 2,
                                    axis=1)))
     assert rms <= 0.05, rms
+
+
+def test_warm_up_compiles_and_a_synthetic_square_is_found():
+    from stewart_vision.marker_detection import warm_up
+    warm_up()
+    img = np.full((120, 160, 3), 110, np.uint8)
+    img[30:90, 50:110] = (40, 180, 60)
+    det = detect_marker(img, DetectorConfig(scale_factor=10))
+    assert det.found
+    # an axis-aligned, pixel-exact 60x60 square: corners at the pixel edges
+    assert np.allclose(np.sort(det.corners[:, 0]), [49.5, 49.5, 109.5, 109.5], atol=0.05)
+    assert det.area == pytest.approx(3600, rel=1e-3)

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from stewart_vision.marker_detection import (DetectorConfig, MarkerTracker, detect_marker,
-                                             draw_overlay)
+                                             draw_overlay, warm_up)
 from stewart_vision.nodes.common import (
     ERROR, OK, RESULT_QOS, WARN, camera_from_info, declare_parameters, diagnostic,
     diagnostic_array, image_qos, image_to_msg, msg_to_image, on_dynamic_update, run_node,
@@ -73,6 +73,7 @@ class DetectorNode(Node):
         self.p = declare_parameters(self, SPECS)
         self.config = self._config_from(self.p)
         self.config.validate()
+        warm_up()         # compile the edge kernels before the first frame arrives
         self.add_on_set_parameters_callback(on_dynamic_update(SPECS, self._apply))
         self.state = {}
         qos = image_qos(self.p['qos'])

@@ -1,0 +1,265 @@
+"""Compiled (numba) inner loops of the marker detector's edge measurement (no rclpy).
+
+``marker_detection`` describes the method; these functions are its per-scanline arithmetic,
+compiled because in numpy the ~150 small array operations per marker cost more than the
+pixels they read. Both functions are pure: arrays in, arrays out, no Python objects.
+
+Scanlines: each side of the rough quadrilateral is crossed by image rows (a near-vertical side,
+the crossing coordinate u is x) or columns (near-horizontal, u is y); t is the row or column.
+A window of 2h+1 pixels across the edge, from outside to inside, gives the local outside and
+inside colour-score levels (``nlev`` pixels at each end) and the covered fraction; the
+crossing is ``window centre + d (h + 0.5 - coverage)`` (exact for an area-sampled straight
+edge while the edge stays clear of the level pixels).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# Outcomes of edge_points (0: measured)
+OK, SIDE_TOO_SHORT, SIDE_AT_BORDER, SIDE_NOT_CLEAN, NOT_FINITE = 0, 1, 2, 3, 4
+
+
+@numba.njit(cache=True, nogil=True)
+def _window(img, isv, t, uc, d, h, nlev, w0, w1, w2, H, W):
+    """(outside level, contrast, coverage) of the window centred on integer u = uc."""
+    n = 2 * h + 1
+    s_out = 0.0
+    s_in = 0.0
+    total = 0.0
+    for i in range(n):
+        u = uc + d * (i - h)
+        if isv:
+            y, x = t, u
+        else:
+            y, x = u, t
+        # clip as numpy's take(mode='clip') did: never read outside the image
+        if x < 0:
+            x = 0
+        elif x >= W:
+            x = W - 1
+        if y < 0:
+            y = 0
+        elif y >= H:
+            y = H - 1
+        s = w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2]
+        total += s
+        if i < nlev:
+            s_out += s
+        elif i >= n - nlev:
+            s_in += s
+    s_out /= nlev
+    contrast = s_in / nlev - s_out
+    cov = (total - n * s_out) / max(contrast, 1e-6)
+    return s_out, contrast, cov
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit(tc, u, w, side, k):
+    """Weighted least squares u = a + b tc over the points of side k; (a, b, weight sum)."""
+    s0 = s1 = s2 = sy = sty = 0.0
+    for i in range(tc.shape[0]):
+        if side[i] == k and w[i]:
+            s0 += 1.0
+            s1 += tc[i]
+            s2 += tc[i] * tc[i]
+            sy += u[i]
+            sty += tc[i] * u[i]
+    det = s0 * s2 - s1 * s1
+    if det == 0.0:
+        return math.nan, math.nan, s0
+    return (s2 * sy - s1 * sty) / det, (s0 * sty - s1 * sy) / det, s0
+
+
+@numba.njit(cache=True, nogil=True)
+def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1, min_points):
+    """Sub-pixel edge crossings on every scanline of the four sides of ``quad`` (4, 2).
+
+    Returns (outcome, side, t, xy, ok, tmid, isv, counts, info): per scanline its side, scan
+    coordinate t, crossing point xy (x, y) and whether it is clean; per side the mid scan
+    coordinate, whether rows cross it, and its scanline count; ``info`` (3,) = (side, count,
+    of) describing a failed outcome.
+    """
+    H, W = img.shape[0], img.shape[1]
+    w0, w1, w2 = weights[0], weights[1], weights[2]
+    cx = 0.25 * (quad[0, 0] + quad[1, 0] + quad[2, 0] + quad[3, 0])
+    cy = 0.25 * (quad[0, 1] + quad[1, 1] + quad[2, 1] + quad[3, 1])
+    skip = h1 + 5
+    slope = np.empty(4)
+    off = np.empty(4)
+    dirs = np.empty(4, np.int64)
+    isv = np.zeros(4, np.bool_)
+    tmid = np.empty(4)
+    t0s = np.empty(4, np.int64)
+    counts = np.zeros(4, np.int64)
+    lims = np.empty(4, np.int64)
+    info = np.zeros(3, np.int64)
+    for k in range(4):
+        px, py = quad[k, 0], quad[k, 1]
+        qx, qy = quad[(k + 1) % 4, 0], quad[(k + 1) % 4, 1]
+        dx, dy = qx - px, qy - py
+        if abs(dy) >= abs(dx):
+            lo, hi = min(py, qy), max(py, qy)
+            slope[k] = dx / dy
+            off[k] = px - py * slope[k]
+            dirs[k] = 1 if cx > off[k] + cy * slope[k] else -1
+            isv[k] = True
+            lims[k] = W
+        else:
+            lo, hi = min(px, qx), max(px, qx)
+            slope[k] = dy / dx
+            off[k] = py - px * slope[k]
+            dirs[k] = 1 if cy > off[k] + cx * slope[k] else -1
+            lims[k] = H
+        tmid[k] = 0.5 * (lo + hi)
+        t0s[k] = math.ceil(lo + skip)
+        counts[k] = math.floor(hi - skip) - t0s[k] + 1
+        if counts[k] < min_points:
+            info[0] = k
+            info[1] = int(hi - lo)
+            return (SIDE_TOO_SHORT, np.empty(0, np.int64), np.empty(0), np.empty((0, 2)),
+                    np.empty(0, np.bool_), tmid, isv, counts, info)
+    total = counts.sum()
+    side = np.empty(total, np.int64)
+    t = np.empty(total)
+    centre = np.empty(total)
+    g = 0
+    for k in range(4):
+        for j in range(counts[k]):
+            side[g] = k
+            t[g] = t0s[k] + j
+            centre[g] = off[k] + t[g] * slope[k]
+            g += 1
+    min_contrast = 0.5 * thr
+
+    # Pass 1 on every step1-th scanline: only to re-centre pass 2 through a line per side.
+    n1 = (total + step1 - 1) // step1
+    tc1 = np.empty(n1)
+    cr1 = np.empty(n1)
+    keep = np.zeros(n1, np.bool_)
+    side1 = np.empty(n1, np.int64)
+    cnt = np.zeros(4, np.int64)
+    cnt1 = np.zeros(4, np.int64)
+    outb = np.zeros(4, np.int64)
+    for i in range(n1):
+        gi = i * step1
+        k = side[gi]
+        side1[i] = k
+        cnt1[k] += 1
+        uc = int(np.rint(centre[gi]))
+        _, con, cov = _window(img, isv[k], int(t[gi]), uc, dirs[k], h1, lev1, w0, w1, w2,
+                              H, W)
+        cr1[i] = uc + dirs[k] * (h1 + 0.5 - cov)
+        tc1[i] = t[gi] - tmid[k]
+        good = con > min_contrast and abs(cov - (h1 + 0.5)) < h1 - lev1 - 0.5
+        if check_bounds and not (uc >= h1 and uc + h1 < lims[k]):
+            good = False
+            outb[k] += 1
+        keep[i] = good
+        if good:
+            cnt[k] += 1
+    need1 = max(3, min_points // step1)
+    kmin = 0
+    for k in range(4):
+        if cnt[k] < cnt[kmin]:
+            kmin = k
+    if cnt[kmin] < need1:
+        info[0] = kmin
+        info[1] = cnt[kmin]
+        info[2] = cnt1[kmin]
+        outcome = SIDE_AT_BORDER if check_bounds and outb[kmin] * 2 >= cnt1[kmin] \
+            else SIDE_NOT_CLEAN
+        return (outcome, side, t, np.empty((0, 2)), np.empty(0, np.bool_), tmid, isv, counts,
+                info)
+    a1 = np.empty(4)
+    b1 = np.empty(4)
+    for k in range(4):
+        a1[k], b1[k], _ = _fit(tc1, cr1, keep, side1, k)
+    # one robust step: refit without crossings more than 1 px off the first line
+    cnt[:] = 0
+    for i in range(n1):
+        k = side1[i]
+        if keep[i] and abs(cr1[i] - a1[k] - b1[k] * tc1[i]) >= 1.0:
+            keep[i] = False
+        if keep[i]:
+            cnt[k] += 1
+    if cnt.min() >= need1:
+        for k in range(4):
+            a1[k], b1[k], _ = _fit(tc1, cr1, keep, side1, k)
+
+    # Pass 2 on every scanline, narrow windows on the pass-1 lines: the measurement.
+    xy = np.empty((total, 2))
+    ok = np.zeros(total, np.bool_)
+    for g in range(total):
+        k = side[g]
+        c2 = a1[k] + b1[k] * (t[g] - tmid[k])
+        if not np.isfinite(c2):
+            return (NOT_FINITE, side, t, xy, ok, tmid, isv, counts, info)
+        uc = int(np.rint(c2))
+        _, con, cov = _window(img, isv[k], int(t[g]), uc, dirs[k], h2, lev2, w0, w1, w2,
+                              H, W)
+        cr = uc + dirs[k] * (h2 + 0.5 - cov)
+        good = con > min_contrast and abs(cov - (h2 + 0.5)) < h2 - lev2
+        if check_bounds and not (uc >= h2 and uc + h2 < lims[k]):
+            good = False
+        ok[g] = good
+        if isv[k]:
+            xy[g, 0], xy[g, 1] = cr, t[g]
+        else:
+            xy[g, 0], xy[g, 1] = t[g], cr
+    return (OK, side, t, xy, ok, tmid, isv, counts, info)
+
+
+@numba.njit(cache=True, nogil=True)
+def fit_sides(ft, fu, side, tmid, ok, reject_sigma, reject_floor):
+    """Per side the line u = a + b (t - tmid) through the clean points, with one refit
+    without points beyond max(reject_sigma * rms, reject_floor); returns (a, b, weight sums,
+    rms, ok). ``ok`` is updated in place."""
+    n = ft.shape[0]
+    tc = np.empty(n)
+    for i in range(n):
+        tc[i] = ft[i] - tmid[side[i]]
+    a = np.empty(4)
+    b = np.empty(4)
+    s0 = np.empty(4)
+    rms = np.empty(4)
+    for rnd in range(2):
+        for k in range(4):
+            a[k], b[k], s0[k] = _fit(tc, fu, ok, side, k)
+        ss = np.zeros(4)
+        for i in range(n):
+            if ok[i]:
+                r = fu[i] - a[side[i]] - b[side[i]] * tc[i]
+                ss[side[i]] += r * r
+        for k in range(4):
+            rms[k] = math.sqrt(ss[k] / max(s0[k], 1.0))
+        if rnd == 1:
+            break
+        changed = False
+        for i in range(n):
+            if ok[i]:
+                k = side[i]
+                r = fu[i] - a[k] - b[k] * tc[i]
+                if abs(r) > max(reject_sigma * rms[k], reject_floor):
+                    ok[i] = False
+                    changed = True
+        if not changed:
+            break
+    return a, b, s0, rms, ok
+
+
+@numba.njit(cache=True, nogil=True)
+def sampled_mask(img, x0, y0, step, rows, cols, weights, thr):
+    """(rows, cols) uint8: 1 where the colour score of pixel (x0 + step j, y0 + step i) is
+    above thr. Reads only those pixels (the coarse scan, and the half-resolution outline)."""
+    w0, w1, w2 = float(weights[0]), float(weights[1]), float(weights[2])
+    out = np.empty((rows, cols), np.uint8)
+    for i in range(rows):
+        y = y0 + step * i
+        for j in range(cols):
+            x = x0 + step * j
+            out[i, j] = w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2] > thr
+    return out
