@@ -78,8 +78,9 @@ def _fit(tc, u, w, side, k):
 def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1, min_points):
     """Sub-pixel edge crossings on every scanline of the four sides of ``quad`` (4, 2).
 
-    Returns (outcome, side, t, xy, ok, tmid, isv, counts, info): per scanline its side, scan
-    coordinate t, crossing point xy (x, y) and whether it is clean; per side the mid scan
+    Returns (outcome, side, t, cross, xy, ok, tmid, isv, counts, info): per scanline its side,
+    scan coordinate t, crossing coordinate, crossing point xy (x, y) and whether it is clean;
+    per side the mid scan
     coordinate, whether rows cross it, and its scanline count; ``info`` (3,) = (side, count,
     of) describing a failed outcome.
     """
@@ -120,8 +121,8 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
         if counts[k] < min_points:
             info[0] = k
             info[1] = int(hi - lo)
-            return (SIDE_TOO_SHORT, np.empty(0, np.int64), np.empty(0), np.empty((0, 2)),
-                    np.empty(0, np.bool_), tmid, isv, counts, info)
+            return (SIDE_TOO_SHORT, np.empty(0, np.int64), np.empty(0), np.empty(0),
+                    np.empty((0, 2)), np.empty(0, np.bool_), tmid, isv, counts, info)
     total = counts.sum()
     side = np.empty(total, np.int64)
     t = np.empty(total)
@@ -172,8 +173,8 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
         info[2] = cnt1[kmin]
         outcome = SIDE_AT_BORDER if check_bounds and outb[kmin] * 2 >= cnt1[kmin] \
             else SIDE_NOT_CLEAN
-        return (outcome, side, t, np.empty((0, 2)), np.empty(0, np.bool_), tmid, isv, counts,
-                info)
+        return (outcome, side, t, np.empty(0), np.empty((0, 2)), np.empty(0, np.bool_), tmid,
+                isv, counts, info)
     a1 = np.empty(4)
     b1 = np.empty(4)
     for k in range(4):
@@ -192,16 +193,18 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
 
     # Pass 2 on every scanline, narrow windows on the pass-1 lines: the measurement.
     xy = np.empty((total, 2))
+    cross = np.empty(total)
     ok = np.zeros(total, np.bool_)
     for g in range(total):
         k = side[g]
         c2 = a1[k] + b1[k] * (t[g] - tmid[k])
         if not np.isfinite(c2):
-            return (NOT_FINITE, side, t, xy, ok, tmid, isv, counts, info)
+            return (NOT_FINITE, side, t, cross, xy, ok, tmid, isv, counts, info)
         uc = int(np.rint(c2))
         _, con, cov = _window(img, isv[k], int(t[g]), uc, dirs[k], h2, lev2, w0, w1, w2,
                               H, W)
         cr = uc + dirs[k] * (h2 + 0.5 - cov)
+        cross[g] = cr
         good = con > min_contrast and abs(cov - (h2 + 0.5)) < h2 - lev2
         if check_bounds and not (uc >= h2 and uc + h2 < lims[k]):
             good = False
@@ -210,7 +213,7 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
             xy[g, 0], xy[g, 1] = cr, t[g]
         else:
             xy[g, 0], xy[g, 1] = t[g], cr
-    return (OK, side, t, xy, ok, tmid, isv, counts, info)
+    return (OK, side, t, cross, xy, ok, tmid, isv, counts, info)
 
 
 @numba.njit(cache=True, nogil=True)

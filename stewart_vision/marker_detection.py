@@ -231,7 +231,7 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
     The per-scanline work runs compiled (``edge_kernels``): two edge passes, then a robust
     line per side through the (undistorted) crossings, intersected at the corners.
     """
-    outcome, side, t, xy, ok, tmid, isv, counts, info = edge_kernels.edge_points(
+    outcome, side, t, cross, xy, ok, tmid, isv, counts, info = edge_kernels.edge_points(
         image, np.asarray(quad, dtype=np.float64), np.asarray(weights, dtype=np.float64),
         float(thr), bool(check_bounds), _H1, _LEVEL1, _H2, _LEVEL2, _PASS1_STEP,
         _MIN_EDGE_POINTS)
@@ -248,16 +248,16 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
             message = 'an edge could not be located'
         raise _Reject(DetectionStatus.NOT_SQUARE, message)
     isv_l = isv.tolist()
+    # per scanline: ft = scan coordinate, fu = crossing coordinate (undistorted with a lens)
     if lens is not None:
         und = np.asarray(lens.undistort_pixels(xy), dtype=np.float64)
         if und.shape != xy.shape:
             raise ValueError('lens.undistort_pixels must return an (N, 2) array')
+        rows_cross = isv[side]
+        ft = np.where(rows_cross, und[:, 1], und[:, 0])
+        fu = np.where(rows_cross, und[:, 0], und[:, 1])
     else:
-        und = xy
-    # per scanline: ft = scan coordinate, fu = crossing coordinate
-    rows_cross = isv[side]
-    ft = np.where(rows_cross, und[:, 1], und[:, 0])
-    fu = np.where(rows_cross, und[:, 0], und[:, 1])
+        ft, fu = t, cross
     a, b, s0, rms, ok = edge_kernels.fit_sides(ft, fu, side, tmid, ok, _REJECT_SIGMA,
                                                _REJECT_FLOOR_PX)
     s0l, npl = s0.tolist(), counts.tolist()
