@@ -47,6 +47,17 @@ def load_frames(folder):
     return frames
 
 
+def home_marker_side_px(width, height):
+    """Side (px) of marker A in camera_a's image at the home pose, for this image size."""
+    from stewart_vision.camera_rig import nominal_cameras
+    from stewart_vision.platform import load_platform
+    from stewart_vision.polygon import polygon_area_centroid
+    platform = load_platform()
+    camera = nominal_cameras(platform, width, height)[platform.cameras.names[0]]
+    corners = camera.project(platform.marker_corners_base(platform.home_pose)[0])
+    return math.sqrt(polygon_area_centroid(corners)[0])
+
+
 def synth_trajectory(n, width, height, rng, side):
     """Corners along a slow random walk (like a moving platform filmed at frame rate)."""
     base = sm.random_square(rng, width, height, side_px=(side, side), perspective=0.02,
@@ -86,7 +97,9 @@ def main(argv=None):
     ap.add_argument('--frames', type=int, default=200, help='frames timed per method')
     ap.add_argument('--frames-dir', default=None,
                     help='folder of RGB .png/.npy frames to replay instead of synthetic ones')
-    ap.add_argument('--side', type=float, default=160.0, help='synthetic marker side, px')
+    ap.add_argument('--side', type=float, default=0.0,
+                    help='synthetic marker side, px; 0: the platform\'s marker as its camera '
+                    'sees it at home at this image size')
     ap.add_argument('--noise', type=float, default=1.0, help='synthetic noise sigma, grey levels')
     ap.add_argument('--seed', type=int, default=1)
     ap.add_argument('--full-res-frames', type=int, default=None,
@@ -107,7 +120,8 @@ def main(argv=None):
         first = detect_marker(frames[0], cfg)
         side = math.sqrt(first.area) if first.found else args.side
     else:
-        w, h, side = args.width, args.height, args.side
+        w, h = args.width, args.height
+        side = args.side or home_marker_side_px(w, h)
         n_render = min(args.frames, 40)
         truth = synth_trajectory(n_render, w, h, rng, side)
         frames = [sm.render_marker(w, h, c, noise_sigma=args.noise, rng=rng) for c in truth]
