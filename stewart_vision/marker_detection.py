@@ -62,6 +62,7 @@ import cv2
 import numpy as np
 
 from stewart_vision import edge_kernels
+from stewart_vision.polygon import signed_area_centroid
 
 __all__ = [
     'DetectionStatus', 'DetectorConfig', 'MarkerDetection', 'MarkerTracker',
@@ -196,25 +197,10 @@ def _order_idx(pts, centre=None):
     return idx[s:] + idx[:s]
 
 
-def _area_centroid(pts):
-    """Signed shoelace area and area centroid of a polygon given as a list of (x, y)."""
-    a2 = sx = sy = 0.0
-    n = len(pts)
-    for i in range(n):
-        x, y = pts[i]
-        xn, yn = pts[(i + 1) % n]
-        cr = x * yn - xn * y
-        a2 += cr
-        sx += (x + xn) * cr
-        sy += (y + yn) * cr
-    if a2 == 0.0:
-        return 0.0, (sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n)
-    return 0.5 * a2, (sx / (3.0 * a2), sy / (3.0 * a2))
-
-
 # --------------------------------------------------------------------------------------------
 # Edge measurement
 # --------------------------------------------------------------------------------------------
+
 
 class _Reject(Exception):
     def __init__(self, status, message, edges=_NO_EDGES):
@@ -315,7 +301,7 @@ def _check_square(q, max_ratio, blob_area, perim, q_blob=None):
         dev = abs(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))) - 90.0)
         if dev > _MAX_ANGLE_DEV_DEG:
             return f'a corner angle is {dev:.0f} deg away from 90 deg'
-    area = abs(_area_centroid(q if q_blob is None else q_blob)[0])
+    area = abs(signed_area_centroid(q if q_blob is None else q_blob)[0])
     if abs(blob_area - area) > _MAX_AREA_MISMATCH * area + perim:
         return (f'blob area {blob_area:.0f} px^2 does not match the fitted quadrilateral '
                 f'({area:.0f} px^2)')
@@ -444,7 +430,7 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
 
 def _finish(corners_u, edges, quad, lens, cfg, roi, hits):
     """Area, centroid, mapping back through the lens, last checks, ordered result."""
-    area, cen = _area_centroid(corners_u)
+    area, cen = signed_area_centroid(corners_u)
     area = abs(area)
     if lens is not None:
         back = np.asarray(lens.distort_pixels(np.array(corners_u + [cen])), dtype=np.float64)

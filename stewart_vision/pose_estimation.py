@@ -38,7 +38,8 @@ import numpy as np
 from stewart_vision.camera_model import CameraModel
 from stewart_vision.kinematics import inverse_kinematics
 from stewart_vision.platform import Platform
-from stewart_vision.polygon import SQUARE_CORNER_ORDERINGS, polygon_area_centroid
+from stewart_vision.polygon import (SQUARE_CORNER_ORDERINGS, polygon_area_centroid,
+                                    signed_area_centroid)
 from stewart_vision.pose import Pose, rotation_vector_to_matrix
 
 
@@ -124,8 +125,7 @@ def synthetic_measurements(platform: Platform, cameras: dict[str, CameraModel], 
 
 def _signed_area(p: np.ndarray) -> float:
     """Positive when the polygon runs clockwise on screen (image v axis down)."""
-    q = np.roll(p, -1, axis=0)
-    return float((p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]).sum() / 2.0)
+    return signed_area_centroid(p)[0]
 
 
 # --- the multiview estimator ---------------------------------------------------------------------
