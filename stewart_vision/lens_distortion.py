@@ -31,7 +31,8 @@ os.environ.setdefault('MUJOCO_GL', 'egl')
 import mujoco  # noqa: E402  (MUJOCO_GL must be set first)
 
 from stewart_vision.camera_model import CameraModel  # noqa: E402
-from stewart_vision.simulation import new_offscreen_renderer, render_camera  # noqa: E402
+from stewart_vision.simulation import (  # noqa: E402
+    close_offscreen_renderer, new_offscreen_renderer, render_camera)
 
 # A typical wide-angle webcam's barrel distortion (k1, k2, p1, p2, k3), for tests and demos.
 WEBCAM_DISTORTION = np.array([-0.28, 0.09, 0.0, 0.0, 0.0])
@@ -122,12 +123,8 @@ class DistortingRenderer:
         return np.rint(out).astype(np.uint8)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            renderer, self._renderer = self._renderer, None
-            try:
-                renderer.close()
-            except Exception:  # noqa: BLE001 - GL context owned by another (finished) thread
-                pass
+        renderer, self._renderer = self._renderer, None
+        close_offscreen_renderer(renderer)
 
 
 def simulation_lens(sim, name: str, d) -> CameraModel:

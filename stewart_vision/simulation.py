@@ -41,6 +41,17 @@ def new_offscreen_renderer(model, height: int, width: int):
     return renderer
 
 
+def close_offscreen_renderer(renderer) -> None:
+    """Free a renderer (None is fine); a GL context still owned by a finished thread can no
+    longer be freed from here, which is harmless at shutdown."""
+    if renderer is None:
+        return
+    try:
+        renderer.close()
+    except Exception:  # noqa: BLE001 - GL context owned by another (finished) thread
+        pass
+
+
 def render_camera(renderer, data, camera) -> np.ndarray:
     """Render ``camera`` holding the renderer's GL context only meanwhile, so that another
     thread (a node's executor, or the one that closes the renderer) can use it next."""
@@ -178,12 +189,8 @@ class PlatformSimulation:
         return img
 
     def close(self) -> None:
-        if self._renderer is not None:
-            renderer, self._renderer = self._renderer, None
-            try:
-                renderer.close()
-            except Exception:  # noqa: BLE001 - GL context owned by another (finished) thread
-                pass
+        renderer, self._renderer = self._renderer, None
+        close_offscreen_renderer(renderer)
 
     def __enter__(self) -> 'PlatformSimulation':
         return self
