@@ -54,10 +54,7 @@ class MujocoSource:
 
     def close(self) -> None:
         if self._lens_renderer is not None:
-            try:
-                self._lens_renderer.close()
-            except Exception:  # noqa: BLE001 - GL context owned by a finished thread
-                pass
+            self._lens_renderer.close()
         self.sim.close()
 
 
