@@ -1,8 +1,9 @@
-"""Compiled (numba) inner loops of the marker detector's edge measurement (no rclpy).
+"""Compiled (numba) inner loops of the marker detector (no rclpy).
 
-``marker_detection`` describes the method; these functions are its per-scanline arithmetic,
-compiled because in numpy the ~150 small array operations per marker cost more than the
-pixels they read. Both functions are pure: arrays in, arrays out, no Python objects.
+``marker_detection`` describes the method; these functions are its per-pixel and per-scanline
+arithmetic (the outline trace, the edge windows, the line fits), compiled because in numpy the
+~150 small array operations per marker cost more than the pixels they read. All are pure:
+arrays in, arrays out, no Python objects.
 
 Scanlines: each side of the rough quadrilateral is crossed by image rows (a near-vertical side,
 the crossing coordinate u is x) or columns (near-horizontal, u is y); t is the row or column.
@@ -257,7 +258,7 @@ def fit_sides(ft, fu, side, tmid, ok, reject_sigma, reject_floor):
 @numba.njit(cache=True, nogil=True)
 def sampled_mask(img, x0, y0, step, rows, cols, weights, thr):
     """(rows, cols) uint8: 1 where the colour score of pixel (x0 + step j, y0 + step i) is
-    above thr. Reads only those pixels (the coarse scan, and the half-resolution outline)."""
+    above thr. Reads only those pixels (the tracker's search grid)."""
     w0, w1, w2 = float(weights[0]), float(weights[1]), float(weights[2])
     out = np.empty((rows, cols), np.uint8)
     for i in range(rows):
@@ -266,3 +267,110 @@ def sampled_mask(img, x0, y0, step, rows, cols, weights, thr):
             x = x0 + step * j
             out[i, j] = w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2] > thr
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_inside(img, y, a, b, d, w0, w1, w2, thr):
+    """First x from a towards b (step d, b included) whose pixel on row y is inside, or
+    b + d when there is none."""
+    x = a
+    while x != b + d:
+        if w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2] > thr:
+            return x
+        x += d
+    return x
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_end(img, y, x, d, lim, w0, w1, w2, thr):
+    """From the inside pixel (x, y), the last inside pixel walking in direction d (stops at
+    lim, the last column allowed)."""
+    while x != lim:
+        xn = x + d
+        if not (w0 * img[y, xn, 0] + w1 * img[y, xn, 1] + w2 * img[y, xn, 2] > thr):
+            break
+        x = xn
+    return x
+
+
+@numba.njit(cache=True, nogil=True)
+def _next_interval(img, y, pl, pr, x_lo, x_hi, w0, w1, w2, thr):
+    """Inside interval of row y connected to the interval [pl, pr] of a neighbouring row:
+    (l, r), or (1, 0) when the row has no inside pixel in [pl, pr]."""
+    if w0 * img[y, pl, 0] + w1 * img[y, pl, 1] + w2 * img[y, pl, 2] > thr:
+        nl = _row_end(img, y, pl, -1, x_lo, w0, w1, w2, thr)
+    else:
+        nl = _first_inside(img, y, pl + 1, pr, 1, w0, w1, w2, thr)
+        if nl > pr:
+            return 1, 0
+    if w0 * img[y, pr, 0] + w1 * img[y, pr, 1] + w2 * img[y, pr, 2] > thr:
+        nr = _row_end(img, y, pr, 1, x_hi - 1, w0, w1, w2, thr)
+    else:
+        nr = _first_inside(img, y, pr - 1, nl, -1, w0, w1, w2, thr)
+    return nl, nr
+
+
+@numba.njit(cache=True, nogil=True)
+def trace_blob(img, sxl, sxr, sy, x_lo, y_lo, x_hi, y_hi, step, weights, thr):
+    """Outline of a blob of inside pixels (colour score above thr), traced within columns
+    [x_lo, x_hi) and rows [y_lo, y_hi) from the seed row sy, on which the blob lies about
+    between columns sxl and sxr (inclusive: e.g. its coarse hits' extent).
+
+    The seed row's interval [l, r] runs from the first to the last inside pixel between sxl
+    and sxr, each end walked outwards while inside; then row by row, every ``step``-th row,
+    the interval connected to the previous row's is found the same way from that row's ends.
+    So only pixels near the outline are read, and a hole inside the blob does not matter as
+    long as the seed's columns span it (a row's interval is its outermost extent).  At the
+    top and the bottom the rows in between are probed too, so the blob's vertical extent is
+    exact.  Returns (ys, ls, rs, touch): the rows top to bottom with their intervals, and bit
+    flags of the bounds the blob reached (1 left, 2 top, 4 right, 8 bottom).  No inside pixel
+    between the seed's columns gives empty arrays.
+    """
+    w0, w1, w2 = float(weights[0]), float(weights[1]), float(weights[2])
+    n_max = (y_hi - y_lo) // step + 2 * step + 4
+    ys = np.empty(n_max, np.int64)
+    ls = np.empty(n_max, np.int64)
+    rs = np.empty(n_max, np.int64)
+    touch = 0
+    sl, sr = _next_interval(img, sy, sxl, sxr, x_lo, x_hi, w0, w1, w2, thr)
+    if sl > sr:
+        return ys[:0], ls[:0], rs[:0], touch
+    # rows above the seed are stored from the middle of the buffers downwards
+    mid = (sy - y_lo) // step + step + 1
+    ys[mid], ls[mid], rs[mid] = sy, sl, sr
+    first = last = mid
+    for d in (-1, 1):
+        pl, pr = sl, sr
+        y = sy
+        g = mid
+        while True:
+            yn = y + d * step
+            if yn < y_lo or yn >= y_hi:
+                yn = y_lo if d < 0 else y_hi - 1     # one more row: the bound itself
+                if yn == y:
+                    touch |= 2 if d < 0 else 8
+                    break
+            nl, nr = _next_interval(img, yn, pl, pr, x_lo, x_hi, w0, w1, w2, thr)
+            if nl > nr:
+                # the blob ended between y and yn: probe the rows in between
+                for yi in range(y + d, yn, d):
+                    nl, nr = _next_interval(img, yi, pl, pr, x_lo, x_hi, w0, w1, w2, thr)
+                    if nl > nr:
+                        break
+                    g += d
+                    ys[g], ls[g], rs[g] = yi, nl, nr
+                    pl, pr = nl, nr
+                break
+            g += d
+            ys[g], ls[g], rs[g] = yn, nl, nr
+            pl, pr, y = nl, nr, yn
+        if d < 0:
+            first = g
+        else:
+            last = g
+    for i in range(first, last + 1):
+        if ls[i] == x_lo:
+            touch |= 1
+        if rs[i] == x_hi - 1:
+            touch |= 4
+    return ys[first:last + 1], ls[first:last + 1], rs[first:last + 1], touch

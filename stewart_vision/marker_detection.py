@@ -9,9 +9,13 @@ Pure numpy/OpenCV, no ROS.  The detector runs in two stages:
    that tiny grid and the groups are tried largest first (ties: the most square bounding box);
    the first group that measures as a marker (or is cut by the border) gives the answer, so a
    smaller same-coloured distractor cannot move it.
-2. Fine measurement in the ROI = hit group bounding box grown by ``scale_factor + roi_margin_px``:
-   the colour score of every second pixel of the ROI, a binary mask and its outer contour give a
-   rough quadrilateral (``cv2.approxPolyDP``). Each side is then measured at sub-pixel precision:
+2. Fine measurement at full resolution around the group, reading only pixels near the marker's
+   outline: from the group's middle sample row the blob's outline is traced on every second
+   row (each row's inside interval is walked from the previous row's ends, compiled in
+   ``edge_kernels.trace_blob``; the top and bottom rows are found exactly), and the polygon of
+   the interval ends gives a rough quadrilateral (``cv2.approxPolyDP``).  Holes inside the
+   marker do not matter: a row's interval is its outermost extent.  Each side is then measured
+   at sub-pixel precision:
    near-vertical sides are crossed by image rows, near-horizontal sides by image columns (a few
    pixels near the corners are skipped). For every scanline a short window across the edge is read;
    the score is turned into area coverage in [0, 1] with inside/outside levels measured locally at
@@ -19,7 +23,8 @@ Pure numpy/OpenCV, no ROS.  The detector runs in two stages:
    ``window_end - sum(coverage)`` is exactly the edge position at the scanline centre. A first
    wide-window pass re-centres the windows, a second narrow pass measures. A least-squares line is
    fitted per side (edge position as a function of the scanline coordinate), one reweighting pass
-   drops outliers, and adjacent lines are intersected to give the corners.
+   drops outliers, and adjacent lines are intersected to give the corners.  The reported ROI is
+   the traced blob's bounding box grown by ``roi_margin_px``.
 
 Conventions
 -----------
@@ -44,7 +49,9 @@ close to it to be measured); NOT_SQUARE when the outline is not a convex quadril
 not straight (edge residual), sides or diagonals differ by more than ``max_side_ratio``, a corner
 angle is more than 35 deg from 90 deg, or the blob area does not match the fitted quadrilateral;
 NOT_FOUND when no blob of the colour (of at least ``min_area_px``) is there.  With several hit
-groups, up to three are tried, largest first, and the first FOUND or CUT_BY_BORDER wins.
+groups, up to three are tried, largest first, and the first FOUND or CUT_BY_BORDER wins.  A hole
+that splits the coarse hits into separate groups, or a notch into a near-vertical side, makes
+the outline non-square: NOT_SQUARE, never a wrong measurement.
 
 Nothing is ever guessed: a result is either ``FOUND`` with all measurements, or a status with a
 message and ``corners``/``centroid`` set to ``None``.
@@ -77,7 +84,7 @@ _LEVEL1 = 2               # pixels at each window end used as local levels, firs
 _LEVEL2 = 3               # ... measuring pass
 _MIN_EDGE_POINTS = 6      # per side
 _PASS1_STEP = 4           # pass 1 reads every 4th scanline
-_OUTLINE_STEP = 2         # the blob outline is traced on every 2nd row and column
+_OUTLINE_STEP = 2         # the blob outline is traced on every 2nd row
 _MIN_INLIER_FRACTION = 0.5
 _MAX_EDGE_RMS_PX = 0.5    # RMS residual of the edge points about the fitted line
 _MAX_ANGLE_DEV_DEG = 35.0  # interior angles must lie within 90 +- this
@@ -318,6 +325,19 @@ def _validated_weights_cached(cfg):
     return np.asarray(cfg.colour_weights, dtype=np.float32)
 
 
+@functools.lru_cache(maxsize=32)
+def _weights64_cached(weights):
+    return np.asarray(weights, dtype=np.float64)
+
+
+def _weights64(cfg):
+    """The config's colour weights as float64 (what the compiled kernels take)."""
+    try:
+        return _weights64_cached(tuple(cfg.colour_weights))
+    except TypeError:
+        return np.asarray(cfg.colour_weights, dtype=np.float64)
+
+
 def _validated_weights(cfg):
     """Validate the config (once per distinct config); its colour weights as float32."""
     try:
@@ -327,81 +347,75 @@ def _validated_weights(cfg):
         return np.asarray(cfg.colour_weights, dtype=np.float32)
 
 
-def _full_resolution_quad(image, roi, cfg, w32):
-    """Quadrilateral outline of the largest blob from the full-resolution mask, or None."""
-    x0, y0, x1, y1 = roi
-    patch = np.ascontiguousarray(image[y0:y1, x0:x1])
-    score = patch.reshape(-1, 3).astype(np.float32).dot(w32).reshape(patch.shape[:2])
-    mask = np.greater(score, cfg.score_threshold).view(np.uint8)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return None
-    cnt = max(contours, key=cv2.contourArea)
-    perim = cv2.arcLength(cnt, True)
-    for eps in (0.01, 0.02, 0.035):
-        ap = cv2.approxPolyDP(cnt, eps * perim, True)
+def _trace_quad(image, seed, bounds, cfg, step, eps_list):
+    """Trace the blob at ``seed`` within ``bounds`` on every ``step``-th row.
+
+    Returns (outline, ys, ls, rs, touch, quad): the outline polygon (N, 1, 2) int32 through
+    the boundary pixel centres, the row intervals, the bounds reached, and the rough
+    quadrilateral (list of 4 (x, y)) or None when the outline is not a convex quadrilateral.
+    """
+    x_lo, y_lo, x_hi, y_hi = bounds
+    xl, xr, y = seed
+    ys, ls, rs, touch = edge_kernels.trace_blob(image, xl, xr, y, x_lo, y_lo, x_hi, y_hi, step,
+                                                _weights64(cfg), float(cfg.score_threshold))
+    n = ys.size
+    if n == 0:
+        return None, ys, ls, rs, touch, None
+    outline = np.empty((2 * n, 1, 2), np.int32)
+    outline[:n, 0, 0], outline[:n, 0, 1] = ls, ys
+    outline[n:, 0, 0], outline[n:, 0, 1] = rs[::-1], ys[::-1]
+    perim = cv2.arcLength(outline, True)
+    quad = None
+    for eps in eps_list:
+        ap = cv2.approxPolyDP(outline, eps * perim, True)
         if len(ap) == 4 and cv2.isContourConvex(ap):
-            return (ap.reshape(4, 2) + (x0, y0)).tolist()
-    return None
+            quad = ap.reshape(4, 2).astype(np.float64).tolist()
+            break
+    return outline, ys, ls, rs, touch, quad
 
 
-def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
-    """Fine stage in ``roi``.  mode: 'coarse' (may grow the ROI once), 'search' or 'final'.
+def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
+    """Fine stage for the blob at ``seed`` (xl, xr, y): a row it crosses and the columns it
+    lies about between there.
 
-    The blob outline comes from a half-resolution mask of the ROI (every second row and
-    column); the edges are then measured from full-resolution pixels.
+    The blob's outline is traced within ``bounds`` (x0, y0, x1, y1) on every second row,
+    reading only pixels near it; approximated by a quadrilateral it places the edge windows,
+    whose full-resolution pixels give the sub-pixel sides and corners.  ``searching``: the
+    bounds are a search region, and a blob that reaches its boundary is NOT_FOUND.
     """
     H, W = image.shape[:2]
-    x0, y0, x1, y1 = roi
-    # Every o-th row and column from (x0, y0).
-    o = _OUTLINE_STEP
-    mw, mh = (x1 - x0 + o - 1) // o, (y1 - y0 + o - 1) // o
-    x1, y1 = x0 + o * (mw - 1) + 1, y0 + o * (mh - 1) + 1      # last sampled pixel + 1
-    if mw < 2 or mh < 2:
-        return _fail(DetectionStatus.NOT_FOUND, 'search region too small', roi, hits)
-    mask = edge_kernels.sampled_mask(image, x0, y0, o, mh, mw,
-                                     np.asarray(cfg.colour_weights, dtype=np.float64),
-                                     float(cfg.score_threshold))
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return _fail(DetectionStatus.NOT_FOUND, 'no pixel of the marker colour in the region',
-                     roi, hits)
-    cnt = contours[0] if len(contours) == 1 else max(contours, key=cv2.contourArea)
-    perim = cv2.arcLength(cnt, True)
-    # outline through (subsampled) pixel centres -> area of the pixel set, full-res px^2
-    blob_area = o * o * (cv2.contourArea(cnt) + 0.5 * perim + 1.0)
+    outline, ys, ls, rs, touch, quad = _trace_quad(image, seed, bounds, cfg, _OUTLINE_STEP,
+                                                   (0.02, 0.035, 0.05))
+    if outline is None:
+        return _fail(DetectionStatus.NOT_FOUND, 'no pixel of the marker colour at the seed',
+                     tuple(bounds), hits)
+    gx0, gx1 = int(ls.min()), int(rs.max())
+    gy0, gy1 = int(ys[0]), int(ys[-1])
+    m = cfg.roi_margin_px
+    roi = (max(gx0 - m, 0), max(gy0 - m, 0), min(gx1 + m + 1, W), min(gy1 + m + 1, H))
+    perim = cv2.arcLength(outline, True)
+    # outline through the boundary pixel centres -> area of the pixel set (Pick), px^2
+    blob_area = cv2.contourArea(outline) + 0.5 * perim + 1.0
+    if searching:
+        x0, y0, x1, y1 = bounds
+        beyond = (touch & 1 and x0 > 0) or (touch & 2 and y0 > 0) or \
+            (touch & 4 and x1 < W) or (touch & 8 and y1 < H)
+        if beyond:
+            return _fail(DetectionStatus.NOT_FOUND, 'blob extends beyond the search region',
+                         roi, hits)
     if blob_area < cfg.min_area_px:
         return _fail(DetectionStatus.NOT_FOUND,
                      f'largest blob is {blob_area:.0f} px^2 < min_area_px={cfg.min_area_px:g}',
                      roi, hits)
-    bx, by, bw, bh = cv2.boundingRect(cnt)
-    gx0, gy0 = x0 + o * bx, y0 + o * by
-    gx1, gy1 = x0 + o * (bx + bw - 1), y0 + o * (by + bh - 1)
     if gx0 <= _BORDER_PX or gy0 <= _BORDER_PX or gx1 >= W - 1 - _BORDER_PX \
             or gy1 >= H - 1 - _BORDER_PX:
         return _fail(DetectionStatus.CUT_BY_BORDER,
                      f'blob touches the image border (bbox x {gx0}..{gx1}, y {gy0}..{gy1} in '
                      f'a {W}x{H} image)', roi, hits)
-    t_left, t_top = bx == 0 and x0 > 0, by == 0 and y0 > 0
-    t_right, t_bottom = bx + bw == mw and x1 < W, by + bh == mh and y1 < H
-    if t_left or t_top or t_right or t_bottom:
-        if mode != 'coarse':
-            status = DetectionStatus.NOT_FOUND if mode == 'search' \
-                else DetectionStatus.NOT_SQUARE
-            return _fail(status, 'blob extends beyond the scanned region', roi, hits)
-        ext = cfg.scale_factor + cfg.roi_margin_px
-        new = (max(x0 - ext * t_left, 0), max(y0 - ext * t_top, 0),
-               min(x1 + ext * t_right, W), min(y1 + ext * t_bottom, H))
-        return _measure_roi(image, new, cfg, w32, lens, hits, 'final')
-    quad = None
-    for eps in (0.02, 0.035, 0.05):
-        ap = cv2.approxPolyDP(cnt, eps * perim, True)
-        if len(ap) == 4 and cv2.isContourConvex(ap):
-            quad = (ap.reshape(4, 2) * o + (x0, y0)).tolist()
-            break
     if quad is None:
+        n_vert = len(cv2.approxPolyDP(outline, 0.05 * perim, True))
         return _fail(DetectionStatus.NOT_SQUARE,
-                     f'blob outline is not a quadrilateral ({len(ap)} vertices)', roi, hits)
+                     f'blob outline is not a quadrilateral ({n_vert} vertices)', roi, hits)
     # any cyclic vertex order works: the final corners are put in the documented order
     m = _H1 + 2
     near_border = gx0 < m or gy0 < m or gx1 >= W - m or gy1 >= H - m
@@ -409,9 +423,9 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
         corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
                                          cfg.colour_weights, near_border)
     except _Reject as r:
-        # The half-resolution outline can put a vertex too far off for the edge windows
-        # (steep slants near the envelope's corners): retry once from a full-resolution one.
-        full = _full_resolution_quad(image, roi, cfg, w32)
+        # The outline on every second row can put a vertex too far off for the edge windows
+        # (steep slants near the envelope's corners): retry once from one on every row.
+        full = _trace_quad(image, seed, bounds, cfg, 1, (0.01, 0.02, 0.035))[5]
         if full is None:
             return _fail(r.status, r.message, roi, hits, r.edges)
         quad = full
@@ -422,7 +436,7 @@ def _measure_roi(image, roi, cfg, w32, lens, hits, mode):
             return _fail(r2.status, r2.message, roi, hits, r2.edges)
     corners_raw = None if lens is None else \
         np.asarray(lens.distort_pixels(np.array(corners_u)), dtype=float).tolist()
-    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, o * perim, corners_raw)
+    why = _check_square(corners_u, cfg.max_side_ratio, blob_area, perim, corners_raw)
     if why is not None:
         return _fail(DetectionStatus.NOT_SQUARE, why, roi, hits, edges)
     return _finish(corners_u, edges, quad, lens, cfg, roi, hits)
@@ -475,34 +489,53 @@ def _coarse_scores(image, s, w32):
     return px.astype(np.float32).dot(w32).reshape(len(range(off, H, s)), len(range(off, W, s)))
 
 
-def _coarse_groups(image, cfg, w32):
-    s = cfg.scale_factor if cfg.coarse_enabled else 1
-    off = s // 2
-    hits = np.greater(_coarse_scores(image, s, w32), cfg.score_threshold).view(np.uint8)
-    # outer contours of the 8-connected hit groups (cheaper than connectedComponentsWithStats)
+def _group_seeds(hits, ox, oy, step, limit):
+    """Seeds of the 8-connected groups of the hit grid ``hits`` (sample (i, j) is pixel
+    (ox + step j, oy + step i)), largest group first (ties: the most square bounding box,
+    then scan order), at most ``limit``.  A seed (xl, xr, y) is the group's middle sample row
+    and the first and last column of its bounding box, in pixels."""
+    # outer contours of the groups (cheaper than connectedComponentsWithStats)
     groups, _ = cv2.findContours(hits, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not groups:
-        return _EMPTY2, []
-    iy, ix = np.nonzero(hits)
-    hits_xy = np.empty((iy.size, 2), dtype=np.float64)
-    hits_xy[:, 0] = ix * s + off
-    hits_xy[:, 1] = iy * s + off
     st = []
     for c in groups:
         gx, gy, gw, gh = cv2.boundingRect(c)
         # hit count of the group ~ outline area + half its perimeter + 1 (Pick)
         size = cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 if len(groups) > 1 else 1
         st.append((gx, gy, gw, gh, size))
-    if len(st) > 1:   # largest group first, ties: most square bounding box, then scan order
+    if len(st) > 1:
         st.sort(key=lambda r: (-round(r[4]), -min(r[2], r[3]) / max(r[2], r[3]), r[1], r[0]))
-    H, W = image.shape[:2]
-    grow = s + cfg.roi_margin_px
-    rois = []
-    for gx, gy, gw, gh, _ in st[:_MAX_CANDIDATES]:
-        rois.append((max(off + gx * s - grow, 0), max(off + gy * s - grow, 0),
-                     min(off + (gx + gw - 1) * s + grow + 1, W),
-                     min(off + (gy + gh - 1) * s + grow + 1, H)))
-    return hits_xy, rois
+    return [(ox + step * gx, ox + step * (gx + gw - 1), oy + step * (gy + gh // 2))
+            for gx, gy, gw, gh, _ in st[:limit]]
+
+
+def _coarse_seeds(image, cfg, w32):
+    """Coarse stage: (coarse hits (N, 2) px, seeds of the hit groups to try)."""
+    s = cfg.scale_factor if cfg.coarse_enabled else 1
+    off = s // 2
+    hits = np.greater(_coarse_scores(image, s, w32), cfg.score_threshold).view(np.uint8)
+    seeds = _group_seeds(hits, off, off, s, _MAX_CANDIDATES)
+    if not seeds:
+        return _EMPTY2, seeds
+    iy, ix = np.nonzero(hits)
+    hits_xy = np.empty((iy.size, 2), dtype=np.float64)
+    hits_xy[:, 0] = ix * s + off
+    hits_xy[:, 1] = iy * s + off
+    return hits_xy, seeds
+
+
+def _search_seed(image, roi, cfg):
+    """The seed of the largest blob in ``roi``, from a grid of half the coarse step, or
+    None."""
+    x0, y0, x1, y1 = roi
+    s = max(1, cfg.scale_factor // 2)
+    o = s // 2
+    rows, cols = len(range(y0 + o, y1, s)), len(range(x0 + o, x1, s))
+    if rows < 1 or cols < 1:
+        return None
+    hits = edge_kernels.sampled_mask(image, x0 + o, y0 + o, s, rows, cols, _weights64(cfg),
+                                     float(cfg.score_threshold))
+    seeds = _group_seeds(hits, x0 + o, y0 + o, s, 1)
+    return seeds[0] if seeds else None
 
 
 def _clip_roi(search_roi, shape):
@@ -531,16 +564,21 @@ def detect_marker(image: np.ndarray, config: DetectorConfig, search_roi=None,
         if roi[2] - roi[0] < 3 or roi[3] - roi[1] < 3:
             return _fail(DetectionStatus.NOT_FOUND, 'search_roi lies outside the image', roi,
                          _EMPTY2)
-        return _measure_roi(image, roi, config, w32, lens, _EMPTY2, 'search')
-    hits_xy, rois = _coarse_groups(image, config, w32)
-    if not rois:
+        seed = _search_seed(image, roi, config)
+        if seed is None:
+            return _fail(DetectionStatus.NOT_FOUND, 'no pixel of the marker colour in the '
+                         'search region', roi, _EMPTY2)
+        return _measure_blob(image, seed, roi, config, lens, _EMPTY2, True)
+    hits_xy, seeds = _coarse_seeds(image, config, w32)
+    if not seeds:
         return _fail(DetectionStatus.NOT_FOUND,
                      f'no coarse sample scores above {config.score_threshold:g} (marker colour '
                      f'absent, or smaller than the scan step {config.scale_factor} px)',
                      None, hits_xy)
     first = None
-    for roi in rois:
-        det = _measure_roi(image, roi, config, w32, lens, hits_xy, 'coarse')
+    bounds = (0, 0, image.shape[1], image.shape[0])
+    for seed in seeds:
+        det = _measure_blob(image, seed, bounds, config, lens, hits_xy, False)
         if det.status in (DetectionStatus.FOUND, DetectionStatus.CUT_BY_BORDER):
             return det
         if first is None:

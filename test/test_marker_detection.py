@@ -8,9 +8,11 @@ independently of the detector.
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
+from stewart_vision import edge_kernels
 from stewart_vision import synthetic_marker as sm
 from stewart_vision.marker_detection import (DetectionStatus, DetectorConfig, MarkerDetection,
                                              MarkerTracker, detect_marker, draw_overlay)
@@ -192,6 +194,80 @@ def test_not_square_blobs(shape):
     }[shape]
     det = detect_marker(sm.render(640, 480, layers), CFG)
     assert det.status is DetectionStatus.NOT_SQUARE, (det.status, det.message)
+    assert_not_measured(det)
+
+
+def _blob_layers(shape):
+    c = np.array([320.0, 240.0])
+    square = sm.Polygon(c + np.array([[-60, -40], [50, -62], [66, 48], [-44, 64]]))
+    return {
+        'square': [(square, sm.MARKER_RGB)],
+        'disc': [(sm.Disc(c, 70), sm.MARKER_RGB)],
+        'triangle': [(sm.Polygon(c + np.array([[-90, 70], [0, -95], [95, 60]])),
+                      sm.MARKER_RGB)],
+        'l_shape': [(sm.Polygon(c + np.array([[-80, -80], [-20, -80], [-20, 80], [-80, 80]])),
+                     sm.MARKER_RGB),
+                    (sm.Polygon(c + np.array([[-80, 20], [80, 20], [80, 80], [-80, 80]])),
+                     sm.MARKER_RGB)],
+        'u_shape': [(sm.Polygon(c + np.array([[-80, -80], [80, -80], [80, 80], [-80, 80]])),
+                     sm.MARKER_RGB),
+                    (sm.Polygon(c + np.array([[-30, -90], [30, -90], [30, 30], [-30, 30]])),
+                     sm.PLATE_RGB)],
+        'square_with_hole': [(square, sm.MARKER_RGB), (sm.Disc(c, 30), (60, 60, 60))],
+    }[shape]
+
+
+@pytest.mark.parametrize('shape', ['square', 'disc', 'triangle', 'l_shape', 'u_shape',
+                                   'square_with_hole'])
+def test_traced_outline_is_each_rows_outer_extent(shape):
+    """The outline tracer against the connected component of the full-resolution mask."""
+    img = sm.render(640, 480, _blob_layers(shape))
+    w = np.array(CFG.colour_weights)
+    inside = (img.astype(np.float64) @ w > CFG.score_threshold).astype(np.uint8)
+    _, labels = cv2.connectedComponents(inside, connectivity=8)
+    comp = labels == labels[240, 275]      # left of the centre: inside every shape
+    rows = np.nonzero(comp.any(axis=1))[0]
+    cols = np.nonzero(comp.any(axis=0))[0]
+    lo = {y: np.nonzero(comp[y])[0].min() for y in rows}
+    hi = {y: np.nonzero(comp[y])[0].max() for y in rows}
+    for step in (1, 2):
+        ys, ls, rs, touch = edge_kernels.trace_blob(img, cols[0], cols[-1], 240, 0, 0, 640, 480,
+                                                    step, w, CFG.score_threshold)
+        assert touch == 0
+        assert ys[0] == rows[0] and ys[-1] == rows[-1]            # exact vertical extent
+        assert np.all(np.diff(ys) > 0) and np.all(np.diff(ys) <= step)
+        assert [lo[y] for y in ys] == ls.tolist() and [hi[y] for y in ys] == rs.tolist()
+        if step == 1:
+            assert ys.tolist() == rows.tolist()
+    # bounds that cut the blob: clipped intervals, and the flags say which bounds it reached
+    x0, y0, x1, y1 = cols[0] + 10, rows[0] + 10, cols[-1] - 5, rows[-1] + 20
+    ys, ls, rs, touch = edge_kernels.trace_blob(img, x0, x1 - 1, 240, x0, y0, x1, y1, 2, w,
+                                                CFG.score_threshold)
+    clipped = np.nonzero(comp[y0:y1, x0:x1].any(axis=1))[0] + y0
+    assert ys[0] == y0 and ys[-1] == clipped[-1]
+    assert ls.min() == x0 and rs.max() == x1 - 1
+    assert touch == 1 | 2 | 4
+    # no inside pixel between the seed's columns: nothing
+    assert edge_kernels.trace_blob(img, 5, 40, 240, 0, 0, 640, 480, 2, w,
+                                   CFG.score_threshold)[0].size == 0
+
+
+def test_a_hole_in_the_marker_does_not_matter():
+    rng = np.random.default_rng(21)
+    for _ in range(4):
+        corners = sm.random_square(rng, 640, 480, side_px=(110, 130), centre=(320, 240))
+        hole = sm.Disc(corners.mean(axis=0) + rng.normal(0, 5, 2), 25)   # over the seed row
+        img = sm.render(640, 480, [(sm.Polygon(corners), sm.MARKER_RGB), (hole, (60, 60, 60))])
+        det = detect_marker(img, CFG)
+        assert det.found, det.message
+        assert errors(det, corners)[0] <= 0.05
+
+
+def test_an_image_all_of_the_marker_colour_is_cut_by_the_border():
+    img = np.empty((480, 640, 3), np.uint8)
+    img[:] = sm.MARKER_RGB
+    det = detect_marker(img, CFG)
+    assert det.status is DetectionStatus.CUT_BY_BORDER
     assert_not_measured(det)
 
 

@@ -45,8 +45,9 @@ SPECS = (
           read_only=False),
     Param('detector.min_area_px', _D.min_area_px, 'Smallest marker area accepted',
           min_value=1.0, read_only=False, unit='px^2'),
-    Param('detector.roi_margin_px', _D.roi_margin_px, 'Margin around the coarse hits for the '
-          'full-resolution rescan', min_value=0, max_value=500, read_only=False, unit='px'),
+    Param('detector.roi_margin_px', _D.roi_margin_px, 'Margin around the measured marker of its '
+          'ROI (the overlay; plus scale_factor: the region searched first in the next frame)',
+          min_value=0, max_value=500, read_only=False, unit='px'),
 )
 SUMMARY = 'marker_detector: sub-pixel square marker detection for the three cameras.'
 NAN = float('nan')
