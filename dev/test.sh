@@ -11,6 +11,7 @@ echo "== flake8"
 python -m flake8 stewart_vision test benchmarks setup.py
 echo "== benchmarks (small size)"
 python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames 20
+python benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
 python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
 python benchmarks/bench_latency.py --frames 20 --width 640 --height 480
 echo "== tests"
