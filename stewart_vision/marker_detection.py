@@ -46,12 +46,14 @@ Conventions
 
 Statuses: CUT_BY_BORDER when the blob comes within 2 px of the image border (or an edge is too
 close to it to be measured); NOT_SQUARE when the outline is not a convex quadrilateral, a side is
-not straight (edge residual), sides or diagonals differ by more than ``max_side_ratio``, a corner
-angle is more than 35 deg from 90 deg, or the blob area does not match the fitted quadrilateral;
+not straight (edge residual), less than 80 % of a side is a clean edge on its fitted line,
+sides or diagonals differ by more than ``max_side_ratio``, a corner angle is more than 35 deg
+from 90 deg, or the blob area does not match the fitted quadrilateral;
 NOT_FOUND when no blob of the colour (of at least ``min_area_px``) is there.  With several hit
-groups, up to three are tried, largest first, and the first FOUND or CUT_BY_BORDER wins.  A hole
-that splits the coarse hits into separate groups, or a notch into a near-vertical side, makes
-the outline non-square: NOT_SQUARE, never a wrong measurement.
+groups, up to three are tried, largest first, and the first FOUND or CUT_BY_BORDER wins.  A notch
+into the blob (a U shape) is NOT_SQUARE: through a near-vertical side the outline shows it,
+through a near-horizontal one the clean-edge fraction does.  A hole so large that it splits the
+coarse hits into separate groups gives NOT_SQUARE too, never a wrong measurement.
 
 Nothing is ever guessed: a result is either ``FOUND`` with all measurements, or a status with a
 message and ``corners``/``centroid`` set to ``None``.
@@ -85,7 +87,7 @@ _LEVEL2 = 3               # ... measuring pass
 _MIN_EDGE_POINTS = 6      # per side
 _PASS1_STEP = 4           # pass 1 reads every 4th scanline
 _OUTLINE_STEP = 2         # the blob outline is traced on every 2nd row
-_MIN_INLIER_FRACTION = 0.5
+_MIN_INLIER_FRACTION = 0.8  # of a side's scanlines (real markers: >= 0.98)
 _MAX_EDGE_RMS_PX = 0.5    # RMS residual of the edge points about the fitted line
 _MAX_ANGLE_DEV_DEG = 35.0  # interior angles must lie within 90 +- this
 _MAX_AREA_MISMATCH = 0.10  # |blob area - quad area| / quad area

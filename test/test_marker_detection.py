@@ -178,31 +178,15 @@ def test_marker_touching_the_border_is_cut_but_close_to_it_is_measured():
     assert errors(det, near)[0] <= 0.05
 
 
-@pytest.mark.parametrize('shape', ['long_rectangle', 'disc', 'triangle', 'l_shape'])
-def test_not_square_blobs(shape):
-    c = np.array([320.0, 240.0])
-    layers = {
-        'long_rectangle': [(sm.Polygon(c + np.array([[-130, -35], [130, -25], [128, 35],
-                                                     [-132, 25]])), sm.MARKER_RGB)],
-        'disc': [(sm.Disc(c, 80), sm.MARKER_RGB)],
-        'triangle': [(sm.Polygon(c + np.array([[-90, 70], [0, -95], [95, 60]])),
-                      sm.MARKER_RGB)],
-        'l_shape': [(sm.Polygon(c + np.array([[-80, -80], [-20, -80], [-20, 80], [-80, 80]])),
-                     sm.MARKER_RGB),
-                    (sm.Polygon(c + np.array([[-80, 20], [80, 20], [80, 80], [-80, 80]])),
-                     sm.MARKER_RGB)],
-    }[shape]
-    det = detect_marker(sm.render(640, 480, layers), CFG)
-    assert det.status is DetectionStatus.NOT_SQUARE, (det.status, det.message)
-    assert_not_measured(det)
-
-
 def _blob_layers(shape):
+    """Marker-coloured blobs around the image centre of a 640x480 frame."""
     c = np.array([320.0, 240.0])
     square = sm.Polygon(c + np.array([[-60, -40], [50, -62], [66, 48], [-44, 64]]))
     return {
         'square': [(square, sm.MARKER_RGB)],
-        'disc': [(sm.Disc(c, 70), sm.MARKER_RGB)],
+        'long_rectangle': [(sm.Polygon(c + np.array([[-130, -35], [130, -25], [128, 35],
+                                                     [-132, 25]])), sm.MARKER_RGB)],
+        'disc': [(sm.Disc(c, 80), sm.MARKER_RGB)],
         'triangle': [(sm.Polygon(c + np.array([[-90, 70], [0, -95], [95, 60]])),
                       sm.MARKER_RGB)],
         'l_shape': [(sm.Polygon(c + np.array([[-80, -80], [-20, -80], [-20, 80], [-80, 80]])),
@@ -213,8 +197,20 @@ def _blob_layers(shape):
                      sm.MARKER_RGB),
                     (sm.Polygon(c + np.array([[-30, -90], [30, -90], [30, 30], [-30, 30]])),
                      sm.PLATE_RGB)],
+        'c_shape': [(sm.Polygon(c + np.array([[-80, -80], [80, -80], [80, 80], [-80, 80]])),
+                     sm.MARKER_RGB),
+                    (sm.Polygon(c + np.array([[-90, -30], [30, -30], [30, 30], [-90, 30]])),
+                     sm.PLATE_RGB)],
         'square_with_hole': [(square, sm.MARKER_RGB), (sm.Disc(c, 30), (60, 60, 60))],
     }[shape]
+
+
+@pytest.mark.parametrize('shape', ['long_rectangle', 'disc', 'triangle', 'l_shape',
+                                   'u_shape', 'c_shape'])
+def test_not_square_blobs(shape):
+    det = detect_marker(sm.render(640, 480, _blob_layers(shape)), CFG)
+    assert det.status is DetectionStatus.NOT_SQUARE, (det.status, det.message)
+    assert_not_measured(det)
 
 
 @pytest.mark.parametrize('shape', ['square', 'disc', 'triangle', 'l_shape', 'u_shape',
