@@ -320,14 +320,15 @@ def trace_blob(img, sxl, sxr, sy, x_lo, y_lo, x_hi, y_hi, step, weights, thr):
     and sxr, each end walked outwards while inside; then row by row, every ``step``-th row,
     the interval connected to the previous row's is found the same way from that row's ends.
     So only pixels near the outline are read, and a hole inside the blob does not matter as
-    long as the seed's columns span it (a row's interval is its outermost extent).  At the
-    top and the bottom the rows in between are probed too, so the blob's vertical extent is
-    exact.  Returns (ys, ls, rs, touch): the rows top to bottom with their intervals, and bit
-    flags of the bounds the blob reached (1 left, 2 top, 4 right, 8 bottom).  No inside pixel
-    between the seed's columns gives empty arrays.
+    long as the seed's columns span it (a row's interval is its outermost extent).  Where a
+    row does not continue the blob the rows in between are probed, so the blob's vertical
+    extent is exact and a thin slanted part is followed row by row.  Returns (ys, ls, rs,
+    touch): the rows top to bottom with their intervals, and bit flags of the bounds the blob
+    reached (1 left, 2 top, 4 right, 8 bottom).  No inside pixel between the seed's columns
+    gives empty arrays.
     """
     w0, w1, w2 = float(weights[0]), float(weights[1]), float(weights[2])
-    n_max = (y_hi - y_lo) // step + 2 * step + 4
+    n_max = y_hi - y_lo + 4           # at most every row
     ys = np.empty(n_max, np.int64)
     ls = np.empty(n_max, np.int64)
     rs = np.empty(n_max, np.int64)
@@ -336,7 +337,7 @@ def trace_blob(img, sxl, sxr, sy, x_lo, y_lo, x_hi, y_hi, step, weights, thr):
     if sl > sr:
         return ys[:0], ls[:0], rs[:0], touch
     # rows above the seed are stored from the middle of the buffers downwards
-    mid = (sy - y_lo) // step + step + 1
+    mid = sy - y_lo + 1
     ys[mid], ls[mid], rs[mid] = sy, sl, sr
     first = last = mid
     for d in (-1, 1):
@@ -352,15 +353,20 @@ def trace_blob(img, sxl, sxr, sy, x_lo, y_lo, x_hi, y_hi, step, weights, thr):
                     break
             nl, nr = _next_interval(img, yn, pl, pr, x_lo, x_hi, w0, w1, w2, thr)
             if nl > nr:
-                # the blob ended between y and yn: probe the rows in between
+                # row yn does not continue the blob: probe the rows in between; the blob ends
+                # there, or (a thin slanted part) goes on from the last one found
+                found = False
                 for yi in range(y + d, yn, d):
                     nl, nr = _next_interval(img, yi, pl, pr, x_lo, x_hi, w0, w1, w2, thr)
                     if nl > nr:
                         break
                     g += d
                     ys[g], ls[g], rs[g] = yi, nl, nr
-                    pl, pr = nl, nr
-                break
+                    pl, pr, y = nl, nr, yi
+                    found = True
+                if not found:
+                    break
+                continue
             g += d
             ys[g], ls[g], rs[g] = yn, nl, nr
             pl, pr, y = nl, nr, yn

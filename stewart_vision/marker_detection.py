@@ -13,8 +13,8 @@ Pure numpy/OpenCV, no ROS.  The detector runs in two stages:
    outline: from the group's middle sample row the blob's outline is traced on every second
    row (each row's inside interval is walked from the previous row's ends, compiled in
    ``edge_kernels.trace_blob``; the top and bottom rows are found exactly), and the polygon of
-   the interval ends gives a rough quadrilateral (``cv2.approxPolyDP``).  Holes inside the
-   marker do not matter: a row's interval is its outermost extent.  Each side is then measured
+   the interval ends gives a rough quadrilateral (``cv2.approxPolyDP``).  A hole inside the
+   marker does not matter: a row's interval is its outermost extent.  Each side is then measured
    at sub-pixel precision:
    near-vertical sides are crossed by image rows, near-horizontal sides by image columns (a few
    pixels near the corners are skipped). For every scanline a short window across the edge is read;
@@ -358,6 +358,7 @@ def _trace_quad(image, seed, bounds, cfg, step, eps_list):
     """
     x_lo, y_lo, x_hi, y_hi = bounds
     xl, xr, y = seed
+    xl, xr = max(xl, x_lo), min(xr, x_hi - 1)
     ys, ls, rs, touch = edge_kernels.trace_blob(image, xl, xr, y, x_lo, y_lo, x_hi, y_hi, step,
                                                 _weights64(cfg), float(cfg.score_threshold))
     n = ys.size
@@ -398,13 +399,6 @@ def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
     perim = cv2.arcLength(outline, True)
     # outline through the boundary pixel centres -> area of the pixel set (Pick), px^2
     blob_area = cv2.contourArea(outline) + 0.5 * perim + 1.0
-    if searching:
-        x0, y0, x1, y1 = bounds
-        beyond = (touch & 1 and x0 > 0) or (touch & 2 and y0 > 0) or \
-            (touch & 4 and x1 < W) or (touch & 8 and y1 < H)
-        if beyond:
-            return _fail(DetectionStatus.NOT_FOUND, 'blob extends beyond the search region',
-                         roi, hits)
     if blob_area < cfg.min_area_px:
         return _fail(DetectionStatus.NOT_FOUND,
                      f'largest blob is {blob_area:.0f} px^2 < min_area_px={cfg.min_area_px:g}',
@@ -414,6 +408,13 @@ def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
         return _fail(DetectionStatus.CUT_BY_BORDER,
                      f'blob touches the image border (bbox x {gx0}..{gx1}, y {gy0}..{gy1} in '
                      f'a {W}x{H} image)', roi, hits)
+    if searching:
+        x0, y0, x1, y1 = bounds
+        beyond = (touch & 1 and x0 > 0) or (touch & 2 and y0 > 0) or \
+            (touch & 4 and x1 < W) or (touch & 8 and y1 < H)
+        if beyond:
+            return _fail(DetectionStatus.NOT_FOUND, 'blob extends beyond the search region',
+                         roi, hits)
     if quad is None:
         n_vert = len(cv2.approxPolyDP(outline, 0.05 * perim, True))
         return _fail(DetectionStatus.NOT_SQUARE,
@@ -495,7 +496,8 @@ def _group_seeds(hits, ox, oy, step, limit):
     """Seeds of the 8-connected groups of the hit grid ``hits`` (sample (i, j) is pixel
     (ox + step j, oy + step i)), largest group first (ties: the most square bounding box,
     then scan order), at most ``limit``.  A seed (xl, xr, y) is the group's middle sample row
-    and the first and last column of its bounding box, in pixels."""
+    and the columns just inside the samples left and right of its bounding box, in pixels
+    (not clipped to the image)."""
     # outer contours of the groups (cheaper than connectedComponentsWithStats)
     groups, _ = cv2.findContours(hits, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     st = []
@@ -506,7 +508,9 @@ def _group_seeds(hits, ox, oy, step, limit):
         st.append((gx, gy, gw, gh, size))
     if len(st) > 1:
         st.sort(key=lambda r: (-round(r[4]), -min(r[2], r[3]) / max(r[2], r[3]), r[1], r[0]))
-    return [(ox + step * gx, ox + step * (gx + gw - 1), oy + step * (gy + gh // 2))
+    # from just inside the neighbouring non-hit samples: walking inwards from there, the first
+    # inside pixel is the outline even where a hole in the marker covers the outermost hit
+    return [(ox + step * (gx - 1) + 1, ox + step * (gx + gw) - 1, oy + step * (gy + gh // 2))
             for gx, gy, gw, gh, _ in st[:limit]]
 
 

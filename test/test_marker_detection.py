@@ -248,6 +248,32 @@ def test_traced_outline_is_each_rows_outer_extent(shape):
                                    CFG.score_threshold)[0].size == 0
 
 
+def test_trace_follows_a_thin_slanted_part_between_the_sampled_rows():
+    inside = np.array([[1, 0, 0, 0, 0, 0, 0, 0],
+                       [1, 1, 1, 1, 1, 1, 0, 0],
+                       [0, 0, 1, 1, 1, 1, 1, 0],
+                       [0, 0, 0, 1, 1, 1, 1, 1]], np.uint8)
+    img = np.zeros(inside.shape + (3,), np.uint8)
+    img[..., 1] = 200 * inside
+    w = np.array([0.0, 1.0, 0.0])
+    left, right = [0, 0, 2, 3], [0, 5, 6, 7]
+    for step, rows in ((1, [0, 1, 2, 3]), (2, [0, 1, 3])):
+        # step 2: row 2 misses row 0's interval, so row 1 is probed and the trace goes on
+        ys, ls, rs, touch = edge_kernels.trace_blob(img, 0, 0, 0, 0, 0, 8, 4, step, w, 100.0)
+        assert ys.tolist() == rows
+        assert ls.tolist() == [left[y] for y in rows] and rs.tolist() == [right[y] for y in rows]
+        assert touch == 1 | 2 | 4 | 8
+
+
+def test_a_hole_over_the_outermost_coarse_hit_does_not_matter():
+    corners = np.array([[100, 100], [200, 100], [200, 200], [100, 200]], float) - 0.5
+    img = sm.render(640, 480, [(sm.Polygon(corners), sm.MARKER_RGB),
+                               (sm.Disc(np.array([116.0, 165.0]), 12), sm.PLATE_RGB)])
+    det = detect_marker(img, CFG)
+    assert det.found, det.message
+    assert errors(det, corners)[0] <= 0.05
+
+
 def test_a_hole_in_the_marker_does_not_matter():
     rng = np.random.default_rng(21)
     for _ in range(4):
