@@ -13,7 +13,8 @@ alike; the table gives the median and the 90th percentile per frame.
 
 Without --frames-dir the frames are synthesised (exact-coverage renderer) along a slow random
 trajectory (about 1 px and 0.2 deg per frame), so the corner accuracy against the truth is
-printed too.  --check exits with status 1 when a speed target is missed.
+printed too.  The targets are set for 1280x960 frames; --check exits with status 1 when
+one is missed (at any size).
 """
 
 import argparse
@@ -228,8 +229,10 @@ def main(argv=None):
                       f'(target {TARGET_ARUCO:g}x)')
     if truth is not None and found['c2f'] < n:
         missed.append(f'marker found in {found["c2f"]}/{n} frames only')
+    full_size = (w, h) == (1280, 960)
     for m in missed:
-        print('MISSED:', m)
+        # the targets are set for 1280x960 frames; at other sizes they are only reported
+        print('MISSED:' if full_size else 'below the 1280x960 target at this size:', m)
     if not missed:
         print('All speed targets met.')
     return 1 if (args.check and missed) else 0
