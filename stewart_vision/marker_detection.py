@@ -593,7 +593,7 @@ def detect_marker(image: np.ndarray, config: DetectorConfig, search_roi=None,
 
 
 def _refine_tracked(image, prev, cfg, lens):
-    """Measure directly from the previous frame's corners (no coarse scan, no mask).
+    """Measure directly from the previous frame's corners (no coarse scan, no outline trace).
 
     The first edge pass re-centres the windows, so this succeeds while the marker moved less
     than about 3 px; otherwise (or near the image border) it returns None.
