@@ -13,6 +13,7 @@ import numpy as np
 import yaml
 
 from stewart_vision.pose import Pose
+from stewart_vision.yaml_files import read_yaml_mapping
 
 
 @dataclass(frozen=True)
@@ -153,9 +154,8 @@ def camera_info_to_yaml(camera: CameraModel) -> str:
 
 def load_camera_info(path: str, name: str | None = None) -> CameraModel:
     """Read a camera_calibration_parsers YAML file; raises ValueError saying what is wrong."""
+    doc = read_yaml_mapping(path, 'camera calibration')
     try:
-        with open(path, encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
         k = np.array(doc['camera_matrix']['data'], dtype=float).reshape(3, 3)
         model = doc.get('distortion_model', 'plumb_bob')
         if model not in ('plumb_bob', 'rational_polynomial'):
@@ -163,8 +163,6 @@ def load_camera_info(path: str, name: str | None = None) -> CameraModel:
         d = np.array(doc.get('distortion_coefficients', {}).get('data', [0] * 5), dtype=float)
         return CameraModel(name or doc.get('camera_name', 'camera'), int(doc['image_width']),
                            int(doc['image_height']), k, d[:5])
-    except OSError as exc:
-        raise ValueError(f'cannot read camera calibration {path!r}: {exc.strerror}') from exc
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ValueError(f'{path!r} is not a camera_calibration_parsers YAML file: {exc}') from exc
 
@@ -185,11 +183,8 @@ def extrinsics_to_yaml(poses: dict[str, Pose], parent_frame: str = 'base_link') 
 
 def load_extrinsics(path: str) -> dict[str, Pose]:
     """Camera poses (T_base_optical) by camera name from an extrinsics YAML."""
+    doc = read_yaml_mapping(path, 'camera extrinsics')
     try:
-        with open(path, encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
         return {name: Pose(v['translation_m'], v['rotation_xyzw']) for name, v in doc.items()}
-    except OSError as exc:
-        raise ValueError(f'cannot read camera extrinsics {path!r}: {exc.strerror}') from exc
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ValueError(f'{path!r} is not a stewart_vision extrinsics YAML: {exc}') from exc

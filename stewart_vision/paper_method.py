@@ -109,6 +109,7 @@ from stewart_vision.pose import Pose, rpy_to_matrix
 from stewart_vision.pose_estimation import (
     MarkerMeasurement, PoseEstimate, measurement_from_detection, rejected,
     synthetic_measurements)
+from stewart_vision.yaml_files import read_yaml_mapping
 
 MeasureFn = Callable[[Pose], dict]
 
@@ -189,14 +190,7 @@ class PaperCalibration:
 
     @staticmethod
     def load(path: str) -> 'PaperCalibration':
-        try:
-            with open(path, encoding='utf-8') as f:
-                doc = yaml.safe_load(f)
-        except OSError as exc:
-            raise ValueError(f'cannot read paper calibration {path!r}: {exc.strerror}') from exc
-        if not isinstance(doc, dict):
-            raise ValueError(f'{path!r} is not a YAML mapping')
-        return PaperCalibration.from_dict(doc)
+        return PaperCalibration.from_dict(read_yaml_mapping(path, 'paper calibration'))
 
 
 # --- calibration sweep ---------------------------------------------------------------------------

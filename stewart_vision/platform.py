@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 import os
 
 import numpy as np
-import yaml
 
 from stewart_vision.pose import Pose
+from stewart_vision.yaml_files import read_yaml_mapping
 
 UPPER_JOINT_NAMES = ('A', 'B', 'C')
 LEG_NAMES = tuple(f'leg_{i}' for i in range(1, 7))
@@ -198,11 +198,4 @@ def _validate(p: Platform) -> None:
 def load_platform(path: str | None = None) -> Platform:
     """Load a platform description YAML (default: the shipped config/platform.yaml)."""
     path = path or default_platform_file()
-    try:
-        with open(path, encoding='utf-8') as f:
-            data = yaml.safe_load(f)
-    except OSError as exc:
-        raise ValueError(f'cannot read platform description {path!r}: {exc.strerror}') from exc
-    if not isinstance(data, dict):
-        raise ValueError(f'platform description {path!r} is not a YAML mapping')
-    return platform_from_dict(data, source=path)
+    return platform_from_dict(read_yaml_mapping(path, 'platform description'), source=path)

@@ -29,7 +29,8 @@ import os
 import sys
 
 import numpy as np
-import yaml
+
+from stewart_vision.yaml_files import read_yaml_mapping
 
 PROG = 'calibrate_extrinsics'
 
@@ -48,13 +49,10 @@ def load_legs(path: str, platform) -> np.ndarray:
     """(N, 6) leg extensions (m) from a legs YAML (extensions_m or lengths_m)."""
     from stewart_vision.calibration import CalibrationError
     try:
-        with open(path, encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
-    except OSError as exc:
-        raise CalibrationError(f'cannot read legs file {path!r}: {exc.strerror}') from exc
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f'legs file {path!r} is not YAML: {exc}') from exc
-    if not isinstance(doc, dict) or not ({'extensions_m', 'lengths_m'} & set(doc)):
+        doc = read_yaml_mapping(path, 'legs file')
+    except ValueError as exc:
+        raise CalibrationError(str(exc)) from exc
+    if not ({'extensions_m', 'lengths_m'} & set(doc)):
         raise CalibrationError(f'legs file {path!r} needs extensions_m or lengths_m: a list '
                                'of six leg values (m) per frame')
     try:

@@ -17,7 +17,7 @@ import argparse
 import os
 import sys
 
-import yaml
+from stewart_vision.yaml_files import read_yaml_mapping
 
 
 def _records_from_file(platform, path, detector_config):
@@ -26,12 +26,8 @@ def _records_from_file(platform, path, detector_config):
     from stewart_vision.camera_sources import CameraSourceError, read_image_file
     from stewart_vision.marker_detection import detect_marker
     from stewart_vision.pose_estimation import measurement_from_detection
-    try:
-        with open(path, encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path} is not YAML: {exc}') from None
-    if not isinstance(doc, dict) or not isinstance(doc.get('records'), list):
+    doc = read_yaml_mapping(path, 'sweep records')
+    if not isinstance(doc.get('records'), list):
         raise ValueError(f'{path} needs a mapping with a list of records (see --help)')
     if not doc['records']:
         raise ValueError(f'{path} has no records')
