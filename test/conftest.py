@@ -21,3 +21,17 @@ def ros_context():
     rclpy.init(context=ctx)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(scope='module')
+def platform():
+    """The shipped platform description (config/platform.yaml)."""
+    from stewart_vision.platform import load_platform
+    return load_platform()
+
+
+@pytest.fixture(scope='module')
+def cameras(platform):
+    """The platform's three nominal cameras at 1280x960 (exact pinhole models)."""
+    from stewart_vision.camera_rig import nominal_cameras
+    return nominal_cameras(platform, 1280, 960)

@@ -7,24 +7,12 @@ than the multiview fit's.
 import numpy as np
 import pytest
 
-from stewart_vision.camera_rig import nominal_cameras
 from stewart_vision.paper_method import (
     PaperCalibration, PaperMethodEstimator, calibrate_paper_from_records, calibrate_paper_method,
     diagonal_centre, sweep_poses, synthetic_measure_fn)
-from stewart_vision.platform import load_platform
 from stewart_vision.pose import Pose
 from stewart_vision.pose_estimation import (
     METHODS, MarkerMeasurement, measurement_from_detection, synthetic_measurements)
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_platform()
-
-
-@pytest.fixture(scope='module')
-def cameras(platform):
-    return nominal_cameras(platform, 1280, 960)
 
 
 @pytest.fixture(scope='module')

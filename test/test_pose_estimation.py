@@ -5,8 +5,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stewart_vision.camera_rig import nominal_cameras
-from stewart_vision.platform import load_platform
 from stewart_vision.pose import Pose, matrix_to_rotation_vector
 from stewart_vision.pose_estimation import (
     METHODS, MarkerMeasurement, MultiviewEstimator, PoseEstimate, make_estimator,
@@ -14,16 +12,6 @@ from stewart_vision.pose_estimation import (
     synthetic_measurements)
 
 DISTORTION = np.array([-0.25, 0.08, 0.001, -0.0015, 0.002])
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_platform()
-
-
-@pytest.fixture(scope='module')
-def cameras(platform):
-    return nominal_cameras(platform, 1280, 960)
 
 
 @pytest.fixture(scope='module')
