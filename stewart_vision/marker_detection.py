@@ -219,7 +219,7 @@ class _Reject(Exception):
         self.edges = edges
 
 
-def _measure_quad(image, quad, lens, thr, weights, check_bounds):
+def _measure_quad(image, quad, lens, cfg, check_bounds):
     """Sub-pixel corners (list of 4 (x, y), undistorted if ``lens``) and edge points from the
     rough ordered quadrilateral ``quad`` (list of 4 (x, y), image px).
 
@@ -227,9 +227,8 @@ def _measure_quad(image, quad, lens, thr, weights, check_bounds):
     line per side through the (undistorted) crossings, intersected at the corners.
     """
     outcome, side, t, cross, xy, ok, tmid, isv, counts, info = edge_kernels.edge_points(
-        image, np.asarray(quad, dtype=np.float64), np.asarray(weights, dtype=np.float64),
-        float(thr), bool(check_bounds), _H1, _LEVEL1, _H2, _LEVEL2, _PASS1_STEP,
-        _MIN_EDGE_POINTS)
+        image, np.asarray(quad, dtype=np.float64), _weights64(cfg), float(cfg.score_threshold),
+        bool(check_bounds), _H1, _LEVEL1, _H2, _LEVEL2, _PASS1_STEP, _MIN_EDGE_POINTS)
     if outcome != edge_kernels.OK:
         k, a, b = (int(v) for v in info)
         if outcome == edge_kernels.SIDE_TOO_SHORT:
@@ -352,9 +351,10 @@ def _validated_weights(cfg):
 def _trace_quad(image, seed, bounds, cfg, step, eps_list):
     """Trace the blob at ``seed`` within ``bounds`` on every ``step``-th row.
 
-    Returns (outline, ys, ls, rs, touch, quad): the outline polygon (N, 1, 2) int32 through
-    the boundary pixel centres, the row intervals, the bounds reached, and the rough
-    quadrilateral (list of 4 (x, y)) or None when the outline is not a convex quadrilateral.
+    Returns (outline, perim, ys, ls, rs, touch, quad): the outline polygon (N, 1, 2) int32
+    through the boundary pixel centres and its perimeter, the row intervals, the bounds
+    reached, and the rough quadrilateral (list of 4 (x, y)) or None when the outline is not a
+    convex quadrilateral.
     """
     x_lo, y_lo, x_hi, y_hi = bounds
     xl, xr, y = seed
@@ -363,7 +363,7 @@ def _trace_quad(image, seed, bounds, cfg, step, eps_list):
                                                 _weights64(cfg), float(cfg.score_threshold))
     n = ys.size
     if n == 0:
-        return None, ys, ls, rs, touch, None
+        return None, 0.0, ys, ls, rs, touch, None
     outline = np.empty((2 * n, 1, 2), np.int32)
     outline[:n, 0, 0], outline[:n, 0, 1] = ls, ys
     outline[n:, 0, 0], outline[n:, 0, 1] = rs[::-1], ys[::-1]
@@ -374,7 +374,7 @@ def _trace_quad(image, seed, bounds, cfg, step, eps_list):
         if len(ap) == 4 and cv2.isContourConvex(ap):
             quad = ap.reshape(4, 2).astype(np.float64).tolist()
             break
-    return outline, ys, ls, rs, touch, quad
+    return outline, perim, ys, ls, rs, touch, quad
 
 
 def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
@@ -387,8 +387,8 @@ def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
     bounds are a search region, and a blob that reaches its boundary is NOT_FOUND.
     """
     H, W = image.shape[:2]
-    outline, ys, ls, rs, touch, quad = _trace_quad(image, seed, bounds, cfg, _OUTLINE_STEP,
-                                                   (0.02, 0.035, 0.05))
+    outline, perim, ys, ls, rs, touch, quad = _trace_quad(
+        image, seed, bounds, cfg, _OUTLINE_STEP, (0.02, 0.035, 0.05))
     if outline is None:
         return _fail(DetectionStatus.NOT_FOUND, 'no pixel of the marker colour at the seed',
                      tuple(bounds), hits)
@@ -396,7 +396,6 @@ def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
     gy0, gy1 = int(ys[0]), int(ys[-1])
     m = cfg.roi_margin_px
     roi = (max(gx0 - m, 0), max(gy0 - m, 0), min(gx1 + m + 1, W), min(gy1 + m + 1, H))
-    perim = cv2.arcLength(outline, True)
     # outline through the boundary pixel centres -> area of the pixel set (Pick), px^2
     blob_area = cv2.contourArea(outline) + 0.5 * perim + 1.0
     if blob_area < cfg.min_area_px:
@@ -423,18 +422,16 @@ def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
     m = _H1 + 2
     near_border = gx0 < m or gy0 < m or gx1 >= W - m or gy1 >= H - m
     try:
-        corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
-                                         cfg.colour_weights, near_border)
+        corners_u, edges = _measure_quad(image, quad, lens, cfg, near_border)
     except _Reject as r:
         # The outline on every second row can put a vertex too far off for the edge windows
         # (steep slants near the envelope's corners): retry once from one on every row.
-        full = _trace_quad(image, seed, bounds, cfg, 1, (0.01, 0.02, 0.035))[5]
+        full = _trace_quad(image, seed, bounds, cfg, 1, (0.01, 0.02, 0.035))[-1]
         if full is None:
             return _fail(r.status, r.message, roi, hits, r.edges)
         quad = full
         try:
-            corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
-                                             cfg.colour_weights, near_border)
+            corners_u, edges = _measure_quad(image, quad, lens, cfg, near_border)
         except _Reject as r2:
             return _fail(r2.status, r2.message, roi, hits, r2.edges)
     corners_raw = None if lens is None else \
@@ -606,8 +603,7 @@ def _refine_tracked(image, prev, cfg, lens):
         return None
     quad = c.tolist()
     try:
-        corners_u, edges = _measure_quad(image, quad, lens, cfg.score_threshold,
-                                         cfg.colour_weights, False)
+        corners_u, edges = _measure_quad(image, quad, lens, cfg, False)
     except _Reject:
         return None
     perim = sum(math.hypot(c[k][0] - c[k - 1][0], c[k][1] - c[k - 1][1]) for k in range(4))
