@@ -33,14 +33,14 @@ from machine_info import cpu_model  # noqa: E402 (benchmarks/ is on sys.path)
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
-from stewart_vision.camera_model import CameraModel  # noqa: E402
-from stewart_vision.kinematics import inverse_kinematics  # noqa: E402
-from stewart_vision.paper_method import (  # noqa: E402
+from stewart_vision.camera.model import CameraModel  # noqa: E402
+from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402
+from stewart_vision.estimation.paper import (  # noqa: E402
     PaperMethodEstimator, calibrate_paper_from_records, default_sweep_heights, sweep_poses)
-from stewart_vision.platform import load_platform  # noqa: E402
-from stewart_vision.pose import Pose  # noqa: E402
-from stewart_vision.pose_estimation import (  # noqa: E402
-    MultiviewEstimator, measurement_from_detection)
+from stewart_vision.geometry.platform import load_platform  # noqa: E402
+from stewart_vision.geometry.pose import Pose  # noqa: E402
+from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402
+from stewart_vision.estimation.types import measurement_from_detection  # noqa: E402
 
 TARGETS = {'position_rms_mm': 0.02, 'rotation_rms_deg': 0.01, 'legs_rms_mm': 0.02}
 
@@ -71,7 +71,7 @@ class FrameSource:
                             for n in self.names}
             self.sim = None
         else:
-            from stewart_vision.simulation import PlatformSimulation
+            from stewart_vision.sim.simulation import PlatformSimulation
             self.sim = PlatformSimulation(platform, args.width, args.height, args.supersample)
             self.width, self.height = args.width, args.height
             self.cameras = self.sim.cameras()
@@ -146,9 +146,9 @@ def main(argv=None) -> int:
         ap.error('--frames and --save-frames exclude each other')
 
     try:
-        from stewart_vision.marker_detection import DetectorConfig, detect_marker
+        from stewart_vision.detection.detector import DetectorConfig, detect_marker
     except ImportError as exc:
-        print(f'bench_accuracy: no marker detector (stewart_vision.marker_detection): {exc}',
+        print(f'bench_accuracy: no marker detector (stewart_vision.detection.detector): {exc}',
               file=sys.stderr)
         return 2
 

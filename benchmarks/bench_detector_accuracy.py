@@ -32,9 +32,9 @@ from bench_accuracy import FrameSource, amax, corner_errors, machine_info, rms  
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
-from stewart_vision.marker_detection import DetectorConfig, detect_marker  # noqa: E402
-from stewart_vision.platform import load_platform  # noqa: E402
-from stewart_vision.polygon import polygon_area_centroid  # noqa: E402
+from stewart_vision.detection.detector import DetectorConfig, detect_marker  # noqa: E402
+from stewart_vision.geometry.platform import load_platform  # noqa: E402
+from stewart_vision.geometry.polygon import polygon_area_centroid  # noqa: E402
 
 TARGETS = {'clean': {'corner_rms_px': 0.05, 'centroid_rms_px': 0.05, 'area_max_pct': 0.1},
            'noise': {'corner_rms_px': 0.1}}

@@ -30,9 +30,9 @@ from machine_info import cpu_model  # noqa: E402 (benchmarks/ is on sys.path)
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from stewart_vision import synthetic_marker as sm  # noqa: E402
-from stewart_vision.marker_detection import (DetectorConfig, MarkerTracker,  # noqa: E402
-                                             detect_marker)
+from stewart_vision.detection import synthetic as sm  # noqa: E402
+from stewart_vision.detection.detector import (  # noqa: E402
+    DetectorConfig, MarkerTracker, detect_marker)
 
 TARGET_FULL_RES = 20.0     # coarse-to-fine at least this many times faster than full-res scan
 TARGET_ARUCO = 10.0        # ... than cv2.aruco
@@ -41,7 +41,7 @@ TARGET_ARUCO = 10.0        # ... than cv2.aruco
 
 def load_frames(folder):
     """RGB frames of a folder, read as the camera node's file backend reads them."""
-    from stewart_vision.camera_sources import list_image_files, read_image_file
+    from stewart_vision.camera.sources import list_image_files, read_image_file
     frames = [read_image_file(path) for path in list_image_files(folder)]
     if not frames:
         raise SystemExit(f'no RGB uint8 .png/.jpg/.npy frames in {folder}')
@@ -50,9 +50,9 @@ def load_frames(folder):
 
 def home_marker_side_px(width, height):
     """Side (px) of marker A in camera_a's image at the home pose, for this image size."""
-    from stewart_vision.camera_rig import nominal_cameras
-    from stewart_vision.platform import load_platform
-    from stewart_vision.polygon import polygon_area_centroid
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.geometry.platform import load_platform
+    from stewart_vision.geometry.polygon import polygon_area_centroid
     platform = load_platform()
     camera = nominal_cameras(platform, width, height)[platform.cameras.names[0]]
     corners = camera.project(platform.marker_corners_base(platform.home_pose)[0])

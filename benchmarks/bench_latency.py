@@ -25,8 +25,8 @@ import numpy as np  # noqa: E402
 
 
 def render_frames(n, width, height, seed):
-    from stewart_vision.platform import load_platform
-    from stewart_vision.simulation import PlatformSimulation
+    from stewart_vision.geometry.platform import load_platform
+    from stewart_vision.sim.simulation import PlatformSimulation
     platform = load_platform()
     rng = np.random.default_rng(seed)
     sets = []
@@ -41,9 +41,9 @@ def render_frames(n, width, height, seed):
 def load_frames(folder):
     """Frame sets saved by ``bench_accuracy.py --save-frames DIR``: meta.npz holds the cameras,
     every other .npz one frame set (an image per camera)."""
-    from stewart_vision.camera_model import CameraModel
-    from stewart_vision.platform import load_platform
-    from stewart_vision.pose import Pose
+    from stewart_vision.camera.model import CameraModel
+    from stewart_vision.geometry.platform import load_platform
+    from stewart_vision.geometry.pose import Pose
     platform = load_platform()
     names = platform.cameras.names
     meta_path = os.path.join(folder, 'meta.npz')
@@ -95,12 +95,12 @@ def main(argv=None) -> int:
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import CameraInfo, Image, JointState
     from std_msgs.msg import Header
-    from stewart_vision.nodes.common import (LATCHED_QOS, RESULT_QOS, SENSOR_QOS,
-                                             camera_info_msg, image_to_msg, ns_to_stamp,
-                                             pose_to_msg, stamp_to_ns)
-    from stewart_vision.nodes.detector_node import DetectorNode
-    from stewart_vision.nodes.estimator_node import EstimatorNode
-    from stewart_vision.nodes.ik_node import IkNode
+    from stewart_vision.ros.conversions import (camera_info_msg, image_to_msg, ns_to_stamp,
+                                                pose_to_msg, stamp_to_ns)
+    from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
+    from stewart_vision.ros.marker_detector import MarkerDetectorNode
+    from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
 
     if args.frames_dir:
         platform, cameras, sets = load_frames(args.frames_dir)
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
                                                 args.seed)
     names = platform.cameras.names
     rclpy.init()
-    detector, estimator, ik = DetectorNode(), EstimatorNode(), IkNode()
+    detector, estimator, ik = MarkerDetectorNode(), PoseEstimatorNode(), InverseKinematicsNode()
     log = {'detect': [], 'fuse': [], 'ik': []}
     timed(detector, '_on_image', log['detect'], lambda c, m: (stamp_to_ns(m.header.stamp), c))
     timed(estimator, '_fuse', log['fuse'], lambda fs, stamp: stamp_to_ns(stamp))

@@ -1,10 +1,10 @@
 # Parameters of every node of the pipeline, at their defaults. Generated from the
-# nodes' specs by `python -m stewart_vision.node_specs --write`; edit a copy and
-# pass it with `--ros-args --params-file <file>`.
-/stewart/sim:
+# nodes' specs by `python -m stewart_vision.ros.node_specs --write`; edit a
+# copy and pass it with `--ros-args --params-file <file>`.
+/**/sim:
   ros__parameters: {platform_file: '', mode: demo, frame_rate_hz: 10.0, tick_rate_hz: 100.0,
     real_time_factor: 1.0, demo_fraction: 0.8, start_time_s: 1.0}
-/stewart/camera_a:
+/**/camera_a:
   ros__parameters:
     camera_name: camera_a
     backend: mujoco
@@ -20,7 +20,7 @@
     extrinsics_file: ''
     file_path: ''
     loop: true
-/stewart/camera_b:
+/**/camera_b:
   ros__parameters:
     camera_name: camera_b
     backend: mujoco
@@ -36,7 +36,7 @@
     extrinsics_file: ''
     file_path: ''
     loop: true
-/stewart/camera_c:
+/**/camera_c:
   ros__parameters:
     camera_name: camera_c
     backend: mujoco
@@ -52,7 +52,7 @@
     extrinsics_file: ''
     file_path: ''
     loop: true
-/stewart/marker_detector:
+/**/marker_detector:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]
     qos: sensor_data
@@ -64,7 +64,7 @@
       colour_weights: [-0.5, 1.0, -0.5]
       min_area_px: 200.0
       roi_margin_px: 8
-/stewart/pose_estimator:
+/**/pose_estimator:
   ros__parameters:
     method: multiview
     cameras: [camera_a, camera_b, camera_c]
@@ -76,9 +76,9 @@
     max_rms_residual_px: 0.5
     corner_noise_px: 0.03
     base_frame: base_link
-/stewart/inverse_kinematics:
+/**/inverse_kinematics:
   ros__parameters: {platform_file: ''}
-/stewart/leg_controller:
+/**/leg_controller:
   ros__parameters:
     platform_file: ''
     target_xyz_m: [0.0, 0.0, 0.0]
@@ -87,7 +87,7 @@
     max_correction_m: 0.005
     feedback_timeout_s: 1.0
     command_rate_hz: 20.0
-/stewart/monitor:
+/**/monitor:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]
     period_s: 1.0

@@ -25,13 +25,13 @@ def ros_context():
 
 @pytest.fixture(scope='module')
 def platform():
-    """The shipped platform description (config/platform.yaml)."""
-    from stewart_vision.platform import load_platform
+    """The shipped platform description (stewart_vision/data/platform.yaml)."""
+    from stewart_vision.geometry.platform import load_platform
     return load_platform()
 
 
 @pytest.fixture(scope='module')
 def cameras(platform):
     """The platform's three nominal cameras at 1280x960 (exact pinhole models)."""
-    from stewart_vision.camera_rig import nominal_cameras
+    from stewart_vision.camera.rig import nominal_cameras
     return nominal_cameras(platform, 1280, 960)

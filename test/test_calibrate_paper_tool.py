@@ -4,11 +4,12 @@ import cv2
 import numpy as np
 import yaml
 
-from stewart_vision.kinematics import inverse_kinematics
-from stewart_vision.paper_method import PaperCalibration, sweep_poses
-from stewart_vision.platform import load_platform
-from stewart_vision.pose_estimation import make_estimator, synthetic_measurements
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.estimation.paper import PaperCalibration, sweep_poses
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.estimation.methods import make_estimator
+from stewart_vision.estimation.types import synthetic_measurements
+from stewart_vision.sim.simulation import PlatformSimulation
 from stewart_vision.tools import calibrate_paper
 
 W, H = 320, 240
@@ -27,7 +28,7 @@ def test_a_recorded_sweep_gives_a_working_calibration(tmp_path, capsys):
         cameras = sim.cameras()
         for i, ext in enumerate(extensions):
             # The platform's own controller drives the legs; FK gives the pose the tool uses.
-            from stewart_vision.kinematics import forward_kinematics
+            from stewart_vision.geometry.kinematics import forward_kinematics
             sim.set_pose(forward_kinematics(platform, ext + platform.leg_offsets_m).pose)
             images = {}
             for name in platform.cameras.names:

@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 import yaml
 
-from stewart_vision.calibration.board_scene import (
-    BoardScene, ChessboardSpec, sample_board_poses)
-from stewart_vision.calibration.extrinsics import (
-    envelope_calibration_poses, plate_poses_from_extensions)
-from stewart_vision.camera_model import load_camera_info, load_extrinsics
-from stewart_vision.camera_sources import FileSource
-from stewart_vision.kinematics import inverse_kinematics
-from stewart_vision.lens_distortion import (
-    WEBCAM_DISTORTION, DistortedSimulationCameras, DistortingRenderer)
-from stewart_vision.marker_detection import DetectorConfig, detect_marker
-from stewart_vision.platform import load_platform
-from stewart_vision.pose_estimation import make_estimator, measurement_from_detection
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.calibration.board_scene import BoardScene, ChessboardSpec, sample_board_poses
+from stewart_vision.calibration.extrinsics import (envelope_calibration_poses,
+                                                   plate_poses_from_extensions)
+from stewart_vision.camera.model import load_camera_info, load_extrinsics
+from stewart_vision.camera.sources import FileSource
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.sim.lens import (DistortedSimulationCameras, DistortingRenderer,
+                                     WEBCAM_DISTORTION)
+from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.estimation.methods import make_estimator
+from stewart_vision.estimation.types import measurement_from_detection
+from stewart_vision.sim.simulation import PlatformSimulation
 from stewart_vision.tools import calibrate_extrinsics, calibrate_intrinsics
 
 W, H = 640, 480

@@ -10,15 +10,16 @@ import pytest
 import yaml
 
 from stewart_vision.calibration import CalibrationError
-from stewart_vision.calibration.extrinsics import (
-    SQUARE_PERMUTATIONS, envelope_calibration_poses, estimate_camera_pose, home_extensions,
-    marker_observation, observations_from_images, plate_poses_from_extensions)
-from stewart_vision.camera_model import load_extrinsics, save_camera_info
-from stewart_vision.camera_rig import nominal_camera_poses
-from stewart_vision.kinematics import inverse_kinematics
-from stewart_vision.lens_distortion import WEBCAM_DISTORTION, DistortedSimulationCameras
-from stewart_vision.platform import load_platform
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.calibration.extrinsics import (SQUARE_PERMUTATIONS, envelope_calibration_poses,
+                                                   estimate_camera_pose, home_extensions,
+                                                   marker_observation, observations_from_images,
+                                                   plate_poses_from_extensions)
+from stewart_vision.camera.model import load_extrinsics, save_camera_info
+from stewart_vision.camera.rig import nominal_camera_poses
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.sim.lens import DistortedSimulationCameras, WEBCAM_DISTORTION
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.sim.simulation import PlatformSimulation
 from stewart_vision.tools import calibrate_extrinsics
 
 W, H = 640, 480
@@ -162,8 +163,8 @@ def test_a_board_on_the_plate_at_home_pins_down_the_camera():
     marker A: many points at known positions fix the tilt that one square cannot."""
     from stewart_vision.calibration.board_scene import ChessboardSpec
     from stewart_vision.calibration.extrinsics import board_observation
-    from stewart_vision.camera_rig import nominal_cameras
-    from stewart_vision.pose import Pose
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.geometry.pose import Pose
     platform = load_platform()
     camera = nominal_cameras(platform, W, H)['camera_a']
     board = ChessboardSpec(5, 4, 0.01)
@@ -220,7 +221,7 @@ def _board_on_plate_image(camera, spec, plate_pose, t_plate_board, px_per_m=8000
 
 def test_cli_board_on_the_plate_with_the_home_pose_only(tmp_path, capsys):
     from stewart_vision.calibration.board_scene import ChessboardSpec
-    from stewart_vision.pose import Pose
+    from stewart_vision.geometry.pose import Pose
     platform = load_platform()
     spec = ChessboardSpec(8, 5, 0.01)
     a = platform.marker_centres_plate()[0]

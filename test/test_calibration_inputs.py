@@ -12,9 +12,9 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
 from stewart_vision.calibration.board_scene import sample_board_poses
-from stewart_vision.calibration.intrinsics import ChessboardSpec, CharucoSpec, calibrate_images
-from stewart_vision.camera_model import CameraModel, intrinsics_from_fovy
-from stewart_vision.nodes.common import image_to_msg
+from stewart_vision.calibration.intrinsics import CharucoSpec, ChessboardSpec, calibrate_images
+from stewart_vision.camera.model import CameraModel, intrinsics_from_fovy
+from stewart_vision.ros.conversions import image_to_msg
 from stewart_vision.tools.calibrate_intrinsics import frames_from_topic
 
 W, H = 640, 480

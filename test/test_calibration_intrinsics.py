@@ -9,14 +9,13 @@ import numpy as np
 import pytest
 
 from stewart_vision.calibration import CalibrationError
-from stewart_vision.calibration.board_scene import (
-    BoardScene, ChessboardSpec, sample_board_poses)
-from stewart_vision.calibration.intrinsics import (
-    BoardView, calibrate_images, select_views, undistortion_error_px)
-from stewart_vision.camera_model import load_camera_info
-from stewart_vision.lens_distortion import WEBCAM_DISTORTION, DistortingRenderer
-from stewart_vision.platform import load_platform
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.calibration.board_scene import BoardScene, ChessboardSpec, sample_board_poses
+from stewart_vision.calibration.intrinsics import (BoardView, calibrate_images, select_views,
+                                                   undistortion_error_px)
+from stewart_vision.camera.model import load_camera_info
+from stewart_vision.sim.lens import DistortingRenderer, WEBCAM_DISTORTION
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.sim.simulation import PlatformSimulation
 from stewart_vision.tools import calibrate_intrinsics
 
 W, H = 640, 480

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from stewart_vision.camera_model import (CameraModel, intrinsics_from_fovy, load_camera_info,
-                                         load_extrinsics, extrinsics_to_yaml, save_camera_info)
-from stewart_vision.pose import Pose
+from stewart_vision.camera.model import (CameraModel, extrinsics_to_yaml, intrinsics_from_fovy,
+                                         load_camera_info, load_extrinsics, save_camera_info)
+from stewart_vision.geometry.pose import Pose
 
 K = intrinsics_from_fovy(640, 480, np.radians(50))
 

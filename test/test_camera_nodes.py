@@ -12,12 +12,14 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image
 
 from ros_helpers import Spinner
-from stewart_vision.camera_model import save_camera_info
-from stewart_vision.camera_rig import nominal_cameras
-from stewart_vision.nodes.camera_node import CameraNode
-from stewart_vision.nodes.common import ParameterError, SENSOR_QOS, msg_to_image, image_to_msg
-from stewart_vision.nodes.sim_node import SimNode
-from stewart_vision.platform import load_platform
+from stewart_vision.camera.model import save_camera_info
+from stewart_vision.camera.rig import nominal_cameras
+from stewart_vision.ros.camera import CameraNode
+from stewart_vision.ros.conversions import image_to_msg, msg_to_image
+from stewart_vision.ros.params import ParameterError
+from stewart_vision.ros.qos import SENSOR_QOS
+from stewart_vision.ros.sim import SimNode
+from stewart_vision.geometry.platform import load_platform
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -95,7 +97,7 @@ def test_v4l2_backend_without_device_fails_with_one_clear_line(tmp_path):
     info = tmp_path / 'camera_a.yaml'
     save_camera_info(nominal_cameras(load_platform(), 160, 120)['camera_a'], str(info))
     proc = subprocess.run(
-        [sys.executable, '-m', 'stewart_vision.nodes.camera_node', '--ros-args',
+        [sys.executable, '-m', 'stewart_vision.ros.camera', '--ros-args',
          '-p', 'backend:=v4l2', '-p', 'device:=/dev/video97', '-p',
          f'camera_info_file:={info}'], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2
@@ -160,7 +162,7 @@ def test_distorted_sim_camera_publishes_its_lens_in_camera_info(ros_context):
 @pytest.mark.skipif(not __import__('glob').glob('/dev/video*'),
                     reason='no /dev/video* device on this machine')
 def test_v4l2_backend_captures_from_a_present_device():
-    from stewart_vision.camera_sources import V4l2Source
+    from stewart_vision.camera.sources import V4l2Source
     device = sorted(__import__('glob').glob('/dev/video*'))[0]
     source = V4l2Source(device, 640, 480, 30.0)
     try:

@@ -12,12 +12,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
 from ros_helpers import Spinner
-from stewart_vision.camera_model import save_camera_info
-from stewart_vision.nodes.camera_node import CameraNode
-from stewart_vision.nodes.common import RESULT_QOS, SENSOR_QOS, stamp_to_ns
-from stewart_vision.nodes.detector_node import DetectorNode
-from stewart_vision.platform import load_platform
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.camera.model import save_camera_info
+from stewart_vision.ros.camera import CameraNode
+from stewart_vision.ros.conversions import stamp_to_ns
+from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
+from stewart_vision.ros.marker_detector import MarkerDetectorNode
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.sim.simulation import PlatformSimulation
 
 W, H = 320, 240
 
@@ -47,7 +48,7 @@ def test_one_marker_per_image_with_the_image_header(ros_context, tmp_path):
         Parameter('file_path', value=str(tmp_path / n)), Parameter('rate_hz', value=5.0),
         Parameter('camera_info_file', value=str(tmp_path / f'{n}.yaml'))])
         for n in platform.cameras.names]
-    detector = DetectorNode(context=ros_context)
+    detector = MarkerDetectorNode(context=ros_context)
     probe = Node('probe', context=ros_context)
     images = {n: [] for n in platform.cameras.names}
     markers = {n: [] for n in platform.cameras.names}
@@ -94,7 +95,7 @@ def test_one_marker_per_image_with_the_image_header(ros_context, tmp_path):
 
 
 def test_frames_without_a_marker_give_empty_polygons_and_nan_centroids(ros_context, tmp_path):
-    from stewart_vision.camera_rig import nominal_cameras
+    from stewart_vision.camera.rig import nominal_cameras
     (tmp_path / 'camera_a').mkdir()
     for i in range(3):
         cv2.imwrite(str(tmp_path / 'camera_a' / f'{i:03d}.png'), np.full((H, W, 3), 90, np.uint8))
@@ -104,7 +105,7 @@ def test_frames_without_a_marker_give_empty_polygons_and_nan_centroids(ros_conte
         Parameter('camera_name', value='camera_a'), Parameter('backend', value='file'),
         Parameter('file_path', value=str(tmp_path / 'camera_a')),
         Parameter('camera_info_file', value=str(tmp_path / 'camera_a.yaml'))])
-    detector = DetectorNode(context=ros_context, parameter_overrides=[
+    detector = MarkerDetectorNode(context=ros_context, parameter_overrides=[
         Parameter('cameras', value=['camera_a'])])
     probe = Node('probe_empty', context=ros_context)
     markers, centroids = [], []

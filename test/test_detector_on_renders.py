@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from stewart_vision.marker_detection import DetectorConfig, detect_marker
-from stewart_vision.platform import load_platform
-from stewart_vision.polygon import polygon_area_centroid
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.geometry.polygon import polygon_area_centroid
+from stewart_vision.sim.simulation import PlatformSimulation
 
 W, H = 640, 480
 N_POSES = 5

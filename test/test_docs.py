@@ -5,7 +5,7 @@ import os
 
 import yaml
 
-from stewart_vision import node_specs
+from stewart_vision.ros import node_specs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -17,21 +17,22 @@ def read(*parts):
 
 def test_pipeline_yaml_is_generated_from_the_specs():
     assert read('config', 'pipeline.yaml') == node_specs.pipeline_yaml(), \
-        'run: python -m stewart_vision.node_specs --write'
+        'run: python -m stewart_vision.ros.node_specs --write'
 
 
 def test_pipeline_yaml_is_a_ros_params_file():
     doc = yaml.safe_load(read('config', 'pipeline.yaml'))
-    assert set(doc) >= {'/stewart/sim', '/stewart/camera_a', '/stewart/camera_c',
-                        '/stewart/marker_detector', '/stewart/pose_estimator'}
-    assert doc['/stewart/camera_b']['ros__parameters']['camera_name'] == 'camera_b'
-    assert doc['/stewart/marker_detector']['ros__parameters']['detector']['scale_factor'] == 30
+    # Wildcard keys: the same file applies under any namespace (README: a second platform).
+    assert set(doc) >= {'/**/sim', '/**/camera_a', '/**/camera_c', '/**/marker_detector',
+                        '/**/pose_estimator'}
+    assert doc['/**/camera_b']['ros__parameters']['camera_name'] == 'camera_b'
+    assert doc['/**/marker_detector']['ros__parameters']['detector']['scale_factor'] == 30
 
 
 def test_readme_parameter_tables_follow_the_specs():
     text = read('README.md')
     assert node_specs.readme_with_tables(text) == text, \
-        'run: python -m stewart_vision.node_specs --write'
+        'run: python -m stewart_vision.ros.node_specs --write'
     for node in node_specs.all_specs():
         assert node in text
 

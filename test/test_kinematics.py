@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from stewart_vision.kinematics import forward_kinematics, inverse_kinematics
-from stewart_vision.platform import load_platform, platform_from_dict
-from stewart_vision.pose import Pose
+from stewart_vision.geometry.kinematics import forward_kinematics, inverse_kinematics
+from stewart_vision.geometry.platform import load_platform, platform_from_dict
+from stewart_vision.geometry.pose import Pose
 
 PLATFORM = load_platform()
 

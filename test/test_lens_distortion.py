@@ -6,14 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from stewart_vision.calibration.board_scene import (
-    BoardScene, ChessboardSpec, sample_board_poses)
+from stewart_vision.calibration.board_scene import BoardScene, ChessboardSpec, sample_board_poses
 from stewart_vision.calibration.intrinsics import find_chessboard
-from stewart_vision.lens_distortion import (
-    WEBCAM_DISTORTION, DistortedSimulationCameras, DistortingRenderer, ideal_rays)
-from stewart_vision.marker_detection import DetectorConfig, detect_marker
-from stewart_vision.platform import load_platform
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.sim.lens import (DistortedSimulationCameras, DistortingRenderer,
+                                     WEBCAM_DISTORTION, ideal_rays)
+from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.sim.simulation import PlatformSimulation
 
 W, H = 640, 480
 

@@ -1,9 +1,9 @@
 """Coarse-to-fine marker detector against synthetic frames of known geometry.
 
-The frames come from ``stewart_vision.synthetic_marker``: every pixel holds the exact fraction of
-its area covered by the marker polygon (16x16 supersampling of edge pixels only; interior and
-exterior pixels are exactly 1 or 0), so the true corners, area centroid and area are known
-independently of the detector.
+The frames come from ``stewart_vision.detection.synthetic``: every pixel holds the exact
+fraction of its area covered by the marker polygon (16x16 supersampling of edge pixels only;
+interior and exterior pixels are exactly 1 or 0), so the true corners, area centroid and area
+are known independently of the detector.
 """
 
 import math
@@ -12,10 +12,10 @@ import cv2
 import numpy as np
 import pytest
 
-from stewart_vision import edge_kernels
-from stewart_vision import synthetic_marker as sm
-from stewart_vision.marker_detection import (DetectionStatus, DetectorConfig, MarkerDetection,
-                                             MarkerTracker, detect_marker, draw_overlay)
+from stewart_vision.detection import edge_kernels
+from stewart_vision.detection import synthetic as sm
+from stewart_vision.detection.detector import (DetectionStatus, DetectorConfig, MarkerDetection,
+                                               MarkerTracker, detect_marker, draw_overlay)
 
 CFG = DetectorConfig()
 
@@ -535,7 +535,7 @@ def test_strong_lens_far_from_the_centre_is_still_a_square():
 
 
 def test_warm_up_compiles_and_a_synthetic_square_is_found():
-    from stewart_vision.marker_detection import warm_up
+    from stewart_vision.detection.detector import warm_up
     warm_up()
     img = np.full((120, 160, 3), 110, np.uint8)
     img[30:90, 50:110] = (40, 180, 60)

@@ -5,9 +5,9 @@ import re
 import cv2
 import numpy as np
 
-from stewart_vision.marker_sheet import (
-    linear_to_srgb, marker_sheet, pdf_bytes, png_dpi, sheet_layout)
-from stewart_vision.platform import load_platform
+from stewart_vision.detection.marker_sheet import (linear_to_srgb, marker_sheet, pdf_bytes,
+                                                   png_dpi, sheet_layout)
+from stewart_vision.geometry.platform import load_platform
 from stewart_vision.tools import print_markers
 
 

@@ -7,12 +7,13 @@ than the multiview fit's.
 import numpy as np
 import pytest
 
-from stewart_vision.paper_method import (
-    PaperCalibration, PaperMethodEstimator, calibrate_paper_from_records, calibrate_paper_method,
-    diagonal_centre, sweep_poses, synthetic_measure_fn)
-from stewart_vision.pose import Pose
-from stewart_vision.pose_estimation import (
-    METHODS, MarkerMeasurement, measurement_from_detection, synthetic_measurements)
+from stewart_vision.estimation.paper import (PaperCalibration, PaperMethodEstimator,
+                                             calibrate_paper_from_records, calibrate_paper_method,
+                                             diagonal_centre, sweep_poses, synthetic_measure_fn)
+from stewart_vision.geometry.pose import Pose
+from stewart_vision.estimation.methods import METHODS
+from stewart_vision.estimation.types import (MarkerMeasurement, measurement_from_detection,
+                                             synthetic_measurements)
 
 
 @pytest.fixture(scope='module')
@@ -170,9 +171,9 @@ def test_rejections_never_raise(platform, cameras, estimator):
 
 def test_rendered_sweep_and_estimate(platform):
     """Calibrate in the simulator (rendered, detected) and estimate two rendered poses."""
-    detection = pytest.importorskip('stewart_vision.marker_detection')
-    from stewart_vision.paper_method import simulation_measure_fn
-    from stewart_vision.simulation import PlatformSimulation
+    from stewart_vision.detection import detector as detection
+    from stewart_vision.estimation.paper import simulation_measure_fn
+    from stewart_vision.sim.simulation import PlatformSimulation
     with PlatformSimulation(platform, 320, 240) as sim:
         cal = calibrate_paper_method(platform, simulation_measure_fn(sim),
                                      heights_m=np.linspace(-0.05, 0.05, 11))

@@ -10,12 +10,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ros_helpers import Spinner
-from stewart_vision.kinematics import inverse_kinematics
-from stewart_vision.nodes.common import RESULT_QOS, stamp_to_ns
-from stewart_vision.pipeline import build_nodes
-from stewart_vision.platform import LEG_NAMES, load_platform
-from stewart_vision.pose import Pose
-from stewart_vision.simulation import PlatformSimulation
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.ros.conversions import stamp_to_ns
+from stewart_vision.ros.qos import RESULT_QOS
+from stewart_vision.ros.pipeline import build_nodes
+from stewart_vision.geometry.platform import LEG_NAMES, load_platform
+from stewart_vision.geometry.pose import Pose
+from stewart_vision.sim.simulation import PlatformSimulation
 
 SMALL = [Parameter('width', value=320), Parameter('height', value=240)]
 # Stated tolerance of the pipeline at 320x240 against the simulator's ground truth (m).

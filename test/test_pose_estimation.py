@@ -5,11 +5,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stewart_vision.pose import Pose, matrix_to_rotation_vector
-from stewart_vision.pose_estimation import (
-    METHODS, MarkerMeasurement, MultiviewEstimator, PoseEstimate, make_estimator,
-    measurement_from_corners, measurement_from_detection, polygon_area_centroid,
-    synthetic_measurements)
+from stewart_vision.geometry.pose import Pose, matrix_to_rotation_vector
+from stewart_vision.estimation.methods import METHODS, make_estimator
+from stewart_vision.estimation.multiview import MultiviewEstimator
+from stewart_vision.estimation.types import (MarkerMeasurement, PoseEstimate,
+                                             measurement_from_corners, measurement_from_detection,
+                                             synthetic_measurements)
+from stewart_vision.geometry.polygon import polygon_area_centroid
 
 DISTORTION = np.array([-0.25, 0.08, 0.001, -0.0015, 0.002])
 
@@ -30,7 +32,7 @@ def test_pose_jacobian_matches_finite_differences(platform, distorted):
     names = list(platform.cameras.names)
     pose = Pose.from_rpy(0.01, -0.02, 0.26, 0.1, -0.05, 0.1)
     _, jac = est._project(names, pose.rotation, pose.position)
-    from stewart_vision.pose import rotation_vector_to_matrix
+    from stewart_vision.geometry.pose import rotation_vector_to_matrix
     e = 1e-7
     cols = []
     for k in range(6):
@@ -230,8 +232,8 @@ def test_measurement_helpers():
 
 def test_rendered_images(platform):
     """A few poses rendered by MuJoCo and measured by the marker detector."""
-    detection = pytest.importorskip('stewart_vision.marker_detection')
-    from stewart_vision.simulation import PlatformSimulation
+    from stewart_vision.detection import detector as detection
+    from stewart_vision.sim.simulation import PlatformSimulation
     rng = np.random.default_rng(6)
     with PlatformSimulation(platform, 320, 240) as sim:
         cams = sim.cameras()

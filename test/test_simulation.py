@@ -4,12 +4,12 @@ cameras render where the published intrinsics say."""
 import numpy as np
 import pytest
 
-from stewart_vision.camera_rig import nominal_cameras, required_fovy
-from stewart_vision.kinematics import inverse_kinematics
-from stewart_vision.platform import load_platform
-from stewart_vision.polygon import polygon_area_centroid
-from stewart_vision.pose import Pose
-from stewart_vision.simulation import PlatformSimulation, demo_pose
+from stewart_vision.camera.rig import nominal_cameras, required_fovy
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.geometry.polygon import polygon_area_centroid
+from stewart_vision.geometry.pose import Pose
+from stewart_vision.sim.simulation import PlatformSimulation, demo_pose
 
 PLATFORM = load_platform()
 

@@ -3,9 +3,9 @@ never a yaml traceback."""
 
 import pytest
 
-from stewart_vision.camera_model import load_camera_info, load_extrinsics
-from stewart_vision.paper_method import PaperCalibration
-from stewart_vision.platform import load_platform
+from stewart_vision.camera.model import load_camera_info, load_extrinsics
+from stewart_vision.estimation.paper import PaperCalibration
+from stewart_vision.geometry.platform import load_platform
 
 LOADERS = [load_platform, load_camera_info, load_extrinsics, PaperCalibration.load]
 

@@ -27,7 +27,7 @@ def iter_frames(path: str, step: int = 1):
     Raises:
         CalibrationError: the path is missing, empty or unreadable.
     """
-    from stewart_vision.camera_sources import (CameraSourceError, FileSource, list_image_files,
+    from stewart_vision.camera.sources import (CameraSourceError, FileSource, list_image_files,
                                                read_image_file)
     if not os.path.exists(path):
         raise CalibrationError(f'input {path!r} does not exist')

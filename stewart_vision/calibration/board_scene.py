@@ -23,10 +23,10 @@ import numpy as np
 os.environ.setdefault('MUJOCO_GL', 'egl')
 import mujoco  # noqa: E402  (MUJOCO_GL must be set first)
 
-from stewart_vision.camera_model import (  # noqa: E402
-    CameraModel, MUJOCO_TO_OPTICAL, intrinsics_from_fovy)
-from stewart_vision.mujoco_model import mjcf_vector  # noqa: E402
-from stewart_vision.pose import (  # noqa: E402
+from stewart_vision.camera.model import (  # noqa: E402
+    MUJOCO_TO_OPTICAL, CameraModel, intrinsics_from_fovy)
+from stewart_vision.sim.mjcf import mjcf_vector  # noqa: E402
+from stewart_vision.geometry.pose import (  # noqa: E402
     Pose, matrix_to_quaternion, rotation_vector_to_matrix)
 
 # Black squares are boxes this thick (m) in front of the white plate: far thicker than the
@@ -131,7 +131,7 @@ class BoardScene:
     def for_platform(platform, board: ChessboardSpec, width: int = 640,
                      height: int = 480) -> 'BoardScene':
         """A scene whose camera has the platform cameras' fovy for this image size."""
-        from stewart_vision.camera_rig import camera_fovy
+        from stewart_vision.camera.rig import camera_fovy
         return BoardScene(board, width, height, camera_fovy(platform, width, height))
 
     def camera_model(self) -> CameraModel:

@@ -37,11 +37,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from stewart_vision.calibration import CalibrationError
-from stewart_vision.camera_model import CameraModel
-from stewart_vision.kinematics import forward_kinematics
-from stewart_vision.platform import Platform
-from stewart_vision.polygon import SQUARE_CORNER_ORDERINGS
-from stewart_vision.pose import (Pose, matrix_to_rotation_vector, rotation_vector_to_matrix)
+from stewart_vision.camera.model import CameraModel
+from stewart_vision.geometry.kinematics import forward_kinematics
+from stewart_vision.geometry.platform import Platform
+from stewart_vision.geometry.polygon import SQUARE_CORNER_ORDERINGS
+from stewart_vision.geometry.pose import Pose, matrix_to_rotation_vector, rotation_vector_to_matrix
 
 # The 8 ways of assigning 4 detected corners to a square's 4 known corners.
 SQUARE_PERMUTATIONS = tuple(tuple(row) for row in SQUARE_CORNER_ORDERINGS.tolist())
@@ -101,7 +101,7 @@ def plate_poses_from_extensions(platform: Platform, extensions_m) -> list[Pose]:
 
 def home_extensions(platform: Platform) -> np.ndarray:
     """Leg extensions (6,) m of the home pose."""
-    from stewart_vision.kinematics import inverse_kinematics
+    from stewart_vision.geometry.kinematics import inverse_kinematics
     return inverse_kinematics(platform, platform.home_pose).extensions_m[0]
 
 
@@ -296,7 +296,7 @@ def estimate_camera_pose(camera: CameraModel, observations: list[Observation],
 # --- images to observations --------------------------------------------------------------------
 def detect_marker_corners(image_rgb: np.ndarray, camera: CameraModel, config=None):
     """(4, 2) marker corners (raw px) in an RGB image, or None; uses marker_detection."""
-    from stewart_vision.marker_detection import DetectorConfig, detect_marker
+    from stewart_vision.detection.detector import DetectorConfig, detect_marker
     det = detect_marker(image_rgb, config or DetectorConfig(),
                         lens=camera if camera.has_distortion else None)
     return np.asarray(det.corners, dtype=float) if det.found else None
@@ -329,8 +329,8 @@ def envelope_calibration_poses(platform: Platform, n: int, rng: np.random.Genera
                                fraction: float = 0.9) -> list[Pose]:
     """Home plus n - 1 plate poses spread over the envelope (corners, then random) for a
     calibration run; the leg extensions to drive them to are ``inverse_kinematics``."""
-    from stewart_vision.camera_rig import envelope_extremes
-    from stewart_vision.kinematics import inverse_kinematics
+    from stewart_vision.camera.rig import envelope_extremes
+    from stewart_vision.geometry.kinematics import inverse_kinematics
     home = platform.home_pose
     extremes = envelope_extremes(platform)
     order = rng.permutation(len(extremes))

@@ -20,7 +20,7 @@ import numpy as np
 
 from stewart_vision.calibration import CalibrationError, to_gray
 from stewart_vision.calibration.board_scene import ChessboardSpec
-from stewart_vision.camera_model import CameraModel
+from stewart_vision.camera.model import CameraModel
 
 
 @dataclass(frozen=True)

@@ -71,7 +71,7 @@ def load_legs(path: str, platform) -> np.ndarray:
 def _board(args):
     """(ChessboardSpec, T_plate_board) from the --board options; ValueError if incomplete."""
     from stewart_vision.calibration.board_scene import ChessboardSpec
-    from stewart_vision.pose import Pose
+    from stewart_vision.geometry.pose import Pose
     cols, sep, rows = args.board.lower().partition('x')
     if not sep or not cols.isdigit() or not rows.isdigit():
         raise ValueError(f'--board is COLSxROWS inner corners, e.g. 9x6, got {args.board!r}')
@@ -127,13 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from stewart_vision.calibration import CalibrationError, iter_frames
-    from stewart_vision.calibration.extrinsics import (
-        estimate_camera_pose, home_extensions, observations_from_images,
-        plate_poses_from_extensions)
-    from stewart_vision.camera_model import extrinsics_to_yaml, load_camera_info, \
-        load_extrinsics
-    from stewart_vision.camera_rig import nominal_camera_poses
-    from stewart_vision.platform import load_platform
+    from stewart_vision.calibration.extrinsics import (estimate_camera_pose, home_extensions,
+                                                       observations_from_images,
+                                                       plate_poses_from_extensions)
+    from stewart_vision.camera.model import extrinsics_to_yaml, load_camera_info, load_extrinsics
+    from stewart_vision.camera.rig import nominal_camera_poses
+    from stewart_vision.geometry.platform import load_platform
 
     def fail(code, message):
         print(f'{PROG}: error: {message}', file=sys.stderr)

@@ -26,7 +26,7 @@ def frames_from_topic(topic: str, count: int, period_s: float = 0.5, timeout_s: 
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
-    from stewart_vision.nodes.common import msg_to_image
+    from stewart_vision.ros.conversions import msg_to_image
 
     rclpy.init()
     frames, last = [], [0.0]
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     from stewart_vision.calibration import CalibrationError, iter_frames
     from stewart_vision.calibration.board_scene import ChessboardSpec
     from stewart_vision.calibration.intrinsics import CharucoSpec, calibrate_images
-    from stewart_vision.camera_model import save_camera_info
+    from stewart_vision.camera.model import save_camera_info
 
     def fail(code, message):
         print(f'{PROG}: error: {message}', file=sys.stderr)

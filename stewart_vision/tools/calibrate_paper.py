@@ -23,9 +23,9 @@ from stewart_vision.yaml_files import read_yaml_mapping
 def _records_from_file(platform, path, detector_config):
     """(plate pose, measurements) per record of a recorded sweep YAML; ValueError if bad."""
     from stewart_vision.calibration.extrinsics import plate_poses_from_extensions
-    from stewart_vision.camera_sources import CameraSourceError, read_image_file
-    from stewart_vision.marker_detection import detect_marker
-    from stewart_vision.pose_estimation import measurement_from_detection
+    from stewart_vision.camera.sources import CameraSourceError, read_image_file
+    from stewart_vision.detection.detector import detect_marker
+    from stewart_vision.estimation.types import measurement_from_detection
     doc = read_yaml_mapping(path, 'sweep records')
     if not isinstance(doc.get('records'), list):
         raise ValueError(f'{path} needs a mapping with a list of records (see --help)')
@@ -65,12 +65,12 @@ def main(argv=None) -> int:
     parser.add_argument('--height', type=int, default=480)
     parser.add_argument('--output', '-o', default='paper_calibration.yaml')
     args = parser.parse_args(argv)
-    from stewart_vision.kinematics import inverse_kinematics
-    from stewart_vision.marker_detection import DetectorConfig
-    from stewart_vision.paper_method import (calibrate_paper_from_records,
-                                             calibrate_paper_method, simulation_measure_fn,
-                                             sweep_poses)
-    from stewart_vision.platform import load_platform
+    from stewart_vision.geometry.kinematics import inverse_kinematics
+    from stewart_vision.detection.detector import DetectorConfig
+    from stewart_vision.estimation.paper import (calibrate_paper_from_records,
+                                                 calibrate_paper_method, simulation_measure_fn,
+                                                 sweep_poses)
+    from stewart_vision.geometry.platform import load_platform
     try:
         platform = load_platform(args.platform)
         if args.print_sweep:
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
                 print(' '.join(f'{v:.9f}' for v in ext))
             return 0
         if args.sim:
-            from stewart_vision.simulation import PlatformSimulation
+            from stewart_vision.sim.simulation import PlatformSimulation
             with PlatformSimulation(platform, args.width, args.height) as sim:
                 calibration = calibrate_paper_method(platform, simulation_measure_fn(sim))
             count = len(sweep_poses(platform))

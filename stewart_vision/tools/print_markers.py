@@ -29,8 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from stewart_vision.marker_sheet import default_png_name, marker_sheet
-    from stewart_vision.platform import load_platform
+    from stewart_vision.detection.marker_sheet import default_png_name, marker_sheet
+    from stewart_vision.geometry.platform import load_platform
 
     def fail(message):
         print(f'{PROG}: error: {message}', file=sys.stderr)

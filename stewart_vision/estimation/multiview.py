@@ -1,0 +1,352 @@
+"""The multiview pose estimate: the plate pose from all cameras' marker corners.
+
+:class:`MultiviewEstimator` (method ``multiview``, the default) takes calibrated pinhole cameras
+(intrinsics, plumb_bob distortion, pose T_base_optical) and the platform's rigid marker layout.
+Levenberg-Marquardt over the six pose parameters minimises the reprojection error of all visible
+marker corners (twelve with three cameras), with an analytic Jacobian through the distortion
+model. The rotation is a local perturbation about the fixed base axes, ``R <- exp([w]x) R``,
+``t <- t + dt``, which is also the parametrisation of the returned covariance (ROS
+PoseWithCovariance: x, y, z, rot_x, rot_y, rot_z about the fixed base axes, m and rad).
+
+Residual conventions: ``rms_residual_px`` is the RMS reprojection distance per corner,
+``sqrt(sum |r_i|^2 / N_corners)`` (what OpenCV reports). The covariance is
+``sigma^2 (J^T J)^-1`` with ``sigma = max(corner_noise_px, sigma_hat)`` where
+``sigma_hat = sqrt(sum |r_i|^2 / (2 N_corners - 6))`` is the per-coordinate residual standard
+deviation (degrees-of-freedom corrected), so the covariance is honest for isotropic per-coordinate
+corner noise of ``corner_noise_px``.
+
+Nothing here raises on bad measurements: :meth:`PoseEstimator.estimate` returns an invalid
+:class:`PoseEstimate` (``pose=None``) with a reason instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import itertools
+
+import numpy as np
+
+from stewart_vision.camera.model import CameraModel
+from stewart_vision.estimation.types import MarkerMeasurement, PoseEstimate, rejected, signed_area
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.platform import Platform
+from stewart_vision.geometry.polygon import SQUARE_CORNER_ORDERINGS, polygon_area_centroid
+from stewart_vision.geometry.pose import Pose, rotation_vector_to_matrix
+
+
+@dataclass
+class MultiviewConfig:
+    min_markers: int = 3
+    max_rms_residual_px: float = 0.5
+    corner_noise_px: float = 0.03       # expected per-coordinate corner noise (covariance floor)
+    max_iterations: int = 50
+    check_workspace: bool = True
+    cold_start_rms_px: float = 2.0      # try further starts when a fit ends above this
+
+
+class MultiviewEstimator:
+    """Least-squares fit of the rigid marker layout to all cameras' corners (see module doc)."""
+
+    def __init__(self, platform: Platform, cameras: dict[str, CameraModel],
+                 config: MultiviewConfig | None = None, **overrides):
+        self.platform = platform
+        self.config = config or MultiviewConfig()
+        if overrides:
+            unknown = set(overrides) - set(MultiviewConfig.__dataclass_fields__)
+            if unknown:
+                raise ValueError(f'unknown multiview parameters {sorted(unknown)}; known: '
+                                 f'{sorted(MultiviewConfig.__dataclass_fields__)}')
+            self.config = MultiviewConfig(**{**self.config.__dict__, **overrides})
+        if self.config.min_markers < 2:
+            raise ValueError('multiview min_markers must be >= 2 (one square has a mirror '
+                             'ambiguity near the straight-down view)')
+        missing = [n for n in platform.cameras.names if n not in cameras]
+        if missing:
+            raise ValueError(f'multiview needs a camera model for {missing}')
+        for n in platform.cameras.names:
+            if cameras[n].pose is None:
+                raise ValueError(f'camera {n} has no pose (extrinsics) for the multiview method')
+        self.cameras = {n: cameras[n] for n in platform.cameras.names}
+        self._model = {n: c for n, c in zip(platform.cameras.names,
+                                            platform.marker_corners_plate())}
+        self._cam_rt = {}
+        for n, cam in self.cameras.items():
+            inv = cam.pose.inverse()
+            self._cam_rt[n] = (inv.rotation, inv.position)
+        self._stacks: dict = {}
+        self._last: Pose | None = None
+
+    def reset(self) -> None:
+        self._last = None
+
+    # ---------------------------------------------------------------------------------------------
+    def _usable(self, measurements: dict[str, MarkerMeasurement]):
+        used, notes = {}, []
+        for name in self.platform.cameras.names:
+            m = measurements.get(name)
+            if m is None or m.corners is None:
+                notes.append(f'{name}: no marker')
+                continue
+            try:
+                c = np.asarray(m.corners, dtype=float).reshape(4, 2)
+            except (ValueError, TypeError):
+                notes.append(f'{name}: corners are not 4x2')
+                continue
+            if not np.all(np.isfinite(c)):
+                notes.append(f'{name}: non-finite corners')
+                continue
+            if abs(signed_area(c)) < 1e-6:
+                notes.append(f'{name}: degenerate corners')
+                continue
+            used[name] = c
+        return used, notes
+
+    def _stack(self, names: tuple[str, ...]):
+        """Per-corner camera parameters of a set of cameras, stacked for one vectorised pass."""
+        cached = self._stacks.get(names)
+        if cached is None:
+            def rep(f):
+                return np.concatenate([np.repeat(f(n)[None], 4, axis=0) for n in names])
+            cached = dict(
+                model=np.concatenate([self._model[n] for n in names]),
+                rcb=rep(lambda n: self._cam_rt[n][0]), tcb=rep(lambda n: self._cam_rt[n][1]),
+                kk=rep(lambda n: self.cameras[n].k[:2, :2]),
+                cc=rep(lambda n: self.cameras[n].k[:2, 2]),
+                d=rep(lambda n: self.cameras[n].d),
+                distorted=any(self.cameras[n].has_distortion for n in names))
+            self._stacks[names] = cached
+        return cached
+
+    def _project(self, names, rot: np.ndarray, t: np.ndarray, jac: bool = True):
+        """Pixels (4*len(names), 2) of the model corners of ``names`` for plate pose (rot, t),
+        and optionally the Jacobian (8*len(names), 6) w.r.t. [dt, w] (base-axis perturbation)."""
+        st = self._stack(tuple(names))
+        arm = st['model'] @ rot.T                                   # R p
+        pc = np.einsum('nij,nj->ni', st['rcb'], arm + t) + st['tcb']
+        z = pc[:, 2]
+        x, y = pc[:, 0] / z, pc[:, 1] / z
+        if st['distorted']:
+            k1, k2, p1, p2, k3 = st['d'].T
+            r2 = x * x + y * y
+            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+            yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        else:
+            xd, yd = x, y
+        kk = st['kk']
+        px = np.empty((len(pc), 2))
+        px[:, 0] = kk[:, 0, 0] * xd + kk[:, 0, 1] * yd + st['cc'][:, 0]
+        px[:, 1] = kk[:, 1, 0] * xd + kk[:, 1, 1] * yd + st['cc'][:, 1]
+        if not jac:
+            return px, None
+        dn = np.zeros((len(pc), 2, 3))
+        dn[:, 0, 0] = dn[:, 1, 1] = 1 / z
+        dn[:, 0, 2] = -x / z
+        dn[:, 1, 2] = -y / z
+        if st['distorted']:
+            drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+            jd = np.empty((len(pc), 2, 2))
+            jd[:, 0, 0] = radial + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+            jd[:, 0, 1] = jd[:, 1, 0] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+            jd[:, 1, 1] = radial + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+            kk = kk @ jd
+        dpx = kk @ dn @ st['rcb']                                   # d px / d x_base
+        j = np.empty((len(pc), 2, 6))
+        j[:, :, :3] = dpx
+        # d x_base / d w = -[R p]x, so a row a of dpx maps to a (-[arm]x) = arm x a.
+        a0, a1, a2 = arm[:, None, 0], arm[:, None, 1], arm[:, None, 2]
+        j[:, :, 3] = a1 * dpx[:, :, 2] - a2 * dpx[:, :, 1]
+        j[:, :, 4] = a2 * dpx[:, :, 0] - a0 * dpx[:, :, 2]
+        j[:, :, 5] = a0 * dpx[:, :, 1] - a1 * dpx[:, :, 0]
+        return px, j.reshape(-1, 6)
+
+    def _match(self, observed: dict[str, np.ndarray], pose: Pose) -> dict[str, np.ndarray]:
+        """Reorder each camera's corners to the model order: the cyclic shift and direction that
+        best fit the projection of ``pose`` (centroids removed, so translation doesn't matter)."""
+        names = list(observed)
+        pred, _ = self._project(names, pose.rotation, pose.position, jac=False)
+        out = {}
+        for i, n in enumerate(names):
+            pr = pred[4 * i:4 * i + 4]
+            pr = pr - pr.mean(axis=0)
+            obs = observed[n]
+            oc = obs - obs.mean(axis=0)
+            cand = oc[SQUARE_CORNER_ORDERINGS]                             # (8, 4, 2)
+            k = int(np.argmin(np.sum((cand - pr) ** 2, axis=(1, 2))))
+            out[n] = obs[SQUARE_CORNER_ORDERINGS[k]]
+        return out
+
+    def _solve(self, observed: dict[str, np.ndarray], start: Pose):
+        """Levenberg-Marquardt from ``start``.
+
+        Returns (pose, J, residual, iterations, converged).
+        """
+        names = list(observed)
+        obs = np.concatenate([observed[n] for n in names])
+        rot, t = start.rotation, start.position.copy()
+
+        def evaluate(rot, t, jac=True):
+            px, j = self._project(names, rot, t, jac)
+            return (px - obs).ravel(), j
+
+        r, j = evaluate(rot, t)
+        cost = r @ r
+        lam = 1e-4
+        converged = False
+        it = 0
+        for it in range(1, self.config.max_iterations + 1):
+            if not np.isfinite(cost):
+                break
+            jtj = j.T @ j
+            g = j.T @ r
+            # Converged when the Gauss-Newton step would lower the cost by a negligible amount.
+            try:
+                predicted = g @ np.linalg.solve(jtj, g)
+            except np.linalg.LinAlgError:
+                predicted = np.inf
+            if predicted <= 1e-13 * cost + 1e-26:
+                converged = True
+                break
+            accepted = False
+            for _ in range(14):
+                a = jtj + lam * np.diag(np.diag(jtj))
+                try:
+                    step = -np.linalg.solve(a, g)
+                except np.linalg.LinAlgError:
+                    lam *= 10
+                    continue
+                rot_n = rotation_vector_to_matrix(step[3:]) @ rot
+                t_n = t + step[:3]
+                r_n, _ = evaluate(rot_n, t_n, jac=False)
+                cost_n = r_n @ r_n
+                if np.isfinite(cost_n) and cost_n <= cost:
+                    accepted = True
+                    break
+                lam *= 10
+            if not accepted:
+                # Rounding noise: no step lowers the cost although GN predicts a (small) gain.
+                converged = bool(predicted <= 1e-8 * cost + 1e-20)
+                break
+            rot, t = rot_n, t_n
+            r, j = evaluate(rot, t)
+            cost = r @ r
+            lam = max(lam / 10, 1e-9)
+            if np.max(np.abs(step)) < 1e-12:
+                converged = True
+                break
+        u, _, vt = np.linalg.svd(rot)            # re-orthonormalise
+        rot = u @ vt
+        if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(t))):
+            return None, j, r, it, False
+        return Pose.from_matrix(rot, t), j, r, it, converged
+
+    def _starts(self, observed: dict[str, np.ndarray]):
+        """Start poses, best first, made only when asked for: the warm start (last pose) usually
+        converges, and the linear start costs a ray back-projection per marker."""
+        if self._last is not None:
+            yield self._last
+        lin = self._linear_init(observed)
+        if lin is not None:
+            yield lin
+        home = self.platform.home_pose
+        yield home
+        a = self.platform.envelope.rotation_rad or 0.1
+        for sx, sy in itertools.product((-1, 1), repeat=2):
+            yield Pose.from_rpy(*home.position, sx * a, sy * a, 0.0)
+
+    def _linear_init(self, observed: dict[str, np.ndarray]) -> Pose | None:
+        """Marker centres from back-projected centroids at the depth their apparent size implies,
+        then a Kabsch fit of the model marker centres to them (needs >= 3 markers; else None)."""
+        if len(observed) < 3:
+            return None
+        try:
+            pts, model = [], []
+            side = self.platform.marker_side_m
+            centres = {n: c for n, c in zip(self.platform.cameras.names,
+                                            self.platform.marker_centres_plate())}
+            for n, c in observed.items():
+                cam = self.cameras[n]
+                area, cen = polygon_area_centroid(c)
+                ray = cam.pixels_to_rays(cen[None])[0]
+                f = np.sqrt(cam.k[0, 0] * cam.k[1, 1])
+                depth = f * side / np.sqrt(area)     # along the optical axis
+                p_opt = ray / ray[2] * depth
+                pts.append(cam.pose.transform(p_opt))
+                model.append(centres[n])
+            pts, model = np.array(pts), np.array(model)
+            pc, mc = pts.mean(axis=0), model.mean(axis=0)
+            h = (model - mc).T @ (pts - pc)
+            u, _, vt = np.linalg.svd(h)
+            dmat = np.diag([1, 1, np.sign(np.linalg.det(vt.T @ u.T))])
+            rot = vt.T @ dmat @ u.T
+            pose = Pose.from_matrix(rot, pc - rot @ mc)
+            return pose
+        except Exception:  # noqa: BLE001 - an initialisation helper must never raise
+            return None
+
+    def estimate(self, measurements: dict[str, MarkerMeasurement]) -> PoseEstimate:
+        try:
+            return self._estimate(measurements)
+        except Exception as exc:  # noqa: BLE001 - never raise on bad measurements
+            return rejected(f'estimation failed: {exc!r}')
+
+    def _fit(self, observed, start):
+        matched = self._match(observed, start)
+        pose, j, r, it, conv = self._solve(matched, start)
+        if pose is not None:
+            rematched = self._match(observed, pose)
+            if any(not np.array_equal(rematched[n], matched[n]) for n in observed):
+                pose2, j2, r2, it2, conv2 = self._solve(rematched, pose)
+                if pose2 is not None and r2 @ r2 < r @ r:
+                    pose, j, r, conv = pose2, j2, r2, conv2
+                it += it2
+        return pose, j, r, it, conv
+
+    def _estimate(self, measurements) -> PoseEstimate:
+        cfg = self.config
+        observed, notes = self._usable(measurements or {})
+        if len(observed) < cfg.min_markers:
+            return rejected(f'{len(observed)} usable markers, need {cfg.min_markers}'
+                            + (f' ({"; ".join(notes)})' if notes else ''))
+        n_corners = 4 * len(observed)
+        best = None
+        total_it = 0
+        for start in self._starts(observed):
+            pose, j, r, it, conv = self._fit(observed, start)
+            total_it += it
+            if pose is None:
+                continue
+            rms = float(np.sqrt(r @ r / n_corners))
+            if best is None or (conv, -rms) > (best[3], -best[4]):
+                best = (pose, j, r, conv, rms)
+            if conv and rms <= min(cfg.cold_start_rms_px, cfg.max_rms_residual_px):
+                break
+        if best is None:
+            return rejected('no finite solution', iterations=total_it)
+        pose, j, r, conv, rms = best
+        if not np.isfinite(rms):
+            return rejected('non-finite residual', iterations=total_it)
+        if not conv:
+            return rejected(f'no convergence (rms {rms:.3g} px)', rms, total_it)
+        if rms > cfg.max_rms_residual_px:
+            return rejected(f'rms residual {rms:.3g} px > {cfg.max_rms_residual_px} px',
+                            rms, total_it)
+        legs = None
+        if cfg.check_workspace:
+            legs = ik = inverse_kinematics(self.platform, pose)
+            if not ik.reachable[0]:
+                return rejected('pose outside the workspace: leg extensions '
+                                f'{np.round(ik.extensions_m[0] * 1e3, 2).tolist()} mm outside '
+                                f'stroke {[s * 1e3 for s in self.platform.stroke_m]} mm',
+                                rms, total_it)
+        dof = max(2 * n_corners - 6, 1)
+        sigma = max(cfg.corner_noise_px, float(np.sqrt(r @ r / dof)))
+        try:
+            cov = sigma ** 2 * np.linalg.inv(j.T @ j)
+        except np.linalg.LinAlgError:
+            return rejected('singular geometry (J^T J not invertible)', rms, total_it)
+        if not np.all(np.isfinite(cov)):
+            return rejected('non-finite covariance', rms, total_it)
+        cov = (cov + cov.T) / 2
+        self._last = pose
+        return PoseEstimate(pose, cov, True, '', rms, total_it, legs)

@@ -1,0 +1,159 @@
+"""Camera-publisher node: one per camera (camera_a, camera_b, camera_c).
+
+Publishes ``<camera>/image_raw`` (sensor_msgs/Image, rgb8) and ``<camera>/camera_info``
+(sensor_msgs/CameraInfo) with one header: the stamp of the scene state the image shows and
+frame_id ``<camera>_optical_frame``; and ``<camera>/camera_pose`` (geometry_msgs/PoseStamped,
+latched: T_base_optical in base_link, when known).
+
+Backends: ``mujoco`` renders the simulated platform at each ground-truth pose the sim
+publishes (``ground_truth/pose``; the sim's frame trigger), ``v4l2`` reads a real camera,
+``file`` replays a folder of images or a video.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+
+from stewart_vision.camera.model import load_camera_info, load_extrinsics
+from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
+                                           check_camera_matches)
+from stewart_vision.sim.source import MujocoSource
+from stewart_vision.ros.conversions import camera_info_msg, image_to_msg, msg_to_pose, pose_to_msg
+from stewart_vision.ros.entry import run_node
+from stewart_vision.ros.params import declare_parameters
+from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, RESULT_QOS, image_qos
+from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.shared_params import PLATFORM_FILE, check_camera_names
+from stewart_vision.geometry.platform import load_platform
+
+SPECS = (
+    Param('camera_name', 'camera_a', 'Camera name: topics are <camera_name>/image_raw etc.'),
+    Param('backend', 'mujoco', 'Image source', choices=('mujoco', 'v4l2', 'file')),
+    Param('width', 640, 'Image width', min_value=16, max_value=8192, unit='px'),
+    Param('height', 480, 'Image height', min_value=12, max_value=8192, unit='px'),
+    Param('rate_hz', 10.0, 'Frame rate of the v4l2 and file backends (mujoco: the sim '
+          'frame_rate_hz triggers frames)', min_value=0.1, max_value=240.0, unit='Hz'),
+    Param('qos', 'sensor_data', 'QoS of image_raw and camera_info', choices=QOS_CHOICES),
+    Param('supersample', 1, 'mujoco: render this many times larger and average down '
+          '(pixel-area integration)', min_value=1, max_value=4),
+    Param('distortion', (0.0, 0.0, 0.0, 0.0, 0.0), 'mujoco: render through a plumb_bob lens '
+          '(k1, k2, p1, p2, k3); camera_info carries the same coefficients'),
+    PLATFORM_FILE,
+    Param('device', '/dev/video0', 'v4l2: capture device'),
+    Param('camera_info_file', '', 'v4l2/file: camera_calibration_parsers YAML (required)'),
+    Param('extrinsics_file', '', 'v4l2/file: YAML with this camera\'s pose in the base frame '
+          '(calibrate_extrinsics); empty: no camera_pose'),
+    Param('file_path', '', 'file: a folder of images (sorted by name) or a video file'),
+    Param('loop', True, 'file: start again at the end'),
+)
+SUMMARY = 'camera: publishes one camera\'s images and camera_info (mujoco, v4l2 or file).'
+
+
+class CameraNode(Node):
+    def __init__(self, **kwargs):
+        namespace = kwargs.pop('namespace', '/stewart')
+        probe = kwargs.pop('camera_name', None)
+        super().__init__(probe or 'camera', namespace=namespace, **kwargs)
+        self.p = declare_parameters(self, SPECS)
+        self.platform = load_platform(self.p['platform_file'] or None)
+        self.name = check_camera_names([self.p['camera_name']], self.platform)[0]
+        self.frame_id = f'{self.name}_optical_frame'
+        qos = image_qos(self.p['qos'])
+        self.image_pub = self.create_publisher(Image, f'{self.name}/image_raw', qos)
+        self.info_pub = self.create_publisher(CameraInfo, f'{self.name}/camera_info', qos)
+        self.pose_pub = self.create_publisher(PoseStamped, f'{self.name}/camera_pose',
+                                              LATCHED_QOS)
+        self.frames = 0
+        backend = self.p['backend']
+        if backend == 'mujoco':
+            if len(self.p['distortion']) != 5:
+                raise ValueError('distortion needs five plumb_bob coefficients k1 k2 p1 p2 k3')
+            self.source = MujocoSource(self.platform, self.name,
+                                       self.p['width'], self.p['height'], self.p['supersample'],
+                                       self.p['distortion'])
+            self.camera = self.source.camera
+            self.create_subscription(PoseStamped, 'ground_truth/pose', self._on_scene_state,
+                                     RESULT_QOS)
+        else:
+            if not self.p['camera_info_file']:
+                raise ValueError(f'backend {backend} needs camera_info_file (a '
+                                 'camera_calibration_parsers YAML; see calibrate_intrinsics)')
+            self.camera = load_camera_info(self.p['camera_info_file'], self.name)
+            if self.p['extrinsics_file']:
+                poses = load_extrinsics(self.p['extrinsics_file'])
+                if self.name not in poses:
+                    raise ValueError(f'{self.p["extrinsics_file"]} has no pose for {self.name}')
+                self.camera = self.camera.with_pose(poses[self.name])
+            try:
+                if backend == 'v4l2':
+                    self.source = V4l2Source(self.p['device'], self.camera.width,
+                                             self.camera.height, self.p['rate_hz'])
+                else:
+                    self.source = FileSource(self.p['file_path'], self.p['loop'])
+            except CameraSourceError as exc:
+                raise ValueError(f'{self.name}: {exc}') from None
+            self.create_timer(1.0 / self.p['rate_hz'], self._on_timer)
+        if self.camera.pose is not None:
+            msg = PoseStamped()
+            msg.header.frame_id = 'base_link'
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.pose = pose_to_msg(self.camera.pose)
+            self.pose_pub.publish(msg)
+        self.get_logger().info(f'{self.name}: {backend} {self.camera.width}x'
+                               f'{self.camera.height}')
+
+    def _publish(self, image, stamp) -> None:
+        header = Header(stamp=stamp, frame_id=self.frame_id)
+        self.image_pub.publish(image_to_msg(image, header))
+        self.info_pub.publish(camera_info_msg(self.camera, header))
+        self.frames += 1
+
+    def _on_scene_state(self, msg: PoseStamped) -> None:
+        try:
+            image = self.source.render(msg_to_pose(msg.pose))
+        except ValueError as exc:
+            self.get_logger().error(f'cannot render {self.name}: {exc}',
+                                    throttle_duration_sec=5.0)
+            return
+        self._publish(image, msg.header.stamp)
+
+    def _on_timer(self) -> None:
+        try:
+            image = self.source.read()
+            if image is None:
+                return
+            check_camera_matches(self.camera, image)
+        except CameraSourceError as exc:
+            self.get_logger().error(str(exc), throttle_duration_sec=5.0)
+            return
+        self._publish(image, self.get_clock().now().to_msg())
+
+    def destroy_node(self):
+        self.source.close()
+        return super().destroy_node()
+
+
+def camera_name_from_args(argv) -> str | None:
+    """The ``camera_name`` given with ``-p camera_name:=X`` (or ``--param``) on the command line:
+    a standalone camera node is named after its camera, so that the ``/**/camera_b`` block of a
+    params file applies to it."""
+    argv = list(argv)
+    for flag, value in zip(argv, argv[1:]):
+        if flag in ('-p', '--param') and value.startswith('camera_name:='):
+            return value.split(':=', 1)[1] or None
+    return None
+
+
+def main(args=None) -> int:
+    argv = list(args if args is not None else sys.argv)
+    name = camera_name_from_args(argv)
+    return run_node(lambda: CameraNode(camera_name=name), SUMMARY, SPECS, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""Closed-loop example: a leg controller that holds a target pose using vision feedback only.
+
+Subscribes ``leg_lengths`` (sensor_msgs/JointState from the inverse_kinematics node) and
+publishes ``leg_commands`` (std_msgs/Float64MultiArray, six extensions in m) — what the sim in
+``command`` mode (or a real platform's driver) follows. Without fresh feedback for
+``feedback_timeout_s`` it holds its last command and says so on ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from stewart_vision.control.leg_controller import VisionLegController
+from stewart_vision.ros.conversions import stamp_to_ns
+from stewart_vision.ros.diagnostics import OK, WARN, diagnostic, diagnostic_array
+from stewart_vision.ros.entry import run_node
+from stewart_vision.ros.params import declare_parameters
+from stewart_vision.ros.qos import RESULT_QOS
+from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.shared_params import PLATFORM_FILE
+from stewart_vision.geometry.platform import LEG_NAMES, load_platform
+from stewart_vision.geometry.pose import Pose
+
+SPECS = (
+    PLATFORM_FILE,
+    Param('target_xyz_m', (0.0, 0.0, 0.0), 'Target plate position relative to home', unit='m'),
+    Param('target_rpy_rad', (0.0, 0.0, 0.0), 'Target roll, pitch, yaw', unit='rad'),
+    Param('gain_per_s', 2.0, 'Integral gain of the vision correction', min_value=0.0,
+          max_value=50.0, unit='1/s'),
+    Param('max_correction_m', 0.005, 'Largest correction added to the IK command',
+          min_value=0.0, unit='m'),
+    Param('feedback_timeout_s', 1.0, 'Hold the command when feedback is older than this',
+          min_value=0.01, unit='s'),
+    Param('command_rate_hz', 20.0, 'Command publish rate', min_value=0.5, max_value=1000.0,
+          unit='Hz'),
+)
+SUMMARY = 'leg_controller: holds a target pose with the vision leg lengths as feedback.'
+
+
+class LegControllerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('leg_controller', namespace=kwargs.pop('namespace', '/stewart'),
+                         **kwargs)
+        self.p = declare_parameters(self, SPECS)
+        platform = load_platform(self.p['platform_file'] or None)
+        xyz, rpy = self.p['target_xyz_m'], self.p['target_rpy_rad']
+        if len(xyz) != 3 or len(rpy) != 3:
+            raise ValueError('target_xyz_m and target_rpy_rad need three numbers each')
+        target = Pose.from_rpy(*(platform.home_pose.position + np.asarray(xyz)), *rpy)
+        self.controller = VisionLegController(platform, target, self.p['gain_per_s'],
+                                              self.p['max_correction_m'])
+        self.last_stamp = None
+        self.last_feedback_ns = None
+        self.cmd_pub = self.create_publisher(Float64MultiArray, 'leg_commands', RESULT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
+        self.create_timer(1.0 / self.p['command_rate_hz'], self._publish_command)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    def _on_legs(self, msg: JointState) -> None:
+        if list(msg.name) != list(LEG_NAMES) or len(msg.position) != 6:
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
+        if dt < 0:
+            return
+        self.last_stamp = stamp
+        self.last_feedback_ns = self.get_clock().now().nanoseconds
+        self.controller.update(np.array(msg.position), dt)
+
+    def _feedback_fresh(self) -> bool:
+        return (self.last_feedback_ns is not None and self.get_clock().now().nanoseconds -
+                self.last_feedback_ns <= self.p['feedback_timeout_s'] * 1e9)
+
+    def _publish_command(self) -> None:
+        self.cmd_pub.publish(Float64MultiArray(data=[float(v) for v in
+                                                     self.controller.command()]))
+
+    def _publish_diagnostics(self) -> None:
+        fresh = self._feedback_fresh()
+        self.diag_pub.publish(diagnostic_array(self, [diagnostic(
+            self, 'control', OK if fresh else WARN,
+            'closed loop' if fresh else 'no fresh vision feedback: holding command',
+            {'correction_mm': np.round(self.controller.correction_m * 1e3, 4).tolist()})]))
+
+
+def main(args=None) -> int:
+    return run_node(LegControllerNode, SUMMARY, SPECS, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,60 @@
+"""Monitor: prints the pipeline's live status line once a second for any running pipeline
+(frame rates, latency, leg lengths in mm, error against ground truth in simulation).
+
+Where ros2cli is installed, ``ros2 topic echo /stewart/leg_lengths`` shows the raw messages.
+"""
+
+from __future__ import annotations
+
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, JointState
+
+from stewart_vision.monitoring.live_status import LiveStatus
+from stewart_vision.ros.conversions import stamp_to_ns
+from stewart_vision.ros.entry import run_node
+from stewart_vision.ros.params import declare_parameters
+from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
+from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.shared_params import cameras_param, check_camera_names
+
+SPECS = (
+    cameras_param('Cameras to count frames of'),
+    Param('period_s', 1.0, 'Seconds between status lines', min_value=0.1, unit='s'),
+)
+SUMMARY = 'monitor: live status line of a running stewart_vision pipeline.'
+
+
+class MonitorNode(Node):
+    def __init__(self, printer=print, **kwargs):
+        super().__init__('monitor', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
+        self.p = declare_parameters(self, SPECS)
+        self.cameras = check_camera_names(self.p['cameras'])
+        self.status = LiveStatus(tuple(self.cameras))
+        self.printer = printer
+        for cam in self.cameras:
+            # camera_info carries the image's header and is tiny: count frames with it.
+            self.create_subscription(
+                CameraInfo, f'{cam}/camera_info',
+                lambda m, c=cam: self.status.on_frame(c, stamp_to_ns(m.header.stamp),
+                                                      time.monotonic()), SENSOR_QOS)
+        self.create_subscription(
+            JointState, 'leg_lengths',
+            lambda m: self.status.on_legs(stamp_to_ns(m.header.stamp), m.position,
+                                          time.monotonic()), RESULT_QOS)
+        self.create_subscription(
+            JointState, 'ground_truth/leg_lengths',
+            lambda m: self.status.on_truth(stamp_to_ns(m.header.stamp), m.position), RESULT_QOS)
+        self.create_timer(self.p['period_s'], self._print)
+
+    def _print(self) -> None:
+        self.printer(self.status.line(time.monotonic()))
+
+
+def main(args=None) -> int:
+    return run_node(MonitorNode, SUMMARY, SPECS, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

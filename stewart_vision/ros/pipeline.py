@@ -1,0 +1,128 @@
+"""``ros2 run stewart_vision pipeline``: sim, three cameras, detector, estimator and IK in one
+process (each node on its own executor thread), printing a status line once a second.
+
+Every node is also its own executable, so they can run on different machines. Node
+parameters come from their specs' defaults, ``--ros-args --params-file config/pipeline.yaml``
+and ``-p name:=value`` (a plain ``-p`` applies to every node that has that parameter).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet] [--ros-args ...]
+
+  --duration S    stop after S wall-clock seconds (default: run until Ctrl-C)
+  --closed-loop   also run leg_controller, and the sim in command mode: the platform holds
+                  the controller's target with the vision leg lengths as its only feedback
+  --no-sim        real cameras: no sim node, no sim time (set backend:=v4l2 and each
+                  camera's camera_info_file / extrinsics_file in a params file)
+  --quiet         no status line
+'''
+
+
+def parse(argv):
+    user = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    parser = argparse.ArgumentParser(prog='pipeline', usage=USAGE, add_help=False)
+    parser.add_argument('-h', '--help', action='store_true')
+    parser.add_argument('--duration', type=float, default=0.0)
+    parser.add_argument('--closed-loop', action='store_true')
+    parser.add_argument('--no-sim', action='store_true')
+    parser.add_argument('--quiet', action='store_true')
+    return parser.parse_args(user)
+
+
+def pipeline_platform_file(context=None, overrides=()) -> str:
+    """The platform description the whole pipeline uses: ``platform_file`` from the overrides,
+    ``-p platform_file:=...`` or a params file (``/**:`` or ``/**/pipeline:``), else ''."""
+    given = [p.value for p in overrides if p.name == 'platform_file']
+    if given:
+        return given[-1]
+    from rclpy.node import Node
+    probe = Node('pipeline', namespace='/stewart', context=context)
+    try:
+        return probe.declare_parameter('platform_file', '').value
+    finally:
+        probe.destroy_node()
+
+
+def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
+    """The pipeline's nodes. ``overrides`` (rclpy Parameters) go to every node; a node uses
+    those it declares."""
+    from stewart_vision.ros.camera import CameraNode
+    from stewart_vision.ros.leg_controller import LegControllerNode
+    from stewart_vision.ros.marker_detector import MarkerDetectorNode
+    from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
+    from stewart_vision.ros.monitor import MonitorNode
+    from stewart_vision.ros.sim import SimNode
+    from stewart_vision.geometry.platform import load_platform
+
+    platform_file = pipeline_platform_file(context, overrides)
+    common = list(overrides) + [Parameter('platform_file', value=platform_file)]
+    sim_time = common + ([] if opts.no_sim else [Parameter('use_sim_time', value=True)])
+    nodes = []
+    if not opts.no_sim:
+        mode = [Parameter('mode', value='command')] if opts.closed_loop else []
+        nodes.append(SimNode(context=context, parameter_overrides=common + mode))
+    for name in load_platform(platform_file or None).cameras.names:
+        nodes.append(CameraNode(camera_name=name, context=context, parameter_overrides=[
+            *sim_time, Parameter('camera_name', value=name)]))
+    for factory in (MarkerDetectorNode, PoseEstimatorNode, InverseKinematicsNode) + (
+            (LegControllerNode,) if opts.closed_loop else ()):
+        nodes.append(factory(context=context, parameter_overrides=sim_time))
+    if not opts.quiet:
+        nodes.append(MonitorNode(printer=printer, context=context, parameter_overrides=sim_time))
+    return nodes
+
+
+def main(args=None) -> int:
+    argv = list(args if args is not None else sys.argv)
+    try:
+        opts = parse(argv)
+    except SystemExit:
+        return 2
+    if opts.help:
+        print(USAGE)
+        return 0
+    rclpy.init(args=argv)
+    try:
+        nodes = build_nodes(opts, printer=lambda line: print(line, flush=True))
+    except ValueError as exc:
+        print(f'[ERROR] {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executors, threads = [], []
+    for node in nodes:
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        executors.append(ex)
+        threads.append(threading.Thread(target=ex.spin, name=node.get_name(), daemon=True))
+    for t in threads:
+        t.start()
+    try:
+        end = time.monotonic() + opts.duration if opts.duration > 0 else float('inf')
+        while time.monotonic() < end and rclpy.ok() and all(t.is_alive() for t in threads):
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for ex in executors:
+            ex.shutdown(timeout_sec=2.0)
+        for t in threads:
+            t.join(timeout=2.0)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
