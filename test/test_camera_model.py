@@ -33,3 +33,22 @@ def test_calibration_files_round_trip(tmp_path):
         load_camera_info(str(tmp_path / 'bad.yaml'))
     with pytest.raises(ValueError, match='cannot read'):
         load_camera_info(str(tmp_path / 'missing.yaml'))
+
+
+def test_plumb_bob_matches_opencv_and_its_jacobian_matches_finite_differences():
+    import cv2
+    from stewart_vision.camera.model import plumb_bob
+    d = np.array([-0.28, 0.09, 0.001, -0.0005, 0.002])
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-0.5, 0.5, (40, 2)), np.ones(40)])
+    want, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.eye(3), d)
+    xd, yd, jd = plumb_bob(pts[:, 0], pts[:, 1], d, jacobian=True)
+    assert np.allclose(np.column_stack([xd, yd]), want.reshape(-1, 2), atol=1e-12)
+    e = 1e-7
+    for axis in (0, 1):
+        step = np.zeros(2)
+        step[axis] = e
+        xp, yp = plumb_bob(pts[:, 0] + step[0], pts[:, 1] + step[1], d)
+        xm, ym = plumb_bob(pts[:, 0] - step[0], pts[:, 1] - step[1], d)
+        numeric = np.column_stack([xp - xm, yp - ym]) / (2 * e)
+        assert np.allclose(jd[:, :, axis], numeric, atol=1e-7)

@@ -95,6 +95,21 @@ def test_pose_helpers_round_trip():
         Pose([np.nan, 0, 0])
 
 
+def test_the_hand_written_matrix_to_quaternion_agrees_with_scipy():
+    from scipy.spatial.transform import Rotation
+    from stewart_vision.geometry.pose import matrix_to_quaternion
+    rotations = Rotation.random(500, random_state=3)
+    # The branches of Shepperd's method: near-identity, and half turns about each axis.
+    special = Rotation.from_rotvec([[1e-9, 0, 0], [np.pi, 0, 0], [0, np.pi, 0], [0, 0, np.pi],
+                                    [np.pi - 1e-6, 1e-3, 0]])
+    for r in list(rotations) + list(special):
+        q = matrix_to_quaternion(r.as_matrix())
+        want = r.as_quat()
+        want = want if want[3] >= 0 else -want
+        assert q[3] >= 0
+        assert np.allclose(q, want, atol=1e-9) or np.allclose(q, -want, atol=1e-9)
+
+
 def test_bad_platform_descriptions_are_refused():
     import yaml
     with open(PLATFORM.source) as f:

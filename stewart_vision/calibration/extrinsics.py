@@ -138,9 +138,10 @@ def _from_params(p: np.ndarray) -> Pose:
 
 
 def _project(camera: CameraModel, p: np.ndarray, points: np.ndarray) -> np.ndarray:
-    px, _ = cv2.projectPoints(points.reshape(-1, 1, 3), p[:3].reshape(3, 1),
-                              p[3:].reshape(3, 1), camera.k, camera.d)
-    return px.reshape(-1, 2)
+    """Pixels of base-frame points for camera parameters p = [rvec, t] of T_optical_base,
+    through the camera's one projection (CameraModel.project_optical)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    return camera.project_optical(points @ rotation_vector_to_matrix(p[:3]).T + p[3:])
 
 
 def _best_permutations(camera, p, observations) -> tuple[list[int], float]:

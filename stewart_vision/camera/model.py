@@ -16,6 +16,27 @@ from stewart_vision.geometry.pose import Pose
 from stewart_vision.yaml_files import read_yaml_mapping
 
 
+def plumb_bob(x: np.ndarray, y: np.ndarray, d: np.ndarray, jacobian: bool = False):
+    """OpenCV's plumb_bob distortion of normalised coordinates (x/z, y/z): the one place the
+    formula is written. ``d`` is (5,) or (N, 5) per point (k1, k2, p1, p2, k3).
+
+    Returns (xd, yd), and with ``jacobian`` also d(xd, yd)/d(x, y) as an (N, 2, 2) array.
+    """
+    k1, k2, p1, p2, k3 = np.moveaxis(np.asarray(d, dtype=float), -1, 0)
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    if not jacobian:
+        return xd, yd
+    drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    jd = np.empty(np.shape(x) + (2, 2))
+    jd[..., 0, 0] = radial + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+    jd[..., 0, 1] = jd[..., 1, 0] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+    jd[..., 1, 1] = radial + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+    return xd, yd, jd
+
+
 @dataclass(frozen=True)
 class CameraModel:
     """A calibrated camera. ``pose`` maps optical-frame points into the base frame."""
@@ -49,12 +70,7 @@ class CameraModel:
     # --- projection -------------------------------------------------------------------------
     def distort_normalized(self, xy: np.ndarray) -> np.ndarray:
         """Apply plumb_bob distortion to normalised image coordinates (N, 2)."""
-        k1, k2, p1, p2, k3 = self.d
-        x, y = xy[..., 0], xy[..., 1]
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        xd, yd = plumb_bob(xy[..., 0], xy[..., 1], self.d)
         return np.stack([xd, yd], axis=-1)
 
     def project_optical(self, points: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from stewart_vision.camera.model import MUJOCO_TO_OPTICAL
 from stewart_vision.camera.rig import camera_fovy, nominal_camera_poses
 from stewart_vision.geometry.platform import (LEG_NAMES, LEG_TO_UPPER_JOINT, Platform,
                                               UPPER_JOINT_NAMES)
-from stewart_vision.geometry.pose import matrix_to_quaternion
+from stewart_vision.geometry.pose import matrix_to_quaternion, rotation_vector_to_matrix
 
 # Marker squares are 2 um thick boxes on the plate: thin enough that their sides are invisible
 # (< 0.01 px), thick enough for the depth buffer to keep the top face in front of the plate.
@@ -45,9 +45,7 @@ def rotation_z_to(direction: np.ndarray) -> np.ndarray:
     s, c = np.linalg.norm(axis), float(z @ u)
     if s < 1e-12:
         return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    k = axis / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    return rotation_vector_to_matrix(axis / s * np.arctan2(s, c))
 
 
 def home_leg_directions(platform: Platform) -> np.ndarray:
