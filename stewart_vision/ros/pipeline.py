@@ -17,7 +17,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet] [--ros-args ...]
+USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet]
+                [--foxglove [--foxglove-port N]] [--ros-args ...]
 
   --duration S    stop after S wall-clock seconds (default: run until Ctrl-C)
   --closed-loop   also run leg_controller, and the sim in command mode: the platform holds
@@ -25,6 +26,9 @@ USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet] [
   --no-sim        real cameras: no sim node, no sim time (set backend:=v4l2 and each
                   camera's camera_info_file / extrinsics_file in a params file)
   --quiet         no status line
+  --foxglove      also run the viewer: a Foxglove WebSocket on ws://127.0.0.1:8765 (3-D scene,
+                  images, plots), platform_markers and transforms for RViz
+  --foxglove-port N   its port (default 8765)
 '''
 
 
@@ -36,6 +40,8 @@ def parse(argv):
     parser.add_argument('--closed-loop', action='store_true')
     parser.add_argument('--no-sim', action='store_true')
     parser.add_argument('--quiet', action='store_true')
+    parser.add_argument('--foxglove', action='store_true')
+    parser.add_argument('--foxglove-port', type=int, default=8765)
     return parser.parse_args(user)
 
 
@@ -78,6 +84,10 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     for factory in (MarkerDetectorNode, PoseEstimatorNode, InverseKinematicsNode) + (
             (LegControllerNode,) if opts.closed_loop else ()):
         nodes.append(factory(context=context, parameter_overrides=sim_time))
+    if getattr(opts, 'foxglove', False):
+        from stewart_vision.ros.viewer import ViewerNode
+        nodes.append(ViewerNode(context=context, parameter_overrides=sim_time + [
+            Parameter('foxglove_port', value=int(getattr(opts, 'foxglove_port', 8765)))]))
     if not opts.quiet:
         nodes.append(MonitorNode(printer=printer, context=context, parameter_overrides=sim_time))
     return nodes

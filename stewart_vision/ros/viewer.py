@@ -1,0 +1,411 @@
+"""Viewer node: the platform for people to look at, in Foxglove and in RViz.
+
+Subscribes ``pose``, ``leg_lengths``, ``ground_truth/pose`` and ``ground_truth/leg_lengths``
+(when a simulator publishes them), and per camera ``camera_info``, ``camera_pose``,
+``marker`` and, only while a Foxglove client watches that camera, ``image_raw``.
+
+Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
+``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene),
+``transforms/plate`` (geometry_msgs/TransformStamped base_link -> plate) and
+``transforms/<camera>`` (base_link -> <camera>_optical_frame); where tf2_msgs is installed also
+``/tf`` (the plate) and ``/tf_static`` (the cameras).
+
+With ``foxglove`` (the default) it serves a Foxglove WebSocket on 127.0.0.1:``foxglove_port``
+(never another interface): ``/scene`` (foxglove.SceneUpdate), ``/tf`` (foxglove.FrameTransforms),
+``/<camera>/image`` (JPEG foxglove.CompressedImage with the detector's corners drawn, at most
+``image_rate_hz``), and the plottable JSON series ``/legs`` (extension_mm, stroke_use,
+error_mm against ground truth) and ``/latency`` (latency_ms, fps per camera).
+
+The callbacks only keep the latest messages; a worker thread of its own builds and sends
+everything, so a slow client or a busy view drops updates and never delays the pipeline.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+
+import numpy as np
+from geometry_msgs.msg import PolygonStamped, PoseStamped, TransformStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from stewart_vision.camera.rig import nominal_cameras
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.monitoring.live_status import LiveStatus
+from stewart_vision.ros.conversions import (camera_from_info, msg_to_image, msg_to_pose,
+                                            ns_to_stamp, stamp_to_ns)
+from stewart_vision.ros.entry import run_node
+from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.params import declare_parameters
+from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
+from stewart_vision.ros.shared_params import PLATFORM_FILE, cameras_param, check_camera_names
+from stewart_vision.viz.scene import Entity, frames, platform_scene
+
+try:                                   # not installable from the registries here
+    from tf2_msgs.msg import TFMessage
+except ImportError:                    # pragma: no cover - depends on the ROS install
+    TFMessage = None
+
+HOST = '127.0.0.1'
+SPECS = (
+    cameras_param('Cameras to show'),
+    PLATFORM_FILE,
+    Param('foxglove', True, 'Serve the Foxglove WebSocket on 127.0.0.1'),
+    Param('foxglove_port', 8765, 'Port of the Foxglove WebSocket (0: any free port)',
+          min_value=0, max_value=65535),
+    Param('scene_rate_hz', 10.0, 'Most scene updates per second (Foxglove scene, '
+          'platform_markers, transforms)', min_value=0.1, max_value=100.0, unit='Hz'),
+    Param('image_rate_hz', 5.0, 'Most images per camera per second sent to Foxglove',
+          min_value=0.1, max_value=30.0, unit='Hz'),
+    Param('jpeg_quality', 80, 'JPEG quality of the Foxglove images', min_value=10,
+          max_value=100),
+)
+SUMMARY = 'viewer: the platform in Foxglove (WebSocket on 127.0.0.1) and as RViz markers.'
+_RECENT = 50          # stamps kept to pair poses, legs, truth and markers
+
+
+def _remember(store: OrderedDict, key, value) -> None:
+    store[key] = value
+    while len(store) > _RECENT:
+        store.popitem(last=False)
+
+
+_MARKER_TYPES = {'cube': Marker.CUBE, 'cylinder': Marker.CYLINDER, 'sphere': Marker.SPHERE,
+                 'lines': Marker.LINE_LIST, 'arrow': Marker.ARROW,
+                 'text': Marker.TEXT_VIEW_FACING}
+
+
+def marker_array(entities: list[Entity], stamp) -> MarkerArray:
+    """The scene as RViz markers: namespace = entity id, one marker per primitive, after a
+    DELETEALL so that entities no longer in the scene disappear."""
+    from geometry_msgs.msg import Point
+    from stewart_vision.ros.conversions import pose_to_msg
+    out = MarkerArray()
+    out.markers.append(Marker(action=Marker.DELETEALL))
+    for entity in entities:
+        for index, prim in enumerate(entity.primitives):
+            m = Marker()
+            m.header.stamp, m.header.frame_id = stamp, entity.frame_id
+            m.ns, m.id, m.type, m.action = entity.id, index, _MARKER_TYPES[prim.kind], Marker.ADD
+            m.pose = pose_to_msg(prim.pose)
+            m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in prim.rgba)
+            if prim.kind == 'lines':
+                m.scale.x = float(prim.size[0])
+                m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in prim.points]
+            elif prim.kind == 'arrow':
+                m.scale.x, m.scale.y, m.scale.z = (float(prim.size[0]), float(prim.size[1]),
+                                                   2.5 * float(prim.size[1]))
+            elif prim.kind == 'text':
+                m.scale.z = float(prim.size[0])
+                m.text = prim.text
+            else:
+                m.scale.x, m.scale.y, m.scale.z = (float(v) for v in prim.size)
+            out.markers.append(m)
+    return out
+
+
+def transform_msg(child: str, pose, stamp, parent: str = 'base_link') -> TransformStamped:
+    t = TransformStamped()
+    t.header.stamp, t.header.frame_id, t.child_frame_id = stamp, parent, child
+    t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (
+        float(v) for v in pose.position)
+    q = pose.quaternion
+    (t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z,
+     t.transform.rotation.w) = (float(v) for v in q)
+    return t
+
+
+def overlay_image(image: np.ndarray, corners) -> np.ndarray:
+    """The detector's overlay (draw_overlay) from the published corners alone."""
+    from stewart_vision.detection.detector import (DetectionStatus, MarkerDetection,
+                                                   draw_overlay)
+    from stewart_vision.geometry.polygon import polygon_area_centroid
+    image = np.ascontiguousarray(image)
+    if corners is None or len(corners) != 4:
+        det = MarkerDetection(DetectionStatus.NOT_FOUND, None, None, float('nan'), None,
+                              np.zeros((0, 2)), (), 'no marker in this frame'
+                              if corners is not None else 'no marker message for this frame')
+    else:
+        c = np.asarray(corners, dtype=float)
+        area, centroid = polygon_area_centroid(c)
+        det = MarkerDetection(DetectionStatus.FOUND, c, np.asarray(centroid), abs(float(area)),
+                              None, np.zeros((0, 2)), (), '')
+    return draw_overlay(image, det)
+
+
+class ViewerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('viewer', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
+        self.p = declare_parameters(self, SPECS)
+        self.platform = load_platform(self.p['platform_file'] or None)
+        self.cameras = check_camera_names(self.p['cameras'], self.platform)
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.status = LiveStatus(self.cameras)
+        self.poses, self.truth_poses = OrderedDict(), OrderedDict()
+        self.legs, self.truth_legs = OrderedDict(), OrderedDict()
+        self.frame_wall = OrderedDict()        # stamp -> monotonic time of its last camera
+        self.markers = {c: OrderedDict() for c in self.cameras}
+        self.infos, self.camera_poses, self.images = {}, {}, {}
+        self._legs_pending = []
+        self._latest_pose_stamp = None
+        self.scenes_sent = self.images_sent = 0
+        self.marker_pub = self.create_publisher(MarkerArray, 'platform_markers', RESULT_QOS)
+        self.plate_tf_pub = self.create_publisher(TransformStamped, 'transforms/plate',
+                                                  RESULT_QOS)
+        self.camera_tf_pubs = {c: self.create_publisher(TransformStamped, f'transforms/{c}',
+                                                        RESULT_QOS) for c in self.cameras}
+        self.tf_pub = self.tf_static_pub = None
+        self._static_sent = None
+        if TFMessage is not None:
+            self.tf_pub = self.create_publisher(TFMessage, '/tf', 10)
+            self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS)
+        self.create_subscription(PoseStamped, 'pose', self._on_pose, RESULT_QOS)
+        self.create_subscription(PoseStamped, 'ground_truth/pose', lambda m: self._keep(
+            self.truth_poses, stamp_to_ns(m.header.stamp), msg_to_pose(m.pose)), RESULT_QOS)
+        self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
+        self.create_subscription(JointState, 'ground_truth/leg_lengths', self._on_truth_legs,
+                                 RESULT_QOS)
+        for cam in self.cameras:
+            self.create_subscription(CameraInfo, f'{cam}/camera_info',
+                                     lambda m, c=cam: self._on_info(c, m), SENSOR_QOS)
+            self.create_subscription(PoseStamped, f'{cam}/camera_pose',
+                                     lambda m, c=cam: self._keep_camera_pose(c, m), LATCHED_QOS)
+            self.create_subscription(PolygonStamped, f'{cam}/marker',
+                                     lambda m, c=cam: self._keep(
+                                         self.markers[c], stamp_to_ns(m.header.stamp),
+                                         [(p.x, p.y) for p in m.polygon.points]), RESULT_QOS)
+        self._image_subs = {}
+        self.server = self.fox = None
+        if self.p['foxglove']:
+            self._start_foxglove()
+            self.create_timer(0.25, self._update_image_subscriptions)
+        self._worker = threading.Thread(target=self._run, name='viewer_worker', daemon=True)
+        self._worker.start()
+
+    # -- Foxglove ----------------------------------------------------------------------------
+    def _start_foxglove(self) -> None:
+        import foxglove
+        from foxglove.channels import (CompressedImageChannel, FrameTransformsChannel,
+                                       SceneUpdateChannel)
+        # The channels close when their context is collected: the node keeps it.
+        self._fox_context = ctx = foxglove.Context()
+        try:
+            self.server = foxglove.start_server(name='stewart_vision', host=HOST,
+                                                port=int(self.p['foxglove_port']), context=ctx)
+        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
+            raise ValueError(f'cannot serve Foxglove on {HOST}:{self.p["foxglove_port"]}: '
+                             f'{exc} (is another viewer running? set foxglove_port)') from None
+        number = {'type': 'number'}
+        six = {'type': 'array', 'items': number, 'minItems': 6, 'maxItems': 6}
+        self.fox = {
+            'scene': SceneUpdateChannel('/scene', context=ctx),
+            'tf': FrameTransformsChannel('/tf', context=ctx),
+            'images': {c: CompressedImageChannel(f'/{c}/image', context=ctx)
+                       for c in self.cameras},
+            'legs': foxglove.Channel('/legs', context=ctx, schema={
+                'type': 'object', 'properties': {
+                    'stamp': number, 'extension_mm': six, 'stroke_use': six,
+                    'error_mm': {'type': ['array', 'null'], 'items': number}}}),
+            'latency': foxglove.Channel('/latency', context=ctx, schema={
+                'type': 'object', 'properties': {'stamp': number, 'latency_ms': number,
+                                                 'fps': {'type': 'object'}}}),
+        }
+        self.get_logger().info(f'Foxglove: open ws://{HOST}:{self.server.port} in the '
+                               'Foxglove app (Open connection -> Foxglove WebSocket)')
+
+    @property
+    def foxglove_port(self) -> int | None:
+        return None if self.server is None else int(self.server.port)
+
+    def _update_image_subscriptions(self) -> None:
+        """Subscribe a camera's images only while a Foxglove client watches them (runs on the
+        node's executor, so subscriptions change between callbacks)."""
+        for cam, channel in self.fox['images'].items():
+            want = channel.has_sinks()
+            if want and cam not in self._image_subs:
+                self._image_subs[cam] = self.create_subscription(
+                    Image, f'{cam}/image_raw', lambda m, c=cam: self._keep_image(c, m),
+                    SENSOR_QOS)
+            elif not want and cam in self._image_subs:
+                self.destroy_subscription(self._image_subs.pop(cam))
+                with self._lock:
+                    self.images.pop(cam, None)
+
+    # -- callbacks: keep the latest, nothing more --------------------------------------------
+    def _keep(self, store, key, value) -> None:
+        with self._lock:
+            _remember(store, key, value)
+
+    def _keep_image(self, cam, msg) -> None:
+        with self._lock:
+            self.images[cam] = msg
+
+    def _keep_camera_pose(self, cam, msg) -> None:
+        with self._lock:
+            self.camera_poses[cam] = msg_to_pose(msg.pose)
+
+    def _on_info(self, cam, msg) -> None:
+        with self._lock:
+            stamp, now = stamp_to_ns(msg.header.stamp), time.monotonic()
+            self.status.on_frame(cam, stamp, now)
+            _remember(self.frame_wall, stamp, max(self.frame_wall.get(stamp, 0.0), now))
+            if cam not in self.infos:
+                self.infos[cam] = msg
+
+    def _on_pose(self, msg) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        with self._lock:
+            _remember(self.poses, stamp, msg_to_pose(msg.pose))
+            self._latest_pose_stamp = stamp
+        self._wake.set()
+
+    def _on_legs(self, msg) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        now = time.monotonic()
+        with self._lock:
+            _remember(self.legs, stamp, np.array(msg.position, dtype=float))
+            # Latency: the last camera of the set published (its camera_info) -> leg lengths.
+            frame = self.frame_wall.get(stamp)
+            if len(self._legs_pending) < _RECENT:
+                self._legs_pending.append((stamp, None if frame is None else now - frame))
+        self._wake.set()
+
+    def _on_truth_legs(self, msg) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        with self._lock:
+            _remember(self.truth_legs, stamp, np.array(msg.position, dtype=float))
+
+    # -- the worker: builds and sends, off the callback threads ------------------------------
+    def camera_models(self) -> dict:
+        """Cameras with intrinsics from camera_info and the pose from camera_pose; the nominal
+        rig's model until camera_info arrives."""
+        with self._lock:
+            infos, poses = dict(self.infos), dict(self.camera_poses)
+        out = {}
+        nominal = None
+        for cam in self.cameras:
+            if cam in infos:
+                out[cam] = camera_from_info(infos[cam], cam, poses.get(cam))
+            else:
+                nominal = nominal or nominal_cameras(self.platform, 640, 480)
+                out[cam] = nominal[cam].with_pose(poses[cam]) if cam in poses else nominal[cam]
+        return out
+
+    def _run(self) -> None:
+        next_scene = next_image = 0.0
+        sent_stamp = None
+        while not self._stop.is_set():
+            self._wake.wait(timeout=0.05)
+            self._wake.clear()
+            now = time.monotonic()
+            try:
+                self._send_series()
+                with self._lock:
+                    stamp = self._latest_pose_stamp
+                if stamp is not None and stamp != sent_stamp and now >= next_scene:
+                    next_scene = now + 1.0 / self.p['scene_rate_hz']
+                    sent_stamp = stamp
+                    self.publish_scene(stamp)
+                if self.fox is not None and now >= next_image:
+                    next_image = now + 1.0 / self.p['image_rate_hz']
+                    self._send_images()
+            except Exception as exc:  # noqa: BLE001 - the view must never stop the node
+                self.get_logger().error(f'viewer update failed: {exc!r}',
+                                        throttle_duration_sec=5.0)
+
+    def publish_scene(self, stamp_ns: int) -> None:
+        with self._lock:
+            pose = self.poses.get(stamp_ns)
+            truth = self.truth_poses.get(stamp_ns)
+            legs = self.legs.get(stamp_ns)
+        if pose is None:
+            return
+        cameras = self.camera_models()
+        entities = platform_scene(self.platform, pose, cameras, legs, truth)
+        frame_poses = frames(pose, cameras)
+        stamp = ns_to_stamp(stamp_ns)
+        self.marker_pub.publish(marker_array(entities, stamp))
+        self.plate_tf_pub.publish(transform_msg('plate', pose, stamp))
+        for cam, pub in self.camera_tf_pubs.items():
+            key = f'{cam}_optical_frame'
+            if key in frame_poses:
+                pub.publish(transform_msg(key, frame_poses[key], stamp))
+        if self.tf_pub is not None:
+            self._publish_tf(frame_poses, stamp)
+        if self.fox is not None:
+            from stewart_vision.viz.foxglove_scene import frame_transforms, scene_update
+            self.fox['tf'].log(frame_transforms(frame_poses, stamp_ns), log_time=stamp_ns)
+            self.fox['scene'].log(scene_update(entities, stamp_ns), log_time=stamp_ns)
+        self.scenes_sent += 1
+
+    def _publish_tf(self, frame_poses, stamp) -> None:
+        self.tf_pub.publish(TFMessage(transforms=[transform_msg('plate', frame_poses['plate'],
+                                                                stamp)]))
+        static = {k: v for k, v in frame_poses.items() if k != 'plate'}
+        key = tuple((k, tuple(v.position), tuple(v.quaternion)) for k, v in static.items())
+        if static and key != self._static_sent:
+            self._static_sent = key
+            self.tf_static_pub.publish(TFMessage(transforms=[
+                transform_msg(k, v, stamp) for k, v in static.items()]))
+
+    def _send_series(self) -> None:
+        with self._lock:
+            pending, self._legs_pending = self._legs_pending, []
+            rows = [(s, lat, self.legs.get(s), self.truth_legs.get(s)) for s, lat in pending]
+            now = time.monotonic()
+            fps = {c: self.status.fps(c, now) for c in self.cameras}
+        if self.fox is None:
+            return
+        lo, hi = self.platform.stroke_m
+        for stamp, latency_s, legs, truth in rows:
+            if legs is None:
+                continue
+            self.fox['legs'].log({
+                'stamp': stamp * 1e-9, 'extension_mm': [float(v) * 1e3 for v in legs],
+                'stroke_use': [float((v - lo) / (hi - lo)) for v in legs],
+                'error_mm': None if truth is None else [float(v) * 1e3 for v in legs - truth]},
+                log_time=stamp)
+            self.fox['latency'].log({
+                'stamp': stamp * 1e-9, 'fps': fps,
+                'latency_ms': None if latency_s is None else latency_s * 1e3}, log_time=stamp)
+
+    def _send_images(self) -> None:
+        from stewart_vision.viz.foxglove_scene import compressed_image
+        with self._lock:
+            images, self.images = self.images, {}
+        for cam, msg in images.items():
+            stamp = stamp_to_ns(msg.header.stamp)
+            with self._lock:
+                corners = self.markers[cam].get(stamp)
+            try:
+                image = overlay_image(msg_to_image(msg), corners)
+            except ValueError as exc:
+                self.get_logger().warning(f'{cam}: cannot show image: {exc}',
+                                          throttle_duration_sec=5.0)
+                continue
+            self.fox['images'][cam].log(
+                compressed_image(image, stamp, msg.header.frame_id, self.p['jpeg_quality']),
+                log_time=stamp)
+            self.images_sent += 1
+
+    def destroy_node(self):
+        self._stop.set()
+        self._wake.set()
+        self._worker.join(timeout=2.0)
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(ViewerNode, SUMMARY, SPECS, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,246 @@
+"""The view: the scene core against the IK, and the viewer node in the running simulated
+pipeline, heard by a real Foxglove WebSocket client and by an independent ROS subscriber."""
+
+import asyncio
+import base64
+import json
+import struct
+import time
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.platform import LEG_NAMES, load_platform
+from stewart_vision.geometry.pose import Pose
+from stewart_vision.viz.scene import (OUT_OF_STROKE_RGBA, platform_scene, stroke_colour,
+                                      stroke_use)
+
+PLATFORM = load_platform()
+
+
+def entity(entities, name):
+    return next(e for e in entities if e.id == name)
+
+
+def test_leg_lines_join_the_joints_ik_uses_and_are_coloured_by_stroke_use(cameras):
+    pose = Pose.from_rpy(0.01, -0.015, 0.26, 0.05, -0.03, 0.08)
+    ik = inverse_kinematics(PLATFORM, pose)
+    scene = platform_scene(PLATFORM, pose, cameras)
+    for i, name in enumerate(LEG_NAMES):
+        line = entity(scene, name).primitives[0]
+        lower, upper = line.points
+        np.testing.assert_allclose(lower, PLATFORM.lower_joints_base[i], atol=1e-12)
+        assert np.linalg.norm(upper - lower) == pytest.approx(ik.lengths_m[0, i], abs=1e-12)
+        use = (ik.extensions_m[0, i] - PLATFORM.stroke_m[0]) / np.diff(PLATFORM.stroke_m)[0]
+        assert line.rgba == stroke_colour(use)
+        assert entity(scene, name).primitives[1].text.startswith(f'{i + 1} ')
+    plate = entity(scene, 'plate').primitives[0]
+    np.testing.assert_allclose(plate.pose.matrix(), pose.matrix(), atol=1e-12)
+    assert {'camera_a', 'camera_b', 'camera_c', 'base', 'axes'} <= {e.id for e in scene}
+
+
+def test_stroke_colours_run_blue_green_red_and_flag_legs_outside_the_stroke():
+    lo, hi = PLATFORM.stroke_m
+    use = stroke_use(PLATFORM, [lo, (lo + hi) / 2, hi, hi + 0.01, lo - 0.01, np.nan])
+    np.testing.assert_allclose(use[:5], [0, 0.5, 1, 1 + 0.01 / (hi - lo), -0.01 / (hi - lo)])
+    blue, green, red = (stroke_colour(u) for u in use[:3])
+    assert blue[2] > max(blue[:2]) and green[1] > max(green[0], green[2]) and \
+        red[0] > max(red[1:3])
+    assert [stroke_colour(u) for u in use[3:]] == [OUT_OF_STROKE_RGBA] * 3
+
+
+def test_frustum_corners_project_to_the_image_corners(cameras):
+    from stewart_vision.viz.scene import camera_frustum_points
+    cam = cameras['camera_b']
+    pts = camera_frustum_points(cam)
+    corners = pts[1::4]
+    np.testing.assert_allclose(cam.project(corners),
+                               [[0, 0], [cam.width, 0], [cam.width, cam.height],
+                                [0, cam.height]], atol=1e-6)
+
+
+# -- the viewer in the running pipeline -------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def live():
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from geometry_msgs.msg import PoseStamped, TransformStamped
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
+    from ros_helpers import Spinner
+    from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
+    from stewart_vision.ros.pipeline import build_nodes
+    from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    opts = SimpleNamespace(no_sim=False, closed_loop=False, quiet=True, foxglove=True,
+                           foxglove_port=0)
+    nodes = build_nodes(opts, context=ctx, overrides=[Parameter('width', value=320),
+                                                      Parameter('height', value=240)])
+    viewer = next(n for n in nodes if n.get_name() == 'viewer')
+    heard = Node('independent_listener', context=ctx)
+    got = SimpleNamespace(poses={}, legs={}, truth={}, markers=[], plate_tf=[], camera_tf=[],
+                          camera_pose=[])
+    heard.create_subscription(PoseStamped, '/stewart/pose', lambda m: got.poses.__setitem__(
+        stamp_to_ns(m.header.stamp), msg_to_pose(m.pose)), RESULT_QOS)
+    heard.create_subscription(JointState, '/stewart/leg_lengths', lambda m: got.legs.__setitem__(
+        stamp_to_ns(m.header.stamp), np.array(m.position)), RESULT_QOS)
+    heard.create_subscription(JointState, '/stewart/ground_truth/leg_lengths',
+                              lambda m: got.truth.__setitem__(stamp_to_ns(m.header.stamp),
+                                                              np.array(m.position)), RESULT_QOS)
+    heard.create_subscription(MarkerArray, '/stewart/platform_markers', got.markers.append,
+                              RESULT_QOS)
+    heard.create_subscription(TransformStamped, '/stewart/transforms/plate',
+                              got.plate_tf.append, RESULT_QOS)
+    heard.create_subscription(TransformStamped, '/stewart/transforms/camera_a',
+                              got.camera_tf.append, RESULT_QOS)
+    heard.create_subscription(PoseStamped, '/stewart/camera_a/camera_pose',
+                              lambda m: got.camera_pose.append(msg_to_pose(m.pose)), LATCHED_QOS)
+    spin = Spinner(ctx, [*nodes, heard])
+    try:
+        assert spin.wait_for(lambda: len(got.markers) >= 5 and len(got.legs) >= 5, 90.0), \
+            'the pipeline published no markers / leg lengths'
+        yield SimpleNamespace(viewer=viewer, got=got, spin=spin)
+    finally:
+        spin.stop()
+        rclpy.try_shutdown(context=ctx)
+
+
+def decoder(schema_b64: str, name: str):
+    """A protobuf message class from the FileDescriptorSet a Foxglove channel advertises."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(schema_b64))
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+async def foxglove_session(port, topics, want, timeout_s=30.0):
+    """Connect as the Foxglove app does, subscribe ``topics``, and collect ``want`` messages of
+    each: returns (subprotocol, channels by topic, {topic: [(log_time, payload)]})."""
+    import websockets
+    async with websockets.connect(f'ws://127.0.0.1:{port}', max_size=None,
+                                  subprotocols=['foxglove.sdk.v1', 'foxglove.websocket.v1']
+                                  ) as ws:
+        channels, got = {}, {t: [] for t in topics}
+        end = time.monotonic() + timeout_s
+        while not set(topics) <= set(channels) and time.monotonic() < end:
+            msg = await asyncio.wait_for(ws.recv(), timeout_s)
+            if isinstance(msg, str):
+                data = json.loads(msg)
+                if data['op'] == 'advertise':
+                    channels.update({c['topic']: c for c in data['channels']})
+        subs = {i + 1: t for i, t in enumerate(topics)}
+        await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+            {'id': i, 'channelId': channels[t]['id']} for i, t in subs.items()]}))
+        while any(len(v) < want for v in got.values()) and time.monotonic() < end:
+            msg = await asyncio.wait_for(ws.recv(), timeout_s)
+            if isinstance(msg, bytes):
+                # Binary frame: opcode 1 (message data), subscription id (u32 LE), log time
+                # (u64 LE, ns), the payload in the channel's encoding.
+                op, sub, log_time = struct.unpack_from('<BIQ', msg)
+                assert op == 1
+                got[subs[sub]].append((log_time, msg[13:]))
+        return ws.subprotocol, channels, got
+
+
+def test_a_foxglove_client_sees_the_plate_at_the_estimated_pose_and_the_images(live):
+    port = live.viewer.foxglove_port
+    assert port and port != 8765
+    topics = ['/scene', '/camera_a/image', '/legs']
+    protocol, channels, got = asyncio.run(foxglove_session(port, topics, want=3))
+    assert protocol == 'foxglove.sdk.v1'
+    assert {'/scene', '/tf', '/legs', '/latency', '/camera_a/image', '/camera_b/image',
+            '/camera_c/image'} <= set(channels)
+    assert channels['/scene']['schemaName'] == 'foxglove.SceneUpdate'
+    assert channels['/scene']['encoding'] == 'protobuf'
+    assert channels['/camera_a/image']['schemaName'] == 'foxglove.CompressedImage'
+    assert channels['/legs']['encoding'] == 'json'
+    for t in topics:
+        assert len(got[t]) >= 3, (t, len(got[t]))
+
+    SceneUpdate = decoder(channels['/scene']['schema'], 'foxglove.SceneUpdate')
+    checked = 0
+    for log_time, payload in got['/scene']:
+        scene = SceneUpdate.FromString(payload)
+        ents = {e.id: e for e in scene.entities}
+        plate = ents['plate']
+        stamp = plate.timestamp.seconds * 1_000_000_000 + plate.timestamp.nanos
+        assert stamp == log_time and plate.frame_id == 'base_link'
+        estimated = live.got.poses[stamp]        # the pose the estimator published
+        p, q = plate.cylinders[0].pose.position, plate.cylinders[0].pose.orientation
+        np.testing.assert_allclose([p.x, p.y, p.z], estimated.position, atol=1e-12)
+        np.testing.assert_allclose(abs(np.dot([q.x, q.y, q.z, q.w], estimated.quaternion)), 1.0,
+                                   atol=1e-12)
+        assert {f'leg_{i}' for i in range(1, 7)} | {'camera_a', 'base'} <= set(ents)
+        leg = ents['leg_1'].lines[0].points
+        length = np.linalg.norm([leg[1].x - leg[0].x, leg[1].y - leg[0].y, leg[1].z - leg[0].z])
+        assert length == pytest.approx(inverse_kinematics(PLATFORM, estimated).lengths_m[0, 0],
+                                       abs=1e-9)
+        checked += 1
+    assert checked >= 3
+
+    Image = decoder(channels['/camera_a/image']['schema'], 'foxglove.CompressedImage')
+    for _, payload in got['/camera_a/image']:
+        msg = Image.FromString(payload)
+        assert msg.format == 'jpeg' and msg.frame_id == 'camera_a_optical_frame'
+        img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (240, 320, 3) and img.std() > 10
+
+    for log_time, payload in got['/legs']:
+        row = json.loads(payload)
+        np.testing.assert_allclose(np.array(row['extension_mm']) / 1e3, live.got.legs[log_time],
+                                   atol=1e-12)
+        if log_time in live.got.truth:
+            np.testing.assert_allclose(np.array(row['error_mm']) / 1e3,
+                                       live.got.legs[log_time] - live.got.truth[log_time],
+                                       atol=1e-12)
+    # Images are subscribed only while a client watches them.
+    assert live.spin.wait_for(lambda: not live.viewer._image_subs, 5.0)
+
+
+def test_platform_markers_and_transforms_follow_the_estimated_pose(live):
+    from visualization_msgs.msg import Marker
+    from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
+    got = live.got
+    checked = 0
+    for array in list(got.markers):
+        by_ns = {}
+        for m in array.markers[1:]:
+            by_ns.setdefault(m.ns, []).append(m)
+        assert array.markers[0].action == Marker.DELETEALL
+        plate = by_ns['plate'][0]
+        stamp = stamp_to_ns(plate.header.stamp)
+        if stamp not in got.poses:
+            continue
+        pose = got.poses[stamp]
+        assert plate.type == Marker.CYLINDER and plate.header.frame_id == 'base_link'
+        assert msg_to_pose(plate.pose).distance_to(pose)[0] < 1e-12
+        ik = inverse_kinematics(PLATFORM, pose)
+        for i in range(6):
+            line = by_ns[f'leg_{i + 1}'][0]
+            assert line.type == Marker.LINE_LIST
+            a, b = (np.array([p.x, p.y, p.z]) for p in line.points)
+            np.testing.assert_allclose(a, PLATFORM.lower_joints_base[i], atol=1e-12)
+            assert np.linalg.norm(b - a) == pytest.approx(ik.lengths_m[0, i], abs=1e-9)
+        checked += 1
+    assert checked >= 3
+    for t in got.plate_tf[-5:]:
+        assert t.header.frame_id == 'base_link' and t.child_frame_id == 'plate'
+        pose = got.poses[stamp_to_ns(t.header.stamp)]
+        tr, q = t.transform.translation, t.transform.rotation
+        assert Pose([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w]).distance_to(pose)[0] < 1e-12
+    assert got.camera_tf and got.camera_pose
+    t = got.camera_tf[-1]
+    assert t.child_frame_id == 'camera_a_optical_frame'
+    tr, q = t.transform.translation, t.transform.rotation
+    assert Pose([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w]).distance_to(got.camera_pose[-1])[0] \
+        < 1e-12
