@@ -15,10 +15,12 @@ EXECUTABLES = {
     'inverse_kinematics': 'stewart_vision.ros.inverse_kinematics:main',
     'leg_controller': 'stewart_vision.ros.leg_controller:main',
     'monitor': 'stewart_vision.ros.monitor:main',
+    'viewer': 'stewart_vision.ros.viewer:main',
     'calibrate_intrinsics': 'stewart_vision.tools.calibrate_intrinsics:main',
     'calibrate_extrinsics': 'stewart_vision.tools.calibrate_extrinsics:main',
     'calibrate_paper': 'stewart_vision.tools.calibrate_paper:main',
     'print_markers': 'stewart_vision.tools.print_markers:main',
+    'report': 'stewart_vision.tools.report:main',
 }
 
 setup(

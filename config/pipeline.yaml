@@ -91,3 +91,12 @@
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]
     period_s: 1.0
+/**/viewer:
+  ros__parameters:
+    cameras: [camera_a, camera_b, camera_c]
+    platform_file: ''
+    foxglove: true
+    foxglove_port: 8765
+    scene_rate_hz: 10.0
+    image_rate_hz: 5.0
+    jpeg_quality: 80

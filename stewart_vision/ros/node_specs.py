@@ -12,11 +12,11 @@ import sys
 
 def all_specs() -> dict:
     from stewart_vision.ros import (camera, inverse_kinematics, leg_controller, marker_detector,
-                                    monitor, pose_estimator, sim)
+                                    monitor, pose_estimator, sim, viewer)
     return {'sim': sim.SPECS, 'camera_a': camera.SPECS,
             'marker_detector': marker_detector.SPECS, 'pose_estimator': pose_estimator.SPECS,
             'inverse_kinematics': inverse_kinematics.SPECS, 'leg_controller': leg_controller.SPECS,
-            'monitor': monitor.SPECS}
+            'monitor': monitor.SPECS, 'viewer': viewer.SPECS}
 
 
 def pipeline_yaml() -> str:
