@@ -4,6 +4,7 @@ pipeline, heard by a real Foxglove WebSocket client and by an independent ROS su
 import asyncio
 import base64
 import json
+import os
 import struct
 import time
 from types import SimpleNamespace
@@ -60,6 +61,35 @@ def test_frustum_corners_project_to_the_image_corners(cameras):
     np.testing.assert_allclose(cam.project(corners),
                                [[0, 0], [cam.width, 0], [cam.width, cam.height],
                                 [0, cam.height]], atol=1e-6)
+
+
+LAYOUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config',
+                      'foxglove_layout.json')
+
+
+def layout_topics(layout):
+    topics = set()
+    for key, cfg in layout['configById'].items():
+        topics |= set(cfg.get('topics', {}))
+        if 'imageMode' in cfg:
+            topics.add(cfg['imageMode']['imageTopic'])
+        topics |= {p['value'].split('.')[0] for p in cfg.get('paths', [])}
+    return topics
+
+
+def test_the_layout_file_is_generated_and_shows_scene_images_and_plots():
+    from stewart_vision.viz.layout import layout_json
+    assert open(LAYOUT, encoding='utf-8').read() == layout_json(PLATFORM.cameras.names), \
+        'run: python -m stewart_vision.viz.layout config/foxglove_layout.json'
+    layout = json.loads(layout_json(PLATFORM.cameras.names))
+    kinds = {k.split('!')[0] for k in layout['configById']}
+    assert kinds == {'3D', 'Image', 'Plot'}
+    assert {'/scene', '/legs', '/latency', '/camera_a/image'} <= layout_topics(layout)
+
+    def panels(node):
+        return [node] if isinstance(node, str) else panels(node['first']) + \
+            panels(node['second'])
+    assert sorted(panels(layout['layout'])) == sorted(layout['configById'])
 
 
 # -- the viewer in the running pipeline -------------------------------------------------------
@@ -203,6 +233,9 @@ def test_a_foxglove_client_sees_the_plate_at_the_estimated_pose_and_the_images(l
             np.testing.assert_allclose(np.array(row['error_mm']) / 1e3,
                                        live.got.legs[log_time] - live.got.truth[log_time],
                                        atol=1e-12)
+    # The layout file opens channels the server has.
+    layout = json.loads(open(LAYOUT, encoding='utf-8').read())
+    assert layout_topics(layout) <= set(channels), layout_topics(layout) - set(channels)
     # Images are subscribed only while a client watches them.
     assert live.spin.wait_for(lambda: not live.viewer._image_subs, 5.0)
 

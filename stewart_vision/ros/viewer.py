@@ -192,6 +192,8 @@ class ViewerNode(Node):
         import foxglove
         from foxglove.channels import (CompressedImageChannel, FrameTransformsChannel,
                                        SceneUpdateChannel)
+        from stewart_vision.viz.foxglove_scene import (LATENCY_TOPIC, LEGS_TOPIC, SCENE_TOPIC,
+                                                       TF_TOPIC, image_topic)
         # The channels close when their context is collected: the node keeps it.
         self._fox_context = ctx = foxglove.Context()
         try:
@@ -203,15 +205,15 @@ class ViewerNode(Node):
         number = {'type': 'number'}
         six = {'type': 'array', 'items': number, 'minItems': 6, 'maxItems': 6}
         self.fox = {
-            'scene': SceneUpdateChannel('/scene', context=ctx),
-            'tf': FrameTransformsChannel('/tf', context=ctx),
-            'images': {c: CompressedImageChannel(f'/{c}/image', context=ctx)
+            'scene': SceneUpdateChannel(SCENE_TOPIC, context=ctx),
+            'tf': FrameTransformsChannel(TF_TOPIC, context=ctx),
+            'images': {c: CompressedImageChannel(image_topic(c), context=ctx)
                        for c in self.cameras},
-            'legs': foxglove.Channel('/legs', context=ctx, schema={
+            'legs': foxglove.Channel(LEGS_TOPIC, context=ctx, schema={
                 'type': 'object', 'properties': {
                     'stamp': number, 'extension_mm': six, 'stroke_use': six,
                     'error_mm': {'type': ['array', 'null'], 'items': number}}}),
-            'latency': foxglove.Channel('/latency', context=ctx, schema={
+            'latency': foxglove.Channel(LATENCY_TOPIC, context=ctx, schema={
                 'type': 'object', 'properties': {'stamp': number, 'latency_ms': number,
                                                  'fps': {'type': 'object'}}}),
         }

@@ -18,6 +18,13 @@ from foxglove.messages import (ArrowPrimitive, Color, CompressedImage, CubePrimi
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.viz.scene import Entity, Primitive
 
+# The viewer's Foxglove channels (the layout file names the same ones).
+SCENE_TOPIC, TF_TOPIC, LEGS_TOPIC, LATENCY_TOPIC = '/scene', '/tf', '/legs', '/latency'
+
+
+def image_topic(camera: str) -> str:
+    return f'/{camera}/image'
+
 
 def timestamp(stamp_ns: int) -> Timestamp:
     return Timestamp(sec=int(stamp_ns // 1_000_000_000), nsec=int(stamp_ns % 1_000_000_000))
