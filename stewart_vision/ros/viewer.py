@@ -5,7 +5,8 @@ Subscribes ``pose``, ``leg_lengths``, ``ground_truth/pose`` and ``ground_truth/l
 ``marker`` and, only while a Foxglove client watches that camera, ``image_raw``.
 
 Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
-``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene),
+``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene,
+while subscribed),
 ``transforms/plate`` (geometry_msgs/TransformStamped base_link -> plate) and
 ``transforms/<camera>`` (base_link -> <camera>_optical_frame); where tf2_msgs is installed also
 ``/tf`` (the plate) and ``/tf_static`` (the cameras).
@@ -42,7 +43,7 @@ from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.shared_params import PLATFORM_FILE, cameras_param, check_camera_names
-from stewart_vision.viz.scene import Entity, frames, platform_scene
+from stewart_vision.viz.scene import Entity, SceneBuilder, frames
 
 try:                                   # not installable from the registries here
     from tf2_msgs.msg import TFMessage
@@ -146,6 +147,8 @@ class ViewerNode(Node):
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.status = LiveStatus(self.cameras)
+        self.scene = SceneBuilder(self.platform)
+        self._models_key, self._models = None, {}
         self.poses, self.truth_poses = OrderedDict(), OrderedDict()
         self.legs, self.truth_legs = OrderedDict(), OrderedDict()
         self.frame_wall = OrderedDict()        # stamp -> monotonic time of its last camera
@@ -288,6 +291,10 @@ class ViewerNode(Node):
         rig's model until camera_info arrives."""
         with self._lock:
             infos, poses = dict(self.infos), dict(self.camera_poses)
+        key = (tuple(infos), tuple((c, tuple(p.position), tuple(p.quaternion))
+                                   for c, p in poses.items()))
+        if key == self._models_key:
+            return self._models
         out = {}
         nominal = None
         for cam in self.cameras:
@@ -296,6 +303,7 @@ class ViewerNode(Node):
             else:
                 nominal = nominal or nominal_cameras(self.platform, 640, 480)
                 out[cam] = nominal[cam].with_pose(poses[cam]) if cam in poses else nominal[cam]
+        self._models_key, self._models = key, out
         return out
 
     def _run(self) -> None:
@@ -328,10 +336,14 @@ class ViewerNode(Node):
         if pose is None:
             return
         cameras = self.camera_models()
-        entities = platform_scene(self.platform, pose, cameras, legs, truth)
         frame_poses = frames(pose, cameras)
         stamp = ns_to_stamp(stamp_ns)
-        self.marker_pub.publish(marker_array(entities, stamp))
+        # The scene is built and sent only while someone looks (RViz or a Foxglove client).
+        rviz = self.marker_pub.get_subscription_count() > 0
+        fox = self.fox is not None and self.fox['scene'].has_sinks()
+        entities = self.scene.entities(pose, cameras, legs, truth) if rviz or fox else []
+        if rviz:
+            self.marker_pub.publish(marker_array(entities, stamp))
         self.plate_tf_pub.publish(transform_msg('plate', pose, stamp))
         for cam, pub in self.camera_tf_pubs.items():
             key = f'{cam}_optical_frame'
@@ -342,8 +354,9 @@ class ViewerNode(Node):
         if self.fox is not None:
             from stewart_vision.viz.foxglove_scene import frame_transforms, scene_update
             self.fox['tf'].log(frame_transforms(frame_poses, stamp_ns), log_time=stamp_ns)
-            self.fox['scene'].log(scene_update(entities, stamp_ns), log_time=stamp_ns)
-        self.scenes_sent += 1
+            if fox:
+                self.fox['scene'].log(scene_update(entities, stamp_ns), log_time=stamp_ns)
+        self.scenes_sent += bool(entities)
 
     def _publish_tf(self, frame_poses, stamp) -> None:
         self.tf_pub.publish(TFMessage(transforms=[transform_msg('plate', frame_poses['plate'],

@@ -75,22 +75,17 @@ def stroke_colour(fraction: float) -> tuple[float, float, float, float]:
 
 
 def _at(position, rotation=None) -> Pose:
-    return Pose.from_matrix(np.eye(3) if rotation is None else rotation,
-                            np.asarray(position, dtype=float))
+    if rotation is None:
+        return Pose(position)
+    return Pose.from_matrix(rotation, np.asarray(position, dtype=float))
 
 
-def _plate_primitives(platform: Platform, pose: Pose, alpha: float) -> list[Primitive]:
-    plate_rgb = platform.plate_rgb
-    d = 2 * platform.plate_radius_m
-    # The disc first, centred on the plate frame's origin: its pose is the plate's pose.
-    prims = [Primitive('cylinder', pose, (d, d, PLATE_THICKNESS_M), (*plate_rgb, 0.8 * alpha))]
-    for joint in pose.transform(platform.upper_joints_plate):
-        prims.append(Primitive('sphere', _at(joint), (0.016,) * 3, (0.2, 0.2, 0.2, alpha)))
-    side, h = platform.marker_side_m, platform.marker_height_m
-    for centre, rot in zip(platform.marker_centres_plate(), platform.marker_rotations_plate()):
-        marker = pose.compose(Pose.from_matrix(rot, centre - [0, 0, h / 2]))
-        prims.append(Primitive('cube', marker, (side, side, h), (*platform.marker_rgb, alpha)))
-    return prims
+def _quaternion_product(a, b) -> tuple[float, float, float, float]:
+    """a * b for quaternions (x, y, z, w): rotate by b, then by a."""
+    ax, ay, az, aw = (float(v) for v in a)
+    bx, by, bz, bw = (float(v) for v in b)
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
 
 
 def camera_frustum_points(camera: CameraModel, depth_m: float = FRUSTUM_DEPTH_M) -> np.ndarray:
@@ -107,60 +102,109 @@ def camera_frustum_points(camera: CameraModel, depth_m: float = FRUSTUM_DEPTH_M)
     return np.array(pts)
 
 
+def camera_entity(name: str, camera: CameraModel) -> Entity:
+    colour = (1.0, 0.8, 0.2, 1.0)
+    return Entity(name, (
+        Primitive('lines', Pose([0, 0, 0]), (LINE_WIDTH_M / 2, 0, 0), colour,
+                  camera_frustum_points(camera)),
+        Primitive('text', Pose(camera.pose.position + [0, 0, 0.02]), (TEXT_SIZE_M, 0, 0),
+                  colour, text=name)))
+
+
+class SceneBuilder:
+    """Builds the scene of one moment for one platform; what does not move (base, axes, the
+    markers' place on the plate, each camera while its model stays the same) is computed once.
+    """
+
+    def __init__(self, platform: Platform):
+        self.platform = platform
+        x_to_y = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])
+        x_to_z = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]])
+        self._axes = Entity('axes', tuple(
+            Primitive('arrow', _at([0, 0, 0], rot), (0.08, 0.004, 0.0), rgba)
+            for rot, rgba in ((np.eye(3), (1.0, 0.1, 0.1, 1.0)), (x_to_y, (0.1, 0.8, 0.1, 1.0)),
+                              (x_to_z, (0.1, 0.3, 1.0, 1.0)))))
+        r = float(np.linalg.norm(platform.lower_joints_base[0, :2])) + 0.03
+        base = [Primitive('cylinder', Pose([0, 0, -0.005]), (2 * r, 2 * r, 0.01),
+                          (0.35, 0.35, 0.4, 1.0))]
+        base += [Primitive('sphere', Pose(p), (0.016,) * 3, (0.2, 0.2, 0.2, 1.0))
+                 for p in platform.lower_joints_base]
+        self._base = Entity('base', tuple(base))
+        h = platform.marker_height_m
+        self._marker_centres = platform.marker_centres_plate() - [0, 0, h / 2]
+        self._marker_quaternions = [Pose.from_matrix(r, [0, 0, 0]).quaternion
+                                    for r in platform.marker_rotations_plate()]
+        self._cameras: dict[str, tuple] = {}
+
+    def _plate(self, pose: Pose, alpha: float) -> list[Primitive]:
+        p = self.platform
+        d = 2 * p.plate_radius_m
+        # The disc first, centred on the plate frame's origin: its pose is the plate's pose.
+        prims = [Primitive('cylinder', pose, (d, d, PLATE_THICKNESS_M),
+                           (*p.plate_rgb, 0.8 * alpha))]
+        prims += [Primitive('sphere', Pose(j), (0.016,) * 3, (0.2, 0.2, 0.2, alpha))
+                  for j in pose.transform(p.upper_joints_plate)]
+        size = (p.marker_side_m, p.marker_side_m, p.marker_height_m)
+        for centre, q in zip(pose.transform(self._marker_centres), self._marker_quaternions):
+            prims.append(Primitive('cube', Pose(centre, _quaternion_product(pose.quaternion, q)),
+                                   size, (*p.marker_rgb, alpha)))
+        return prims
+
+    def _camera(self, name: str, camera: CameraModel) -> Entity:
+        key = (camera.width, camera.height, tuple(camera.k.ravel()),
+               tuple(camera.pose.position), tuple(camera.pose.quaternion))
+        cached = self._cameras.get(name)
+        if cached is None or cached[0] != key:
+            cached = self._cameras[name] = (key, camera_entity(name, camera))
+        return cached[1]
+
+    def entities(self, pose: Pose | None, cameras: dict[str, CameraModel] | None = None,
+                 extensions_m=None, truth: Pose | None = None) -> list[Entity]:
+        """The scene of one moment.
+
+        Args:
+            pose: the estimated plate pose (T_base_plate); None: no plate and no legs.
+            cameras: camera models with poses (T_base_optical); those without are skipped.
+            extensions_m: the six published leg extensions (m) that colour the legs; None:
+                the legs are coloured by the IK of ``pose``.
+            truth: the simulator's plate pose, drawn as a ghost.
+        """
+        platform = self.platform
+        entities = [self._axes, self._base]
+        if pose is not None:
+            entities.append(Entity('plate', tuple(self._plate(pose, 1.0))))
+            upper = upper_joints_base(platform, pose.position[None], pose.rotation[None])[0]
+            if extensions_m is None:
+                extensions_m = np.linalg.norm(upper - platform.lower_joints_base, axis=1) - \
+                    platform.leg_offsets_m
+            use = stroke_use(platform, extensions_m)
+            for i, name in enumerate(LEG_NAMES):
+                lo, up = platform.lower_joints_base[i], upper[i]
+                rgba = stroke_colour(use[i])
+                label = f'{i + 1}' + ('' if not np.isfinite(use[i]) else f' {use[i]:.0%}')
+                entities.append(Entity(name, (
+                    Primitive('lines', Pose([0, 0, 0]), (LINE_WIDTH_M, 0, 0), rgba,
+                              np.array([lo, up])),
+                    Primitive('text', Pose(lo + 0.3 * (up - lo) + [0, 0, 0.01]),
+                              (TEXT_SIZE_M, 0, 0), rgba, text=label))))
+            entities.append(Entity('labels', tuple(
+                Primitive('text', Pose(p + [0, 0, 0.03]), (TEXT_SIZE_M, 0, 0), (1, 1, 1, 1),
+                          text=n)
+                for n, p in zip(UPPER_JOINT_NAMES, pose.transform(platform.upper_joints_plate)))))
+        if truth is not None:
+            entities.append(Entity('ground_truth', tuple(self._plate(truth, GHOST_ALPHA))))
+        for name, camera in (cameras or {}).items():
+            if camera.pose is not None:
+                entities.append(self._camera(name, camera))
+        return entities
+
+
 def platform_scene(platform: Platform, pose: Pose | None,
                    cameras: dict[str, CameraModel] | None = None,
                    extensions_m=None, truth: Pose | None = None) -> list[Entity]:
-    """The scene of one moment.
-
-    Args:
-        pose: the estimated plate pose (T_base_plate); None: no plate and no legs are drawn.
-        cameras: camera models with poses (T_base_optical); those without a pose are skipped.
-        extensions_m: the six published leg extensions (m) that colour the legs; None: the
-            legs are coloured by the IK of ``pose``.
-        truth: the simulator's plate pose, drawn as a ghost.
-    """
-    entities = [Entity('axes', tuple(
-        Primitive('arrow', _at([0, 0, 0], rot), (0.08, 0.004, 0.0), rgba)
-        for rot, rgba in ((np.eye(3), (1.0, 0.1, 0.1, 1.0)),
-                          (np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]]), (0.1, 0.8, 0.1, 1.0)),
-                          (np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]]), (0.1, 0.3, 1.0, 1.0)))))]
-    r = float(np.linalg.norm(platform.lower_joints_base[0, :2])) + 0.03
-    base = [Primitive('cylinder', Pose([0, 0, -0.005]), (2 * r, 2 * r, 0.01),
-                      (0.35, 0.35, 0.4, 1.0))]
-    base += [Primitive('sphere', _at(p), (0.016,) * 3, (0.2, 0.2, 0.2, 1.0))
-             for p in platform.lower_joints_base]
-    entities.append(Entity('base', tuple(base)))
-    if pose is not None:
-        entities.append(Entity('plate', tuple(_plate_primitives(platform, pose, 1.0))))
-        upper = upper_joints_base(platform, pose.position[None], pose.rotation[None])[0]
-        if extensions_m is None:
-            extensions_m = np.linalg.norm(upper - platform.lower_joints_base, axis=1) - \
-                platform.leg_offsets_m
-        use = stroke_use(platform, extensions_m)
-        for i, name in enumerate(LEG_NAMES):
-            lo, up = platform.lower_joints_base[i], upper[i]
-            rgba = stroke_colour(use[i])
-            label = f'{i + 1}' + ('' if not np.isfinite(use[i]) else f' {use[i]:.0%}')
-            entities.append(Entity(name, (
-                Primitive('lines', Pose([0, 0, 0]), (LINE_WIDTH_M, 0, 0), rgba,
-                          np.array([lo, up])),
-                Primitive('text', _at(lo + 0.3 * (up - lo) + [0, 0, 0.01]),
-                          (TEXT_SIZE_M, 0, 0), rgba, text=label))))
-        entities.append(Entity('labels', tuple(
-            Primitive('text', _at(p + [0, 0, 0.03]), (TEXT_SIZE_M, 0, 0), (1, 1, 1, 1), text=n)
-            for n, p in zip(UPPER_JOINT_NAMES, pose.transform(platform.upper_joints_plate)))))
-    if truth is not None:
-        entities.append(Entity('ground_truth',
-                               tuple(_plate_primitives(platform, truth, GHOST_ALPHA))))
-    for name, camera in (cameras or {}).items():
-        if camera.pose is None:
-            continue
-        entities.append(Entity(name, (
-            Primitive('lines', Pose([0, 0, 0]), (LINE_WIDTH_M / 2, 0, 0), (1.0, 0.8, 0.2, 1.0),
-                      camera_frustum_points(camera)),
-            Primitive('text', _at(camera.pose.position + [0, 0, 0.02]), (TEXT_SIZE_M, 0, 0),
-                      (1.0, 0.8, 0.2, 1.0), text=name))))
-    return entities
+    """The scene of one moment (see :meth:`SceneBuilder.entities`); a viewer that draws many
+    moments keeps one SceneBuilder instead."""
+    return SceneBuilder(platform).entities(pose, cameras, extensions_m, truth)
 
 
 def frames(platform_pose: Pose | None, cameras: dict[str, CameraModel] | None = None

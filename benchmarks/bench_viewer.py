@@ -1,0 +1,191 @@
+#!/usr/bin/env python3
+"""Does the view slow the loop? End-to-end latency (last image published -> leg lengths
+received, wall time) without the viewer, with the viewer and no client, and with the viewer
+and a Foxglove WebSocket client subscribed to every channel (scene, images, series).
+
+Frame sets are rendered once by the MuJoCo scene (bench_latency.render_frames) and replayed at
+--rate Hz to the real detector, estimator and IK nodes, each on its own executor thread as in
+the pipeline; the viewer runs on its own thread too, as ``pipeline --foxglove`` runs it. The
+client is a ``websockets`` client on 127.0.0.1 in a thread of its own. DDS stays on loopback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import sys
+import threading
+import time
+
+os.environ.setdefault('MUJOCO_GL', 'egl')
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+
+MODES = ('without viewer', 'viewer, no client', 'viewer + Foxglove client (all channels)')
+
+
+class Client(threading.Thread):
+    """Subscribes every channel the server advertises and counts what arrives."""
+
+    def __init__(self, port: int):
+        super().__init__(daemon=True)
+        self.port, self.received, self.bytes = port, 0, 0
+        self.stop_flag = threading.Event()
+        self.error = None
+
+    def run(self):
+        try:
+            asyncio.run(self._session())
+        except Exception as exc:  # noqa: BLE001 - reported in the table
+            self.error = repr(exc)
+
+    async def _session(self):
+        import websockets
+        async with websockets.connect(f'ws://127.0.0.1:{self.port}', max_size=None,
+                                      subprotocols=['foxglove.sdk.v1',
+                                                    'foxglove.websocket.v1']) as ws:
+            subscribed = set()
+            while not self.stop_flag.is_set():
+                try:
+                    msg = await asyncio.wait_for(ws.recv(), 0.2)
+                except asyncio.TimeoutError:
+                    continue
+                if isinstance(msg, bytes):
+                    self.received += 1
+                    self.bytes += len(msg)
+                    continue
+                data = json.loads(msg)
+                if data.get('op') == 'advertise':
+                    new = [c['id'] for c in data['channels'] if c['id'] not in subscribed]
+                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                        {'id': cid, 'channelId': cid} for cid in new]}))
+                    subscribed.update(new)
+
+
+def run_mode(mode: str, sets, cameras, names, args) -> dict:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import CameraInfo, Image, JointState
+    from std_msgs.msg import Header
+    from stewart_vision.ros.conversions import (camera_info_msg, image_to_msg, ns_to_stamp,
+                                                pose_to_msg, stamp_to_ns)
+    from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
+    from stewart_vision.ros.marker_detector import MarkerDetectorNode
+    from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    nodes = [MarkerDetectorNode(context=ctx), PoseEstimatorNode(context=ctx),
+             InverseKinematicsNode(context=ctx)]
+    viewer = None
+    if mode != MODES[0]:
+        from stewart_vision.ros.viewer import ViewerNode
+        viewer = ViewerNode(context=ctx, parameter_overrides=[
+            Parameter('foxglove_port', value=0)])
+        nodes.append(viewer)
+    pub = rclpy.create_node('frame_player', namespace='/stewart', context=ctx)
+    img_pubs = {c: pub.create_publisher(Image, f'{c}/image_raw', SENSOR_QOS) for c in names}
+    info_pubs = {c: pub.create_publisher(CameraInfo, f'{c}/camera_info', SENSOR_QOS)
+                 for c in names}
+    pose_pubs = {c: pub.create_publisher(PoseStamped, f'{c}/camera_pose', LATCHED_QOS)
+                 for c in names}
+    legs = {}
+    pub.create_subscription(JointState, 'leg_lengths',
+                            lambda m: legs.__setitem__(stamp_to_ns(m.header.stamp),
+                                                       time.perf_counter()), RESULT_QOS)
+    for c in names:
+        msg = PoseStamped()
+        msg.header.frame_id = 'base_link'
+        msg.pose = pose_to_msg(cameras[c].pose)
+        pose_pubs[c].publish(msg)
+    executors, threads = [], []
+    for node in (*nodes, pub):
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        executors.append(ex)
+        threads.append(threading.Thread(target=ex.spin, daemon=True))
+        threads[-1].start()
+    client = None
+    if mode == MODES[2]:
+        client = Client(viewer.foxglove_port)
+        client.start()
+    published = {}
+    try:
+        warmup = 5
+        for i in range(args.frames + warmup):
+            frame_set = sets[i % len(sets)]
+            stamp_ns = pub.get_clock().now().nanoseconds
+            header = Header(stamp=ns_to_stamp(stamp_ns))
+            for c in names:
+                header.frame_id = f'{c}_optical_frame'
+                info_pubs[c].publish(camera_info_msg(cameras[c], header))
+            msgs = {c: image_to_msg(frame_set[c],
+                                    Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'))
+                    for c in names}
+            if i >= warmup:
+                published[stamp_ns] = time.perf_counter()
+            for c in names:
+                img_pubs[c].publish(msgs[c])
+            time.sleep(1.0 / args.rate)
+        time.sleep(1.0)
+    finally:
+        if client is not None:
+            client.stop_flag.set()
+            client.join(timeout=3.0)
+        for ex in executors:
+            ex.shutdown(timeout_sec=2.0)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    e2e = [legs[s] - t for s, t in published.items() if s in legs]
+    return {'e2e_ms': np.array(e2e) * 1e3, 'complete': len(e2e), 'published': len(published),
+            'scenes': viewer.scenes_sent if viewer else 0,
+            'images': viewer.images_sent if viewer else 0,
+            'client_msgs': client.received if client else 0,
+            'client_error': client.error if client else None}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--frames', type=int, default=100, help='frame sets per mode')
+    parser.add_argument('--width', type=int, default=1280)
+    parser.add_argument('--height', type=int, default=960)
+    parser.add_argument('--rate', type=float, default=10.0, help='frame sets per second')
+    parser.add_argument('--seed', type=int, default=7)
+    args = parser.parse_args(argv)
+    from bench_latency import render_frames
+    platform, cameras, sets = render_frames(min(args.frames, 20), args.width, args.height,
+                                            args.seed)
+    names = platform.cameras.names
+    results = {mode: run_mode(mode, sets, cameras, names, args) for mode in MODES}
+    from machine_info import cpu_model
+    print(f'\nEnd-to-end latency with and without the viewer, {args.width}x{args.height} '
+          f'frames, {args.rate:g} sets/s, {args.frames} sets per mode; {cpu_model()}, '
+          f'{os.cpu_count()} cores\n')
+    print('| mode | sets reaching leg_lengths | median ms | p99 ms | scenes sent | images sent '
+          '| client messages |\n|---|---|---|---|---|---|---|')
+    ok = True
+    for mode, r in results.items():
+        a = r['e2e_ms']
+        med, p99 = (np.median(a), np.percentile(a, 99)) if a.size else (np.nan, np.nan)
+        print(f'| {mode} | {r["complete"]}/{r["published"]} | {med:.2f} | {p99:.2f} | '
+              f'{r["scenes"]} | {r["images"]} | {r["client_msgs"]} |')
+        ok &= r['complete'] >= 0.8 * r['published']
+        if r['client_error']:
+            print(f'\nclient error: {r["client_error"]}')
+            ok = False
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
