@@ -277,3 +277,55 @@ def test_platform_markers_and_transforms_follow_the_estimated_pose(live):
     tr, q = t.transform.translation, t.transform.rotation
     assert Pose([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w]).distance_to(got.camera_pose[-1])[0] \
         < 1e-12
+
+
+def listening_addresses(port):
+    """Local addresses (hex, as /proc/net/tcp writes them) of the sockets listening on port."""
+    out = []
+    for name in ('/proc/net/tcp', '/proc/net/tcp6'):
+        if not os.path.exists(name):
+            continue
+        for line in open(name).read().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            address, hex_port = local.split(':')
+            if state == '0A' and int(hex_port, 16) == port:
+                out.append(address)
+    return out
+
+
+def test_the_server_listens_on_loopback_only(live):
+    addresses = listening_addresses(live.viewer.foxglove_port)
+    assert addresses == ['0100007F'], addresses      # 127.0.0.1, nothing else
+
+
+def test_a_taken_port_is_one_clear_error(ros_context):
+    import socket
+    from rclpy.parameter import Parameter
+    from stewart_vision.ros.viewer import ViewerNode
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ValueError, match=f'cannot serve Foxglove on 127.0.0.1:{port}'):
+            ViewerNode(context=ros_context,
+                       parameter_overrides=[Parameter('foxglove_port', value=port)])
+
+
+def test_the_image_overlay_marks_the_published_corners():
+    from stewart_vision.ros.viewer import overlay_image
+    image = np.full((240, 320, 3), 60, np.uint8)
+    corners = [(100.0, 80.0), (180.0, 90.0), (170.0, 170.0), (90.0, 160.0)]
+    out = overlay_image(image, corners)
+    changed = np.any(out != image, axis=2)
+    for x, y in corners:
+        assert changed[int(y) - 6:int(y) + 7, int(x) - 6:int(x) + 7].any()
+    assert not changed[200:, 250:].any()
+    missing = overlay_image(image, [])
+    assert np.any(missing != image)             # the status text says no marker
+
+
+def test_pipeline_takes_the_foxglove_flags():
+    from stewart_vision.ros.pipeline import parse
+    opts = parse(['pipeline', '--foxglove', '--foxglove-port', '9001', '--ros-args'])
+    assert opts.foxglove and opts.foxglove_port == 9001
+    assert not parse(['pipeline']).foxglove and parse(['pipeline']).foxglove_port == 8765
