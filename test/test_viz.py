@@ -329,3 +329,11 @@ def test_pipeline_takes_the_foxglove_flags():
     opts = parse(['pipeline', '--foxglove', '--foxglove-port', '9001', '--ros-args'])
     assert opts.foxglove and opts.foxglove_port == 9001
     assert not parse(['pipeline']).foxglove and parse(['pipeline']).foxglove_port == 8765
+
+
+def test_the_viewer_reports_on_diagnostics(live):
+    now = time.monotonic()
+    status = dict(live.viewer.diagnostics.statuses(now))['view']
+    assert status.level == 0 and status.values['scenes_sent'] > 0, status
+    later = dict(live.viewer.diagnostics.statuses(now + 5.0))['view']
+    assert later.level == 1 and 'no new pose' in later.message

@@ -17,6 +17,8 @@ With ``foxglove`` (the default) it serves a Foxglove WebSocket on 127.0.0.1:``fo
 ``image_rate_hz``), and the plottable JSON series ``/legs`` (extension_mm, stroke_use,
 error_mm against ground truth) and ``/latency`` (latency_ms, fps per camera).
 
+Diagnostics (``/diagnostics``, every 0.25 s): ``viewer: view`` WARN while no new pose arrives.
+
 The callbacks only keep the latest messages; a worker thread of its own builds and sends
 everything, so a slow client or a busy view drops updates and never delays the pipeline.
 """
@@ -29,6 +31,7 @@ from collections import OrderedDict
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped, PoseStamped, TransformStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from visualization_msgs.msg import Marker, MarkerArray
@@ -38,6 +41,8 @@ from stewart_vision.geometry.platform import load_platform
 from stewart_vision.monitoring.live_status import LiveStatus
 from stewart_vision.ros.conversions import (camera_from_info, msg_to_image, msg_to_pose,
                                             ns_to_stamp, stamp_to_ns)
+from stewart_vision.monitoring.diagnostics import OK, WARN, Status
+from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.params import declare_parameters
@@ -72,6 +77,15 @@ def _remember(store: OrderedDict, key, value) -> None:
     store[key] = value
     while len(store) > _RECENT:
         store.popitem(last=False)
+
+
+def _pose_or_none(msg: PoseStamped):
+    """The message's pose; None for one that is no pose (non-finite, zero quaternion): the
+    view shows nothing rather than stop."""
+    try:
+        return msg_to_pose(msg.pose)
+    except ValueError:
+        return None
 
 
 _MARKER_TYPES = {'cube': Marker.CUBE, 'cylinder': Marker.CYLINDER, 'sphere': Marker.SPHERE,
@@ -169,7 +183,7 @@ class ViewerNode(Node):
             self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS)
         self.create_subscription(PoseStamped, 'pose', self._on_pose, RESULT_QOS)
         self.create_subscription(PoseStamped, 'ground_truth/pose', lambda m: self._keep(
-            self.truth_poses, stamp_to_ns(m.header.stamp), msg_to_pose(m.pose)), RESULT_QOS)
+            self.truth_poses, stamp_to_ns(m.header.stamp), _pose_or_none(m)), RESULT_QOS)
         self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
         self.create_subscription(JointState, 'ground_truth/leg_lengths', self._on_truth_legs,
                                  RESULT_QOS)
@@ -186,9 +200,26 @@ class ViewerNode(Node):
         self.server = self.fox = None
         if self.p['foxglove']:
             self._start_foxglove()
-            self.create_timer(0.25, self._update_image_subscriptions)
+            # Steady clock: the check runs while sim time stands still too.
+            self.create_timer(0.25, self._update_image_subscriptions,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._last_pose_wall = None
+        self.diagnostics = Updater(self)
+        self.diagnostics.add('view', self._view_status)
         self._worker = threading.Thread(target=self._run, name='viewer_worker', daemon=True)
         self._worker.start()
+
+    def _view_status(self, now_s: float) -> Status:
+        """OK while poses arrive; WARN when the view has had nothing new for a second (the
+        estimator's own diagnostics say why)."""
+        values = {'scenes_sent': self.scenes_sent, 'images_sent': self.images_sent,
+                  'foxglove': '' if self.server is None else f'ws://{HOST}:{self.server.port}'}
+        last = self._last_pose_wall
+        if last is None:
+            return Status(WARN, 'no pose to show yet', values)
+        if now_s - last > 1.0:
+            return Status(WARN, f'no new pose for {now_s - last:.1f} s', values)
+        return Status(OK, 'showing the estimated pose', values)
 
     # -- Foxglove ----------------------------------------------------------------------------
     def _start_foxglove(self) -> None:
@@ -243,6 +274,8 @@ class ViewerNode(Node):
 
     # -- callbacks: keep the latest, nothing more --------------------------------------------
     def _keep(self, store, key, value) -> None:
+        if value is None:
+            return
         with self._lock:
             _remember(store, key, value)
 
@@ -251,8 +284,10 @@ class ViewerNode(Node):
             self.images[cam] = msg
 
     def _keep_camera_pose(self, cam, msg) -> None:
-        with self._lock:
-            self.camera_poses[cam] = msg_to_pose(msg.pose)
+        pose = _pose_or_none(msg)
+        if pose is not None:
+            with self._lock:
+                self.camera_poses[cam] = pose
 
     def _on_info(self, cam, msg) -> None:
         with self._lock:
@@ -263,9 +298,12 @@ class ViewerNode(Node):
                 self.infos[cam] = msg
 
     def _on_pose(self, msg) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp, pose = stamp_to_ns(msg.header.stamp), _pose_or_none(msg)
+        if pose is None:
+            return
+        self._last_pose_wall = time.monotonic()
         with self._lock:
-            _remember(self.poses, stamp, msg_to_pose(msg.pose))
+            _remember(self.poses, stamp, pose)
             self._latest_pose_stamp = stamp
         self._wake.set()
 
