@@ -116,8 +116,11 @@ def live():
                                                       Parameter('height', value=240)])
     viewer = next(n for n in nodes if n.get_name() == 'viewer')
     heard = Node('independent_listener', context=ctx)
-    got = SimpleNamespace(poses={}, legs={}, truth={}, markers=[], plate_tf=[], camera_tf=[],
-                          camera_pose=[])
+    got = SimpleNamespace(poses={}, legs={}, truth={}, truth_poses={}, markers=[], plate_tf=[],
+                          camera_tf=[], camera_pose=[])
+    heard.create_subscription(PoseStamped, '/stewart/ground_truth/pose',
+                              lambda m: got.truth_poses.__setitem__(
+                                  stamp_to_ns(m.header.stamp), msg_to_pose(m.pose)), RESULT_QOS)
     heard.create_subscription(PoseStamped, '/stewart/pose', lambda m: got.poses.__setitem__(
         stamp_to_ns(m.header.stamp), msg_to_pose(m.pose)), RESULT_QOS)
     heard.create_subscription(JointState, '/stewart/leg_lengths', lambda m: got.legs.__setitem__(
@@ -211,6 +214,12 @@ def test_a_foxglove_client_sees_the_plate_at_the_estimated_pose_and_the_images(l
         np.testing.assert_allclose(abs(np.dot([q.x, q.y, q.z, q.w], estimated.quaternion)), 1.0,
                                    atol=1e-12)
         assert {f'leg_{i}' for i in range(1, 7)} | {'camera_a', 'base'} <= set(ents)
+        # The simulator's pose as a ghost, translucent.
+        ghost = ents['ground_truth'].cylinders[0]
+        g = ghost.pose.position
+        np.testing.assert_allclose([g.x, g.y, g.z], live.got.truth_poses[stamp].position,
+                                   atol=1e-12)
+        assert ghost.color.a < plate.cylinders[0].color.a
         leg = ents['leg_1'].lines[0].points
         length = np.linalg.norm([leg[1].x - leg[0].x, leg[1].y - leg[0].y, leg[1].z - leg[0].z])
         assert length == pytest.approx(inverse_kinematics(PLATFORM, estimated).lengths_m[0, 0],
