@@ -134,3 +134,24 @@ def test_report_of_a_missing_bag_is_one_clear_error(tmp_path, capsys):
     from stewart_vision.tools.report import main
     assert main([str(tmp_path / 'nothing'), '--output', str(tmp_path / 'out')]) == 2
     assert 'no bag at' in capsys.readouterr().err
+
+
+def test_cdr_from_rclpy_reads_back_despite_its_trailing_bytes():
+    from rclpy.serialization import serialize_message
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import Stores, get_typestore
+    from sensor_msgs.msg import JointState
+    from stewart_vision.viz.session import deserialize_cdr
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    msg = JointState(name=['leg_1', 'leg_2'], position=[0.07, 0.08])
+    msg.header.frame_id = 'base_link'
+    raw = serialize_message(msg)
+    try:
+        ts.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')
+        strict = 'accepted'
+    except SerdeError as exc:
+        strict = str(exc)
+    out = deserialize_cdr(ts, raw, 'sensor_msgs/msg/JointState')
+    assert list(out.name) == ['leg_1', 'leg_2'] and list(out.position) == [0.07, 0.08]
+    assert out.header.frame_id == 'base_link'
+    assert strict in ('accepted', "CDR message size mismatch for 'sensor_msgs/msg/JointState'.")
