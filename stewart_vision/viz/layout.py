@@ -59,8 +59,8 @@ def foxglove_layout(cameras: tuple[str, ...]) -> dict:
                                               'direction': 'row', 'splitPercentage': 50},
              'direction': 'row', 'splitPercentage': 34}
     return {
-        'configById': config, 'globalVariables': {}, 'userNodes': {},
-        'playbackConfig': {'speed': 1},
+        'configById': config, 'globalVariables': {}, 'userNodes': {}, 'linkedGlobalVariables': [],
+        'playbackConfig': {'speed': 1, 'messageOrder': 'receiveTime'},
         'layout': {'first': {'first': '3D!scene', 'second': image_column, 'direction': 'row',
                              'splitPercentage': 70},
                    'second': plots, 'direction': 'column', 'splitPercentage': 65},
