@@ -115,6 +115,61 @@ class CameraModel:
         return p
 
 
+# A plumb_bob lens this package accepts: over the image, the radial factor
+# 1 + k1 r^2 + k2 r^4 + k3 r^6 stays within these bounds and r * factor keeps increasing (the
+# model is invertible there), and the tangential terms are small. k1 = 1e6 or a NaN is refused.
+RADIAL_FACTOR_RANGE = (0.25, 4.0)
+MAX_TANGENTIAL = 0.5
+
+
+def camera_info_problem(width, height, k, d) -> str | None:
+    """Whether a camera_info's size, camera matrix K (9 numbers, row-major) and plumb_bob
+    distortion D (0, 4, 5 or 8 numbers) are usable, and if not why: None when usable, else one
+    sentence. The one check every consumer of camera_info (detector, estimator) applies
+    before it replaces the camera model it uses."""
+    try:
+        width, height = int(width), int(height)
+        k = np.asarray(k, dtype=float).ravel()
+        d = np.asarray(d, dtype=float).ravel()
+    except (TypeError, ValueError) as exc:
+        return f'camera_info is not numeric: {exc}'
+    if width <= 0 or height <= 0:
+        return f'camera_info size {width}x{height} is not positive'
+    if k.size != 9 or not np.all(np.isfinite(k)):
+        return f'camera_info K must be 9 finite numbers, got {k.tolist()}'
+    fx, fy, cx, cy = k[0], k[4], k[2], k[5]
+    if not (fx > 0 and fy > 0 and k[8] == 1.0):
+        return f'camera_info K needs fx, fy > 0 and K[2,2] = 1, got {k.tolist()}'
+    if not (-width <= cx <= 2 * width and -height <= cy <= 2 * height):
+        return f'camera_info principal point ({cx:g}, {cy:g}) is far outside the image'
+    if d.size not in (0, 4, 5, 8):
+        return f'camera_info D must have 0, 4, 5 or 8 coefficients, got {d.size}'
+    if not np.all(np.isfinite(d)):
+        return f'camera_info D is not finite: {d.tolist()}'
+    if d.size == 0 or not np.any(d):
+        return None
+    c = np.zeros(5)
+    c[:min(5, d.size)] = d[:5]
+    k1, k2, p1, p2, k3 = c
+    if max(abs(p1), abs(p2)) > MAX_TANGENTIAL:
+        return f'camera_info tangential distortion p1, p2 = {p1:g}, {p2:g} is implausible'
+    corners_x = (np.array([0.0, width - 1.0]) - cx) / fx
+    corners_y = (np.array([0.0, height - 1.0]) - cy) / fy
+    r_max = float(np.sqrt(np.max(corners_x ** 2) + np.max(corners_y ** 2)))
+    r = np.linspace(0.0, r_max, 256)
+    r2 = r * r
+    factor = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    lo, hi = RADIAL_FACTOR_RANGE
+    if factor.min() < lo or factor.max() > hi:
+        return (f'camera_info radial distortion (k1, k2, k3) = ({k1:g}, {k2:g}, {k3:g}) scales '
+                f'the image radius by {factor.min():.3g}..{factor.max():.3g} (allowed {lo:g}..'
+                f'{hi:g}): not a plumb_bob lens this image can have')
+    if np.any(np.diff(r * factor) <= 0):
+        return (f'camera_info radial distortion (k1, k2, k3) = ({k1:g}, {k2:g}, {k3:g}) folds '
+                'the image over (not invertible inside the image)')
+    return None
+
+
 # MuJoCo cameras look down their -z with +y up; the optical frame looks down +z with +y down:
 # a half turn about x. This is the only place the turn is written.
 MUJOCO_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])

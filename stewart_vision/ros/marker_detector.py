@@ -6,9 +6,12 @@ clockwise on screen starting at the top-left one; empty when not found),
 ``<camera>/marker_centroid`` (geometry_msgs/PointStamped: x, y = area centroid in px,
 z = area in px^2; NaN when not found) and, only while someone subscribes,
 ``<camera>/marker_overlay`` (sensor_msgs/Image). Headers are the source image's header.
-Diagnostics on ``/diagnostics`` once a second: found / not found, detection time, frames
-dropped. Image subscriptions keep only the latest frame, so a slow detector drops frames
-instead of queueing them.
+Diagnostics on ``/diagnostics`` four times a second, one status per camera: ERROR when no image
+came for 0.5 s ("no images"), or a bad image in the last second; WARN "not found" (the marker
+is not in the last image) or "camera_info refused" (a camera_info that fails
+camera_info_problem is not used: the last good lens stays); OK "found", with the rates of
+images in and markers found. Image subscriptions keep only the latest frame, so a slow
+detector drops frames instead of queueing them.
 """
 
 from __future__ import annotations
@@ -16,16 +19,18 @@ from __future__ import annotations
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point32, PointStamped, PolygonStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from stewart_vision.camera.model import camera_info_problem
 from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, detect_marker,
                                                draw_overlay, warm_up)
 from stewart_vision.ros.conversions import (camera_from_info, image_to_msg, msg_to_image,
                                             stamp_to_ns)
-from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
+from stewart_vision.monitoring.diagnostics import (ERROR, OK, WARN, FrequencyStatus, Status,
+                                                   worst)
+from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import RESULT_QOS, image_qos
@@ -54,12 +59,21 @@ SPECS = (
 )
 SUMMARY = 'marker_detector: sub-pixel square marker detection for the three cameras.'
 NAN = float('nan')
+# A bad image (or a refused camera_info) is reported for this long after it happened.
+HOLD_S = 1.0
 
 
 class _CameraState:
     def __init__(self, config):
         self.tracker = MarkerTracker(config)
         self.lens = None
+        self.info_key = None          # the last camera_info applied (size, K, D)
+        self.info_problem: tuple[float, str] | None = None   # (monotonic s, why) refused
+        self.info_refused = 0
+        self.images = FrequencyStatus(None)
+        self.found_rate = FrequencyStatus(None)
+        self.last_found = False
+        self.last_error: tuple[float, str] | None = None    # (monotonic s, why) bad image
         self.found = 0
         self.missed = 0
         self.status = 'no image yet'
@@ -79,7 +93,8 @@ class MarkerDetectorNode(Node):
         self.config = self._config_from(self.p)
         self.config.validate()
         warm_up()         # compile the edge kernels before the first frame arrives
-        self.add_on_set_parameters_callback(on_dynamic_update(SPECS, self._apply))
+        self.add_on_set_parameters_callback(on_dynamic_update(
+            SPECS, self.p, self._apply, lambda p: self._config_from(p).validate()))
         self.state = {}
         qos = image_qos(self.p['qos'])
         self.marker_pub, self.centroid_pub, self.overlay_pub = {}, {}, {}
@@ -94,8 +109,9 @@ class MarkerDetectorNode(Node):
                                      lambda m, c=cam: self._on_image(c, m), qos)
             self.create_subscription(CameraInfo, f'{cam}/camera_info',
                                      lambda m, c=cam: self._on_info(c, m), qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.diagnostics = Updater(self)
+        for cam in self.cameras:
+            self.diagnostics.add(cam, lambda now, c=cam: self._camera_status(c, now))
 
     @staticmethod
     def _config_from(p: dict) -> DetectorConfig:
@@ -106,19 +122,31 @@ class MarkerDetectorNode(Node):
             min_area_px=float(p['detector.min_area_px']),
             roi_margin_px=int(p['detector.roi_margin_px']))
 
-    def _apply(self, changes: dict) -> None:
-        self.p.update(changes)
-        config = self._config_from(self.p)
-        config.validate()
+    def _apply(self, candidate: dict) -> None:
+        """Swap in a validated configuration (on_dynamic_update updates self.p after)."""
+        config = self._config_from(candidate)
+        trackers = {cam: MarkerTracker(config) for cam in self.state}
         self.config = config
-        for st in self.state.values():
-            st.tracker = MarkerTracker(config)
+        for cam, st in self.state.items():
+            st.tracker = trackers[cam]
 
     def _on_info(self, cam: str, msg: CameraInfo) -> None:
+        """Use the camera's lens (with use_distortion) once camera_info_problem accepts it; a
+        refused one changes nothing (the last good lens stays) and is reported; a later good
+        one (all-zero D included: no lens) replaces it."""
         st = self.state[cam]
-        if self.p['use_distortion'] and any(msg.d):
-            if st.lens is None or list(st.lens.d) != list(msg.d)[:5]:
-                st.lens = camera_from_info(msg, cam)
+        key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d))
+        if key == st.info_key:
+            return
+        problem = camera_info_problem(msg.width, msg.height, msg.k, msg.d)
+        if problem:
+            st.info_refused += 1
+            st.info_problem = (time.monotonic(), problem)
+            self.get_logger().warning(f'{cam}: {problem}', throttle_duration_sec=5.0)
+            return
+        st.info_key = key
+        st.lens = (camera_from_info(msg, cam) if self.p['use_distortion'] and any(msg.d)
+                   else None)
 
     def _on_image(self, cam: str, msg: Image) -> None:
         st = self.state[cam]
@@ -129,6 +157,7 @@ class MarkerDetectorNode(Node):
                 st.period_ns = dt if st.period_ns is None else min(st.period_ns, dt)
                 st.dropped += max(0, round(dt / st.period_ns) - 1)
         st.last_stamp_ns = stamp
+        st.images.tick(time.monotonic())
         try:
             image = msg_to_image(msg)
             t0 = time.perf_counter()
@@ -138,10 +167,14 @@ class MarkerDetectorNode(Node):
         except ValueError as exc:
             st.errors += 1
             st.status = f'bad image: {exc}'
+            st.last_error = (time.monotonic(), st.status)
+            st.last_found = False
             self._publish_result(cam, msg.header, None)
             return
+        st.last_found = det.found
         if det.found:
             st.found += 1
+            st.found_rate.tick(time.monotonic())
             st.status = 'found'
         else:
             st.missed += 1
@@ -164,15 +197,31 @@ class MarkerDetectorNode(Node):
         self.marker_pub[cam].publish(poly)
         self.centroid_pub[cam].publish(point)
 
-    def _publish_diagnostics(self) -> None:
-        statuses = []
-        for cam, st in self.state.items():
-            level = OK if st.status == 'found' else (ERROR if st.errors else WARN)
-            statuses.append(diagnostic(self, cam, level, st.status, {
-                'found': st.found, 'not_found': st.missed, 'frames_dropped': st.dropped,
-                'detection_ms': 'nan' if math.isnan(st.detect_ms) else f'{st.detect_ms:.3f}',
-                'tracking': self.p['tracking'], 'bad_images': st.errors}))
-        self.diag_pub.publish(diagnostic_array(self, statuses))
+    def _camera_status(self, cam: str, now: float) -> Status:
+        """One camera's truth: no images is ERROR (a camera that died is never "found"), a bad
+        image is ERROR while recent (then counted), not found is WARN."""
+        st = self.state[cam]
+        values = {'found': st.found, 'not_found': st.missed, 'frames_dropped': st.dropped,
+                  'bad_images': st.errors, 'camera_info_refused': st.info_refused,
+                  'detection_ms': 'nan' if math.isnan(st.detect_ms) else f'{st.detect_ms:.3f}',
+                  'tracking': self.p['tracking'],
+                  'markers_found_hz': f'{st.found_rate.rate_hz(now):.2f}',
+                  'lens': 'none' if st.lens is None else str(list(st.lens.d))}
+        parts = []
+        images = st.images.status(now)
+        values.update({f'images_{k}': v for k, v in images.values.items()})
+        if images.level != OK:
+            parts.append(Status(images.level, images.message.replace('events', 'images')))
+        if st.last_error and now - st.last_error[0] <= HOLD_S:
+            parts.append(Status(ERROR, st.last_error[1]))
+        elif st.images.total and not st.last_found and images.level == OK:
+            parts.append(Status(WARN, st.status))
+        if st.info_problem and now - st.info_problem[0] <= HOLD_S:
+            parts.append(Status(WARN, f'camera_info refused: {st.info_problem[1]}'))
+        if not parts:
+            parts.append(Status(OK, 'found'))
+        top = worst(parts)
+        return Status(top.level, top.message, values)
 
 
 def main(args=None) -> int:

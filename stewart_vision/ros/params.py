@@ -1,6 +1,15 @@
-"""Node parameters from the declarative specs: descriptors, validation, dynamic updates."""
+"""Node parameters from the declarative specs: descriptors, validation, dynamic updates.
+
+One validation path for every node: a value is checked against its spec (range, choices, a
+finite number), then the whole candidate set against the core's own ``validate()``, and only
+then applied; a refused update is ``SetParametersResult(successful=False, reason=...)`` and
+leaves the node exactly as it was.
+"""
 
 from __future__ import annotations
+
+import math
+from typing import Callable
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -37,23 +46,60 @@ def declare_parameters(node: Node, specs: tuple[Param, ...]) -> dict:
             value = node.declare_parameter(p.name, default, desc).value
         except Exception as exc:  # noqa: BLE001 - rclpy raises several types for bad overrides
             raise ParameterError(f'parameter {p.name}: {exc}') from None
-        problem = p.check(value)
+        if value is None and isinstance(p.default, tuple):
+            value = []          # rclpy gives None for an empty list override (``x:=[]``)
+        problem = check_value(p, value)
         if problem:
             raise ParameterError(f'{problem} ({p.description})')
         values[p.name] = value
     return values
 
 
-def on_dynamic_update(specs: tuple[Param, ...], apply):
-    """A set-parameters callback that checks dynamic values against their specs."""
+def check_value(spec: Param, value) -> str | None:
+    """The spec's check plus what every numeric parameter needs: no NaN, a number where the
+    default is one. None if allowed, else a sentence saying what is allowed."""
+    values = value if isinstance(value, (list, tuple)) else [value]
+    for v in values:
+        if isinstance(v, float) and math.isnan(v):
+            return f'{spec.name} = {value!r} contains NaN; give finite numbers'
+    return spec.check(value)
+
+
+def on_dynamic_update(specs: tuple[Param, ...], values: dict,
+                      apply: Callable[[dict], None],
+                      validate: Callable[[dict], None] | None = None):
+    """A set-parameters callback: validate, then apply, or refuse with a reason.
+
+    ``values`` is the node's current {name: value} (updated only after a successful apply);
+    ``validate(candidate)`` raises ValueError for a candidate set the core cannot use (e.g.
+    ``DetectorConfig.validate``); ``apply(candidate)`` builds the new state and swaps it in
+    (a ValueError from it is a refusal too, so it must assign only after building). Nothing
+    is changed when the update is refused.
+    """
     by_name = {p.name: p for p in specs}
 
     def callback(params: list[Parameter]) -> SetParametersResult:
+        changes = {}
         for prm in params:
             spec = by_name.get(prm.name)
-            problem = spec.check(prm.value) if spec else None
+            if spec is None:
+                continue        # a parameter that is not ours (use_sim_time, ...)
+            value = prm.value
+            if value is None and isinstance(spec.default, tuple):
+                value = []
+            problem = check_value(spec, value)
             if problem:
                 return SetParametersResult(successful=False, reason=problem)
-        apply({prm.name: prm.value for prm in params})
+            changes[prm.name] = value
+        if not changes:
+            return SetParametersResult(successful=True)
+        candidate = {**values, **changes}
+        try:
+            if validate is not None:
+                validate(candidate)
+            apply(candidate)
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        values.update(changes)
         return SetParametersResult(successful=True)
     return callback
