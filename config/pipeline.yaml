@@ -77,7 +77,7 @@
     corner_noise_px: 0.03
     base_frame: base_link
 /**/inverse_kinematics:
-  ros__parameters: {platform_file: ''}
+  ros__parameters: {platform_file: '', base_frame: base_link}
 /**/leg_controller:
   ros__parameters:
     platform_file: ''

@@ -3,31 +3,63 @@
 Subscribes ``pose`` (geometry_msgs/PoseStamped); publishes ``leg_lengths``
 (sensor_msgs/JointState: leg_1..leg_6, position = extensions Lb1..Lb6 of eqs. 17-22 in m,
 the images' stamp) and ``leg_lengths/array`` (std_msgs/Float64MultiArray, the same six numbers).
-Reliable QoS with a small depth. A pose whose legs leave their stroke is not published; it is
-flagged on ``/diagnostics``.
+Reliable QoS with a small depth. A pose is refused (nothing published, ERROR on
+``/diagnostics`` for a second) when its stamp is zero, its frame_id is not ``base_frame``, its
+quaternion is not unit (relative error of |q| above 1e-6, or zero) or it is not finite; a pose
+whose legs leave their stroke is not published either (WARN). The status is ERROR "no events"
+when no leg lengths were published for 0.5 s, whatever the reason.
 """
 
 from __future__ import annotations
 
+import math
+import time
+
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from stewart_vision.geometry.kinematics import inverse_kinematics
-from stewart_vision.ros.conversions import msg_to_pose
-from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
+from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
+                                                   worst)
+from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
+from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
+from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.qos import RESULT_QOS
 from stewart_vision.ros.shared_params import PLATFORM_FILE
 from stewart_vision.geometry.platform import LEG_NAMES, load_platform
 
 SPECS = (
     PLATFORM_FILE,
+    Param('base_frame', 'base_link', 'frame_id a pose must have (the platform\'s base frame)'),
 )
+# |q| may differ from 1 by this fraction (a float64 normalised quaternion is within ~1e-15).
+QUATERNION_TOLERANCE = 1e-6
+# A refused pose is reported for this long.
+HOLD_S = 1.0
+
+
+def pose_msg_problem(msg: PoseStamped, base_frame: str) -> str | None:
+    """Why a PoseStamped cannot be turned into leg lengths, or None: a zero stamp (no image
+    time), another frame than the base frame, a non-finite position or a quaternion that is
+    not unit to QUATERNION_TOLERANCE (it is refused, never silently normalised)."""
+    if stamp_to_ns(msg.header.stamp) == 0:
+        return 'pose stamp is zero (not the stamp of any image)'
+    if msg.header.frame_id != base_frame:
+        return f'pose frame_id {msg.header.frame_id!r} is not the base frame {base_frame!r}'
+    p, o = msg.pose.position, msg.pose.orientation
+    if not all(math.isfinite(v) for v in (p.x, p.y, p.z, o.x, o.y, o.z, o.w)):
+        return 'pose is not finite'
+    norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+    if not abs(norm - 1.0) <= QUATERNION_TOLERANCE:
+        return f'pose quaternion is not unit (|q| = {norm:.9g})'
+    return None
+
+
 SUMMARY = 'inverse_kinematics: leg extensions (m) from the plate pose, for a leg controller.'
 
 
@@ -40,31 +72,38 @@ class InverseKinematicsNode(Node):
         self.legs_pub = self.create_publisher(JointState, 'leg_lengths', RESULT_QOS)
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS)
         self.published = self.out_of_stroke = self.invalid = 0
         self.last_problem = 'no pose yet'
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.rate = FrequencyStatus(None)
+        self.problem: tuple[float, int, str] | None = None    # (monotonic s, level, why)
+        self.diagnostics = Updater(self)
+        self.diagnostics.add('legs', self._status)
+
+    def _refuse(self, level: int, why: str) -> None:
+        if level == ERROR:
+            self.invalid += 1
+        self.last_problem = why
+        self.problem = (time.monotonic(), level, why)
 
     def _on_pose(self, msg: PoseStamped) -> None:
+        problem = pose_msg_problem(msg, self.p['base_frame'])
+        if problem:
+            self.get_logger().warning(f'refused: {problem}', throttle_duration_sec=5.0)
+            return self._refuse(ERROR, f'refused pose: {problem}')
         try:
             pose = msg_to_pose(msg.pose)
         except ValueError as exc:
-            self.invalid += 1
-            self.last_problem = f'invalid pose: {exc}'
-            return
+            return self._refuse(ERROR, f'invalid pose: {exc}')
         ik = inverse_kinematics(self.platform, pose)
         ext = ik.extensions_m[0]
         if not np.all(np.isfinite(ext)):
-            self.invalid += 1
-            self.last_problem = 'non-finite leg lengths'
-            return
+            return self._refuse(ERROR, 'non-finite leg lengths')
         if not ik.reachable[0]:
             self.out_of_stroke += 1
             legs = [LEG_NAMES[i] for i in np.flatnonzero(~ik.within_stroke[0])]
-            self.last_problem = (f'{legs} outside stroke {list(self.platform.stroke_m)} m: '
-                                 f'{np.round(ext, 5).tolist()}')
-            return
+            return self._refuse(WARN, f'{legs} outside stroke {list(self.platform.stroke_m)} m:'
+                                      f' {np.round(ext, 5).tolist()}')
         self.last_problem = ''
         out = JointState()
         out.header = msg.header
@@ -76,13 +115,19 @@ class InverseKinematicsNode(Node):
         self.legs_pub.publish(out)
         self.array_pub.publish(arr)
         self.published += 1
+        self.rate.tick(time.monotonic())
 
-    def _publish_diagnostics(self) -> None:
-        level = OK if not self.last_problem else (ERROR if self.invalid else WARN)
-        self.diag_pub.publish(diagnostic_array(self, [diagnostic(
-            self, 'legs', level, self.last_problem or 'publishing',
-            {'published': self.published, 'out_of_stroke': self.out_of_stroke,
-             'invalid': self.invalid})]))
+    def _status(self, now: float) -> Status:
+        """ERROR when nothing was published for 0.5 s or a pose was refused in the last
+        second; WARN for a recent out-of-stroke pose; else OK with the publishing rate."""
+        rate = self.rate.status(now)
+        parts = [Status(rate.level, rate.message.replace('events', 'leg lengths published'))]
+        if self.problem and now - self.problem[0] <= HOLD_S:
+            parts.append(Status(self.problem[1], self.problem[2]))
+        top = worst(parts)
+        return Status(top.level, top.message, {
+            **rate.values, 'published': self.published, 'out_of_stroke': self.out_of_stroke,
+            'refused': self.invalid, 'last_problem': self.last_problem})
 
 
 def main(args=None) -> int:
