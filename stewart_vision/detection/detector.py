@@ -186,6 +186,14 @@ def _check_image(image) -> None:
         raise ValueError(f'image is empty (shape {image.shape})')
 
 
+def _kernel_layout(image: np.ndarray) -> np.ndarray:
+    """The one array layout the compiled kernels see: C-contiguous (H, W, 3) uint8. numba
+    compiles one specialisation per layout, so a BGR view (negative stride) or a padded-step
+    image would otherwise stall the first such frame for seconds; the copy costs ~1 ms at
+    1280x960 and is made only for such images."""
+    return image if image.flags.c_contiguous else np.ascontiguousarray(image)
+
+
 def order_corners(corners: np.ndarray, centre: Optional[np.ndarray] = None) -> np.ndarray:
     """Index array that puts ``corners`` (4, 2) in the documented order (see module doc)."""
     pts = np.asarray(corners, dtype=np.float64).tolist()
@@ -561,6 +569,7 @@ def detect_marker(image: np.ndarray, config: DetectorConfig, search_roi=None,
     gives NOT_FOUND.  ``lens``: see the module docstring.
     """
     _check_image(image)
+    image = _kernel_layout(image)
     w32 = _validated_weights(config)
     if search_roi is not None:
         roi = _clip_roi(search_roi, image.shape)
@@ -615,10 +624,20 @@ def _refine_tracked(image, prev, cfg, lens):
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the detector's kernels now, so that the first real
-    frame is not the one that pays for it; a node calls this while it starts."""
+    frame is not the one that pays for it; a node calls this while it starts.
+
+    Every layout the detector hands the kernels is compiled: C-contiguous uint8, writable and
+    read-only (an image viewed on a message's bytes); any other layout (BGR view, padded step)
+    is copied to C-contiguous first (``_kernel_layout``), so no frame compiles at run time."""
     img = np.full((120, 160, 3), 110, np.uint8)
     img[30:90, 50:110] = (40, 180, 60)
-    detect_marker(img, DetectorConfig(scale_factor=10))
+    frozen = img.copy()
+    frozen.setflags(write=False)
+    for image in (img, frozen):
+        detect_marker(image, DetectorConfig(scale_factor=10))
+        tracker = MarkerTracker(DetectorConfig(scale_factor=10))
+        tracker.detect(image)
+        tracker.detect(image)       # the tracked path
 
 
 class MarkerTracker:
@@ -652,6 +671,7 @@ class MarkerTracker:
 
     def detect(self, image: np.ndarray, lens=None) -> MarkerDetection:
         _check_image(image)
+        image = _kernel_layout(image)
         if self._last is not None and self._last.corners is not None:
             det = _refine_tracked(image, self._last, self.config, lens)
             if det is None:
