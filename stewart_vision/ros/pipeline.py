@@ -4,6 +4,12 @@ process (each node on its own executor thread), printing a status line once a se
 Every node is also its own executable, so they can run on different machines. Node
 parameters come from their specs' defaults, ``--ros-args --params-file config/pipeline.yaml``
 and ``-p name:=value`` (a plain ``-p`` applies to every node that has that parameter).
+
+A second platform: ``pipeline --ros-args -r __ns:=/stewart_2 --params-file
+config/pipeline.yaml``; the file's ``/**/<node>`` keys apply under any namespace and the
+remapped namespace gets its own clock, ``/stewart_2/clock`` (entry.clock_remap_args). The
+transport profile is loaded first (entry.prepare). Ctrl-C / SIGTERM stop it with exit code 0;
+a node thread that dies with an error stops it with exit code 1.
 """
 
 from __future__ import annotations
@@ -13,9 +19,7 @@ import sys
 import threading
 import time
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
+from stewart_vision.ros.entry import init, prepare, stopping
 
 USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet] [--ros-args ...]
 
@@ -64,6 +68,7 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     from stewart_vision.ros.monitor import MonitorNode
     from stewart_vision.ros.sim import SimNode
     from stewart_vision.geometry.platform import load_platform
+    from rclpy.parameter import Parameter
 
     platform_file = pipeline_platform_file(context, overrides)
     common = list(overrides) + [Parameter('platform_file', value=platform_file)]
@@ -83,6 +88,20 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     return nodes
 
 
+def _spin(executor, name: str, errors: list) -> None:
+    """One node's executor thread: a shutdown (signal, end of run) ends it quietly; an error
+    while running is kept for main's exit code and printed once."""
+    from rclpy.executors import ExternalShutdownException
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - reported, and the pipeline stops
+        if not stopping():
+            errors.append(f'{name}: {exc!r}')
+            print(f'[ERROR] node {name} stopped: {exc!r}', file=sys.stderr, flush=True)
+
+
 def main(args=None) -> int:
     argv = list(args if args is not None else sys.argv)
     try:
@@ -92,36 +111,49 @@ def main(args=None) -> int:
     if opts.help:
         print(USAGE)
         return 0
-    rclpy.init(args=argv)
+    argv, problem = prepare(argv)
+    problem = problem or init(argv)
+    if problem:
+        print(f'[ERROR] {problem}', file=sys.stderr)
+        return 2
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    executors, threads, errors, nodes = [], [], [], []
     try:
         nodes = build_nodes(opts, printer=lambda line: print(line, flush=True))
-    except ValueError as exc:
-        print(f'[ERROR] {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executors, threads = [], []
-    for node in nodes:
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        executors.append(ex)
-        threads.append(threading.Thread(target=ex.spin, name=node.get_name(), daemon=True))
-    for t in threads:
-        t.start()
-    try:
+        for node in nodes:
+            ex = SingleThreadedExecutor()
+            ex.add_node(node)
+            executors.append(ex)
+            threads.append(threading.Thread(target=_spin, args=(ex, node.get_name(), errors),
+                                            name=node.get_name(), daemon=True))
+        for t in threads:
+            t.start()
         end = time.monotonic() + opts.duration if opts.duration > 0 else float('inf')
         while time.monotonic() < end and rclpy.ok() and all(t.is_alive() for t in threads):
             time.sleep(0.05)
     except KeyboardInterrupt:
         pass
+    except ValueError as exc:
+        if not stopping():
+            print(f'[ERROR] {exc}', file=sys.stderr)
+            errors.append(str(exc))
+            return 2
+    except Exception:  # noqa: BLE001 - what rclpy raises while a signal shuts it down
+        if not stopping():
+            raise
     finally:
         for ex in executors:
             ex.shutdown(timeout_sec=2.0)
         for t in threads:
             t.join(timeout=2.0)
         for node in nodes:
-            node.destroy_node()
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001 - the context may already be gone
+                pass
         rclpy.try_shutdown()
-    return 0
+    return 1 if errors else 0
 
 
 if __name__ == '__main__':

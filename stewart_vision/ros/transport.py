@@ -1,0 +1,162 @@
+"""The Fast DDS transport profile the package's executables load, and a two-process probe of
+image delivery.
+
+:func:`apply_transport_profile` points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at the shipped
+``config/fastdds_profile.xml`` (a 64 MiB shared-memory segment, so 640x480 and larger frames
+survive the trip between processes) unless the user has set that variable (or
+``FASTDDS_DEFAULT_PROFILES_FILE``) already. Fast DDS reads the variable when the process
+creates its first participant, so it must run before ``rclpy.init``: ``entry.run_node`` and
+``pipeline.main`` call it first thing.
+
+``python -m stewart_vision.ros.transport pub|sub --width W --height H --frames N --rate HZ
+[--no-profile]`` is one side of a delivery check: the publisher sends N rgb8 frames on
+``transport_probe/image`` (sensor-data QoS) once the subscriber is matched, the subscriber
+prints ``received <n>`` when the publisher has finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+PROFILE_ENVS = (PROFILE_ENV, 'FASTDDS_DEFAULT_PROFILES_FILE')
+PROFILE_NAME = 'fastdds_profile.xml'
+
+
+def profile_path() -> str | None:
+    """The shipped profile: the source tree's (or editable install's) ``config/``, else the
+    installed ``share/stewart_vision/config/``; None if neither has it."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    candidates = [os.path.join(os.path.dirname(package), 'config', PROFILE_NAME)]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(os.path.join(get_package_share_directory('stewart_vision'),
+                                       'config', PROFILE_NAME))
+    except Exception:  # noqa: BLE001 - not in an ament workspace
+        pass
+    candidates.append(os.path.join(sys.prefix, 'share', 'stewart_vision', 'config',
+                                   PROFILE_NAME))
+    return next((c for c in candidates if os.path.isfile(c)), None)
+
+
+def apply_transport_profile(environ=os.environ) -> str | None:
+    """Set ``FASTRTPS_DEFAULT_PROFILES_FILE`` to the shipped profile unless one is set; return
+    the profile file in effect (the user's, the shipped one, or None). Call before the first
+    rclpy/DDS participant of the process: Fast DDS reads the variable only then."""
+    for name in PROFILE_ENVS:
+        if environ.get(name):
+            return environ[name]
+    path = profile_path()
+    if path:
+        environ[PROFILE_ENV] = path
+    return path
+
+
+TOPIC = 'transport_probe/image'
+
+
+def _publish(args) -> int:
+    import numpy as np
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import Header
+    from stewart_vision.ros.conversions import image_to_msg
+    from stewart_vision.ros.qos import SENSOR_QOS
+    rclpy.init()
+    node = Node('transport_probe_pub')
+    pub = node.create_publisher(Image, TOPIC, SENSOR_QOS)
+    end = time.monotonic() + args.wait_s
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(0.5)             # let the subscriber's side of the match settle
+    frame = np.random.default_rng(0).integers(0, 255, (args.height, args.width, 3), np.uint8)
+    period = 1.0 / args.rate
+    t0 = time.monotonic()
+    for i in range(args.frames):
+        msg = image_to_msg(frame, Header(frame_id=str(i)))
+        pub.publish(msg)
+        time.sleep(max(0.0, t0 + (i + 1) * period - time.monotonic()))
+    time.sleep(1.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def _subscribe(args) -> int:
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+    from stewart_vision.ros.qos import SENSOR_QOS
+    rclpy.init()
+    node = Node('transport_probe_sub')
+    got, last = set(), [None]
+
+    def on_image(msg):
+        got.add(msg.header.frame_id)
+        last[0] = time.monotonic()
+    node.create_subscription(Image, TOPIC, on_image, SENSOR_QOS)
+    print('ready', flush=True)
+    end = time.monotonic() + args.wait_s
+    # Until every frame came, or 3 s passed without one after the first, or wait_s.
+    while time.monotonic() < end and len(got) < args.frames:
+        rclpy.spin_once(node, timeout_sec=0.1)
+        if last[0] is not None and time.monotonic() - last[0] > 3.0:
+            break
+    print(f'received {len(got)}', flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='transport', description=__doc__.split('\n')[0])
+    parser.add_argument('role', choices=('pub', 'sub'))
+    parser.add_argument('--width', type=int, default=640)
+    parser.add_argument('--height', type=int, default=480)
+    parser.add_argument('--frames', type=int, default=30)
+    parser.add_argument('--rate', type=float, default=30.0)
+    parser.add_argument('--wait-s', type=float, default=30.0)
+    parser.add_argument('--no-profile', action='store_true',
+                        help='stock Fast DDS settings (the shipped profile is not loaded)')
+    args = parser.parse_args(argv)
+    if args.no_profile:
+        for name in PROFILE_ENVS:
+            os.environ.pop(name, None)
+    else:
+        apply_transport_profile()
+    return _publish(args) if args.role == 'pub' else _subscribe(args)
+
+
+def delivery(width: int, height: int, frames: int = 30, rate_hz: float = 30.0,
+             profile: bool = True, timeout_s: float = 60.0) -> int:
+    """Frames of ``width`` x ``height`` rgb8 that arrive from a publisher process in a
+    subscriber process (both children of this one, in its ROS_DOMAIN_ID)."""
+    import subprocess
+    cmd = [sys.executable, '-m', 'stewart_vision.ros.transport']
+    extra = ['--width', str(width), '--height', str(height), '--frames', str(frames),
+             '--rate', str(rate_hz)] + ([] if profile else ['--no-profile'])
+    env = dict(os.environ)
+    if not profile:
+        for name in PROFILE_ENVS:
+            env.pop(name, None)
+    sub = subprocess.Popen(cmd + ['sub'] + extra, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        sub.stdout.readline()           # 'ready'
+        pub = subprocess.run(cmd + ['pub'] + extra, env=env, timeout=timeout_s,
+                             capture_output=True, text=True)
+        if pub.returncode != 0:
+            raise RuntimeError(f'publisher failed: {pub.stderr[-500:]}')
+        out, _ = sub.communicate(timeout=timeout_s)
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+    lines = [ln for ln in out.splitlines() if ln.startswith('received ')]
+    return int(lines[-1].split()[1]) if lines else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
