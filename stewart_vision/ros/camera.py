@@ -13,6 +13,7 @@ publishes (``ground_truth/pose``; the sim's frame trigger), ``v4l2`` reads a rea
 from __future__ import annotations
 
 import sys
+import time
 
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -22,8 +23,10 @@ from std_msgs.msg import Header
 from stewart_vision.camera.model import load_camera_info, load_extrinsics
 from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
                                            check_camera_matches)
+from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status
 from stewart_vision.sim.source import MujocoSource
 from stewart_vision.ros.conversions import camera_info_msg, image_to_msg, msg_to_pose, pose_to_msg
+from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, RESULT_QOS, image_qos
@@ -69,6 +72,9 @@ class CameraNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, f'{self.name}/camera_pose',
                                               LATCHED_QOS)
         self.frames = 0
+        self.frame_rate = FrequencyStatus(None)
+        self.diagnostics = Updater(self)
+        self.diagnostics.add(self.name, self._status)
         backend = self.p['backend']
         if backend == 'mujoco':
             if len(self.p['distortion']) != 5:
@@ -112,6 +118,13 @@ class CameraNode(Node):
         self.image_pub.publish(image_to_msg(image, header))
         self.info_pub.publish(camera_info_msg(self.camera, header))
         self.frames += 1
+        self.frame_rate.tick(time.monotonic())
+
+    def _status(self, now: float) -> Status:
+        """Frames published: ERROR when none for 0.5 s (a stopped sim or camera)."""
+        s = self.frame_rate.status(now)
+        return Status(s.level, s.message.replace('events', 'frames published'),
+                      {**s.values, 'frames': self.frames, 'backend': self.p['backend']})
 
     def _on_scene_state(self, msg: PoseStamped) -> None:
         try:

@@ -133,6 +133,15 @@ def run_node(node_factory, summary: str, specs: tuple[Param, ...], args=None) ->
     (or ValueError) while building the node is one clear error line and exit code 2, not a
     traceback. SIGINT/SIGTERM (rclpy's handlers shut the context down) end it with 0.
     """
+    try:
+        return _run_node(node_factory, summary, specs, args)
+    except KeyboardInterrupt:       # Ctrl-C before rclpy's signal handler was installed
+        import rclpy
+        rclpy.try_shutdown()
+        return 0
+
+
+def _run_node(node_factory, summary: str, specs: tuple[Param, ...], args=None) -> int:
     argv = list(args if args is not None else sys.argv)
     if wants_help(argv):
         print_help(summary, specs)

@@ -8,15 +8,17 @@ publishes ``leg_commands`` (std_msgs/Float64MultiArray, six extensions in m) —
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from stewart_vision.control.leg_controller import VisionLegController
 from stewart_vision.ros.conversions import stamp_to_ns
-from stewart_vision.ros.diagnostics import OK, WARN, diagnostic, diagnostic_array
+from stewart_vision.monitoring.diagnostics import WARN, FrequencyStatus, Status, worst
+from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS
@@ -56,10 +58,12 @@ class LegControllerNode(Node):
         self.last_stamp = None
         self.last_feedback_ns = None
         self.cmd_pub = self.create_publisher(Float64MultiArray, 'leg_commands', RESULT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
         self.create_timer(1.0 / self.p['command_rate_hz'], self._publish_command)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.feedback_rate = FrequencyStatus(None, timeout_s=self.p['feedback_timeout_s'])
+        self.command_rate = FrequencyStatus(self.p['command_rate_hz'])
+        self.diagnostics = Updater(self)
+        self.diagnostics.add('control', self._status)
 
     def _on_legs(self, msg: JointState) -> None:
         if list(msg.name) != list(LEG_NAMES) or len(msg.position) != 6:
@@ -70,6 +74,7 @@ class LegControllerNode(Node):
             return
         self.last_stamp = stamp
         self.last_feedback_ns = self.get_clock().now().nanoseconds
+        self.feedback_rate.tick(time.monotonic())
         self.controller.update(np.array(msg.position), dt)
 
     def _feedback_fresh(self) -> bool:
@@ -79,13 +84,21 @@ class LegControllerNode(Node):
     def _publish_command(self) -> None:
         self.cmd_pub.publish(Float64MultiArray(data=[float(v) for v in
                                                      self.controller.command()]))
+        self.command_rate.tick(time.monotonic())
 
-    def _publish_diagnostics(self) -> None:
-        fresh = self._feedback_fresh()
-        self.diag_pub.publish(diagnostic_array(self, [diagnostic(
-            self, 'control', OK if fresh else WARN,
-            'closed loop' if fresh else 'no fresh vision feedback: holding command',
-            {'correction_mm': np.round(self.controller.correction_m * 1e3, 4).tolist()})]))
+    def _status(self, now: float) -> Status:
+        """Commands published against command_rate_hz; WARN while it holds its command for
+        want of fresh vision feedback."""
+        cmd = self.command_rate.status(now)
+        parts = [Status(cmd.level, cmd.message.replace('events', 'commands published'))]
+        if not self._feedback_fresh():
+            parts.append(Status(WARN, 'no fresh vision feedback: holding command'))
+        top = worst(parts)
+        if top.level == 0:
+            top = Status(0, f'closed loop, {cmd.message}')
+        return Status(top.level, top.message, {
+            **cmd.values, 'feedback_hz': f'{self.feedback_rate.rate_hz(now):.2f}',
+            'correction_mm': np.round(self.controller.correction_m * 1e3, 4).tolist()})
 
 
 def main(args=None) -> int:

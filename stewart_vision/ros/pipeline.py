@@ -103,6 +103,15 @@ def _spin(executor, name: str, errors: list) -> None:
 
 
 def main(args=None) -> int:
+    try:
+        return _main(args)
+    except KeyboardInterrupt:       # Ctrl-C before rclpy's signal handler was installed
+        import rclpy
+        rclpy.try_shutdown()
+        return 0
+
+
+def _main(args=None) -> int:
     argv = list(args if args is not None else sys.argv)
     try:
         opts = parse(argv)

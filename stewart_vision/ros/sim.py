@@ -10,6 +10,8 @@ mode.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -19,7 +21,9 @@ from std_msgs.msg import Float64MultiArray
 
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
-from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
+from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
+                                                   worst)
+from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS
@@ -62,13 +66,16 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', 10)
         self.pose_pub = self.create_publisher(PoseStamped, 'ground_truth/pose', RESULT_QOS)
         self.legs_pub = self.create_publisher(JointState, 'ground_truth/leg_lengths', RESULT_QOS)
-        from diagnostic_msgs.msg import DiagnosticArray
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'leg_commands', self._on_command, RESULT_QOS)
         self._frame_period = 1.0 / self.p['frame_rate_hz']
         self._next_frame = 0.0
         self.timer = self.create_timer(1.0 / self.p['tick_rate_hz'], self._tick)
-        self.create_timer(1.0, self._publish_diagnostics)
+        # Ground-truth frames per wall second: frame_rate_hz x real_time_factor, at most one
+        # per physics tick.
+        self.frame_rate = FrequencyStatus(min(self.p['frame_rate_hz'] * self.p['real_time_factor'],
+                                              self.p['tick_rate_hz']))
+        self.diagnostics = Updater(self)
+        self.diagnostics.add('simulation', self._status)
         self.get_logger().info(f'sim in {self.p["mode"]} mode, frames at '
                                f'{self.p["frame_rate_hz"]:g} Hz of sim time')
 
@@ -111,14 +118,21 @@ class SimNode(Node):
         legs.position = [float(v) for v in self.sim.leg_extensions()]
         legs.velocity = [float(v) for v in self.sim.leg_velocities()]
         self.legs_pub.publish(legs)
+        self.frame_rate.tick(time.monotonic())
 
-    def _publish_diagnostics(self) -> None:
-        level = OK if self._command_ok else WARN
+    def _status(self, now: float) -> Status:
+        """The ground-truth (frame trigger) rate against frame_rate_hz, a clipped or invalid
+        command (WARN), a non-finite state (ERROR)."""
+        rate = self.frame_rate.status(now)
+        parts = [Status(rate.level, rate.message.replace('events', 'ground-truth frames'))]
+        if not self._command_ok:
+            parts.append(Status(WARN, 'command clipped/invalid'))
         if not np.all(np.isfinite(self.sim.leg_extensions())):
-            level = ERROR
-        self.diag_pub.publish(diagnostic_array(self, [diagnostic(
-            self, 'simulation', level, 'running' if level == OK else 'command clipped/invalid',
-            {'sim_time_s': f'{self.sim.time:.3f}', 'mode': self.p['mode']})]))
+            parts.append(Status(ERROR, 'simulation state is not finite'))
+        top = worst(parts)
+        return Status(top.level, top.message, {**rate.values,
+                                               'sim_time_s': f'{self.sim.time:.3f}',
+                                               'mode': self.p['mode']})
 
 
 def main(args=None) -> int:
