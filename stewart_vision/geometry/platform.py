@@ -138,6 +138,9 @@ def platform_from_dict(d: dict, source: str = '') -> Platform:
         phase = float(p['upper_joint_phase_rad'])
         rb = float(p['lower_joint_radius_m'])
         spread = float(p['lower_joint_half_spread_rad'])
+        radii = {'upper_joint_radius_m': lp, 'lower_joint_radius_m': rb}
+        bad = [f'platform.{k} must be a length > 0 in m, got {v!r}' for k, v in radii.items()
+               if not (np.isfinite(v) and v > 0)]
         upper_angles = phase + np.arange(3) * 2 * np.pi / 3
         upper = np.stack([lp * np.cos(upper_angles), lp * np.sin(upper_angles),
                           np.zeros(3)], axis=1)
@@ -164,6 +167,8 @@ def platform_from_dict(d: dict, source: str = '') -> Platform:
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f'invalid platform description {source or "(dict)"}: {exc!r}; '
                          'see stewart_vision/data/platform.yaml for the expected fields') from exc
+    if bad:
+        raise ValueError(f'invalid platform description {source or "(dict)"}: ' + '; '.join(bad))
     _validate(plat)
     return plat
 
