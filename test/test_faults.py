@@ -525,7 +525,9 @@ LEG_TOLERANCE_M = 2e-4
 def test_two_pipelines_in_two_namespaces_from_one_params_file(ros_context):
     """README recipe: ``pipeline --ros-args -r __ns:=/stewart_2 --params-file
     config/pipeline.yaml``. Before: both sims drove the global /clock and the second platform
-    got 0.7-2 legs/s (its /stewart/... keyed params did not apply). Each platform now publishes
+    got 0.7-2 legs/s (its /stewart/... keyed params did not apply); with the global clock
+    forced back (``-r /clock:=/clock``, which clock_remap_args leaves alone) this test fails
+    with 0.5 legs/s for /stewart on this 2-core machine. Each platform now publishes
     its own legs, matching only its own ground truth (the second one holds at home, the first
     one moves, and their sim clocks start 100 s apart, so a crossed stamp cannot match)."""
     params = os.path.join(ROOT, 'config', 'pipeline.yaml')
@@ -549,6 +551,7 @@ def test_two_pipelines_in_two_namespaces_from_one_params_file(ros_context):
         time.sleep(8.0)
         rates = {k: (len(v) - counts0[k]) / (time.monotonic() - t0)
                  for k, v in listener.legs.items()}
+        print(f'legs per second: {rates}')
     finally:
         spin.stop()
         for p in procs:
