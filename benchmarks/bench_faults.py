@@ -260,7 +260,7 @@ def ik_faults(ctx, fault_s: float) -> list[tuple]:
         for label, make in (('pose stamp 0 (IK)', lambda: pose(stamp=False)),
                             ('pose in camera_a_optical_frame (IK)',
                              lambda: pose(frame='camera_a_optical_frame')),
-                            ('quaternion |q| = 1.001 (IK)', lambda: pose(scale=1.001))):
+                            ('quaternion norm 1.001 (IK)', lambda: pose(scale=1.001))):
             n = len(g.legs)
             t0 = time.monotonic()
             th = threading.Thread(target=stream, args=(make, fault_s))
@@ -354,8 +354,10 @@ def soak(seconds: float, width: int, height: int) -> str:
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
     try:
-        if not wait(lambda: legs, 120.0):
-            raise RuntimeError('the pipeline published no leg lengths in 120 s')
+        if not wait(lambda: legs or proc.poll() is not None, 120.0) or not legs:
+            proc.send_signal(signal.SIGINT)
+            raise RuntimeError('the pipeline published no leg lengths in 120 s (markers need '
+                               '>= 320x240): ' + proc.communicate(timeout=60)[1][-800:])
         rss0, t0 = rss_mb(proc.pid), time.monotonic()
         n_legs0, n_frames0 = len(legs), len(frames)
         while time.monotonic() < t0 + seconds and proc.poll() is None:
@@ -365,8 +367,13 @@ def soak(seconds: float, width: int, height: int) -> str:
         gaps = np.diff([t0] + window + [t1]) if window else np.array([t1 - t0])
         n_legs, n_frames = len(legs) - n_legs0, len(frames) - n_frames0
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        if proc.returncode is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
         ex.shutdown(timeout_sec=2.0)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -386,8 +393,8 @@ def main(argv=None) -> int:
     ap.add_argument('--frames', type=int, default=50, help='frames per delivery run')
     ap.add_argument('--rate', type=float, default=30.0, help='delivery rate, Hz')
     ap.add_argument('--soak-s', type=float, default=600.0, help='soak duration; 0: no soak')
-    ap.add_argument('--width', type=int, default=640, help='soak image width')
-    ap.add_argument('--height', type=int, default=480, help='soak image height')
+    ap.add_argument('--width', type=int, default=640, help='soak image width (>= 320)')
+    ap.add_argument('--height', type=int, default=480, help='soak image height (>= 240)')
     args = ap.parse_args(argv)
     sizes = [tuple(int(v) for v in s.split('x')) for s in args.sizes.split(',') if s]
     print(f'Machine: {machine_line()}\n')
