@@ -18,7 +18,7 @@ from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceSta
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
-from stewart_vision.camera.model import load_extrinsics
+from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
 from stewart_vision.ros.conversions import camera_from_info, msg_to_pose, pose_to_msg, stamp_to_ns
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
@@ -80,8 +80,11 @@ class PoseEstimatorNode(Node):
         for cam in self.cameras:
             self.create_subscription(PolygonStamped, f'{cam}/marker',
                                      lambda m, c=cam: self._on_marker(c, m), RESULT_QOS)
-            self.create_subscription(CameraInfo, f'{cam}/camera_info',
-                                     lambda m, c=cam: self.infos.__setitem__(c, m), SENSOR_QOS)
+            # A camera_info that camera_info_problem refuses (NaN, k1 = 1e6) is not used: the
+            # last good one stays, and a good one afterwards replaces it.
+            self.create_subscription(CameraInfo, f'{cam}/camera_info', lambda m, c=cam: (
+                camera_info_problem(m.width, m.height, m.k, m.d) is None and
+                self.infos.__setitem__(c, m)), SENSOR_QOS)
             if self.fixed_poses is None:
                 self.create_subscription(
                     PoseStamped, f'{cam}/camera_pose',
