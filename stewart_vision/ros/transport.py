@@ -10,8 +10,9 @@ creates its first participant, so it must run before ``rclpy.init``: ``entry.run
 
 ``python -m stewart_vision.ros.transport pub|sub --width W --height H --frames N --rate HZ
 [--no-profile]`` is one side of a delivery check: the publisher sends N rgb8 frames on
-``transport_probe/image`` (sensor-data QoS) once the subscriber is matched, the subscriber
-prints ``received <n>`` when the publisher has finished.
+``transport_probe/image`` once the subscriber is matched, the subscriber prints ``received <n>``
+when the publisher has finished. Both sides use ROS's sensor-data QoS (best effort, keep last
+5), so the count measures the transport, not how fast the subscriber's Python takes samples.
 """
 
 from __future__ import annotations
@@ -64,11 +65,11 @@ def _publish(args) -> int:
     from rclpy.node import Node
     from sensor_msgs.msg import Image
     from std_msgs.msg import Header
+    from rclpy.qos import qos_profile_sensor_data
     from stewart_vision.ros.conversions import image_to_msg
-    from stewart_vision.ros.qos import SENSOR_QOS
     rclpy.init()
     node = Node('transport_probe_pub')
-    pub = node.create_publisher(Image, TOPIC, SENSOR_QOS)
+    pub = node.create_publisher(Image, TOPIC, qos_profile_sensor_data)
     end = time.monotonic() + args.wait_s
     while pub.get_subscription_count() == 0 and time.monotonic() < end:
         time.sleep(0.05)
@@ -89,8 +90,8 @@ def _publish(args) -> int:
 def _subscribe(args) -> int:
     import rclpy
     from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
-    from stewart_vision.ros.qos import SENSOR_QOS
     rclpy.init()
     node = Node('transport_probe_sub')
     got, last = set(), [None]
@@ -98,7 +99,7 @@ def _subscribe(args) -> int:
     def on_image(msg):
         got.add(msg.header.frame_id)
         last[0] = time.monotonic()
-    node.create_subscription(Image, TOPIC, on_image, SENSOR_QOS)
+    node.create_subscription(Image, TOPIC, on_image, qos_profile_sensor_data)
     print('ready', flush=True)
     end = time.monotonic() + args.wait_s
     # Until every frame came, or 3 s passed without one after the first, or wait_s.
