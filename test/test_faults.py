@@ -307,6 +307,32 @@ def test_ik_without_poses_is_an_error_not_publishing(ros_context):
         spin.stop()
 
 
+def test_a_camera_whose_sim_stops_reports_no_frames_as_an_error(ros_context):
+    """Camera and sim report the rate of what they publish (before: the camera had no
+    diagnostics, the sim said "running" whatever it published). The sim's executor is stopped:
+    the camera's status is ERROR "no frames published" within 1 s."""
+    from stewart_vision.ros.camera import CameraNode
+    sim = SimNode(context=ros_context, parameter_overrides=[
+        Parameter('frame_rate_hz', value=10.0)])
+    cam = CameraNode(camera_name='camera_a', context=ros_context, parameter_overrides=[
+        Parameter('camera_name', value='camera_a'), Parameter('width', value=W),
+        Parameter('height', value=H)])
+    probe = Probe(ros_context)
+    spin = Spinner(ros_context, [sim, cam, probe])
+    try:
+        assert spin.wait_for(lambda: (s := probe.status('camera_a: camera_a')) is not None and
+                             s.level[0] == OK, 20.0)
+        assert spin.wait_for(lambda: (s := probe.status('sim: simulation')) is not None and
+                             s.level[0] in (OK, WARN), 5.0)
+        spin.executors[0].shutdown(timeout_sec=2.0)                 # the sim stops
+        t0 = time.monotonic()
+        dt = wait_level(spin, probe, 'camera_a: camera_a', ERROR, t0)
+        assert dt is not None and dt <= DETECT_S, dt
+        assert 'no frames published' in probe.status('camera_a: camera_a').message
+    finally:
+        spin.stop()
+
+
 # --- 4. the IK trusts any pose ----------------------------------------------------------------
 def pose_msg(platform, stamp_ns=1_000_000_000, frame='base_link', scale=1.0):
     msg = PoseStamped()
@@ -445,6 +471,25 @@ def test_pipeline_stops_on_sigint_without_tracebacks():
     text = ''.join(out) + rest
     assert proc.returncode == 0, text[-1500:]
     assert 'Traceback' not in text and 'ExternalShutdownException' not in text, text[-1500:]
+
+
+def test_a_node_that_dies_inside_pipeline_makes_it_exit_with_an_error(ros_context):
+    """Before: a node whose callback raised (the detector, on a bad parameter) died on its
+    executor thread and pipeline then exited with status 0. Its thread now records the error,
+    which makes pipeline's exit code 1."""
+    from rclpy.executors import SingleThreadedExecutor
+    from stewart_vision.ros.pipeline import _spin
+    node = Node('dies', context=ros_context)
+    node.create_timer(0.05, lambda: 1 / 0)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    errors = []
+    try:
+        _spin(ex, 'dies', errors)          # returns once the callback's exception ends spin
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+    assert len(errors) == 1 and 'ZeroDivisionError' in errors[0]
 
 
 # --- 6. images between processes ---------------------------------------------------------------

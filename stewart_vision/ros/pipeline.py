@@ -97,7 +97,7 @@ def _spin(executor, name: str, errors: list) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - reported, and the pipeline stops
-        if not stopping():
+        if executor.context.ok():
             errors.append(f'{name}: {exc!r}')
             print(f'[ERROR] node {name} stopped: {exc!r}', file=sys.stderr, flush=True)
 
