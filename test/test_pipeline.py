@@ -54,8 +54,9 @@ def test_leg_lengths_from_real_frames_match_ground_truth_and_stop_without_a_came
         stopped_at = time.monotonic()
         time.sleep(2.5)
         after = [m for t, m in listener.legs if t > stopped_at + 0.5]
-        diag = [s for a in listener.diag[-20:] for s in a.status
-                if 'pose_estimator' in s.name]
+        # The estimator's last statuses (every node reports, four times a second).
+        diag = [s for a in listener.diag for s in a.status
+                if 'pose_estimator' in s.name][-3:]
     finally:
         spin.stop()
     matched = 0
