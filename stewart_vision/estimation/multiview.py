@@ -21,6 +21,7 @@ Nothing here raises on bad measurements: :meth:`PoseEstimator.estimate` returns 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 import itertools
 
@@ -284,11 +285,34 @@ class MultiviewEstimator:
         except Exception:  # noqa: BLE001 - an initialisation helper must never raise
             return None
 
-    def estimate(self, measurements: dict[str, MarkerMeasurement]) -> PoseEstimate:
+    def estimate(self, measurements: dict[str, MarkerMeasurement],
+                 motions: dict[str, Pose] | None = None) -> PoseEstimate:
+        """The plate pose from the measurements.
+
+        ``motions`` (optional, per camera): the base-frame rigid motion ``D_i`` that took the
+        plate from the reference time to the instant camera ``i`` saw it (a camera's corners
+        are the projection of ``D_i`` applied to the plate at the reference time), so the fit
+        is the pose at the reference time; the same as giving camera ``i`` the extrinsics
+        ``T_cam_base * D_i`` for this fit. None or all identity: the plain fit (fast path).
+        """
         try:
+            if motions and any(not _is_identity(m) for m in motions.values()):
+                return self._estimate_moved(measurements, motions)
             return self._estimate(measurements)
         except Exception as exc:  # noqa: BLE001 - never raise on bad measurements
             return rejected(f'estimation failed: {exc!r}')
+
+    def _estimate_moved(self, measurements, motions: dict[str, Pose]) -> PoseEstimate:
+        """:meth:`_estimate` on a shallow copy whose cameras see the plate through ``D_i``."""
+        view = copy.copy(self)
+        view._cam_rt, view._stacks = {}, {}
+        for n, (rcb, tcb) in self._cam_rt.items():
+            d = motions.get(n)
+            view._cam_rt[n] = (rcb, tcb) if d is None else (rcb @ d.rotation,
+                                                            rcb @ d.position + tcb)
+        result = view._estimate(measurements)
+        self._last = view._last
+        return result
 
     def _fit(self, observed, start):
         matched = self._match(observed, start)
@@ -350,3 +374,7 @@ class MultiviewEstimator:
         cov = (cov + cov.T) / 2
         self._last = pose
         return PoseEstimate(pose, cov, True, '', rms, total_it, legs)
+
+
+def _is_identity(pose: Pose | None) -> bool:
+    return pose is None or (not np.any(pose.position) and abs(pose.quaternion[3]) == 1.0)
