@@ -69,7 +69,8 @@ def test_a_stopped_camera_stops_the_sets_at_once_and_its_return_restarts_them():
     sync = FrameSetSynchronizer(CAMS, 500 * MS)
     ev = free_running((0, 11, 23), 30)
     last_c = max(t for c, t, _ in ev[:45] if c == 'camera_c')
-    gap = [e for e in ev if not (e[0] == 'camera_c' and e[1] > last_c and e[1] < last_c + 300 * MS)]
+    gap = [e for e in ev
+           if not (e[0] == 'camera_c' and last_c < e[1] < last_c + 300 * MS)]
     sets = feed(sync, gap)
     during = [s for s in sets if last_c < s.stamp_ns < last_c + 300 * MS]
     assert during == []

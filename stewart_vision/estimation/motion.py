@@ -14,13 +14,18 @@ accounts for the motion between the stamps with a constant-velocity model:
   ``p_i = p + v dt``).
 * :class:`SkewCompensatedFusion` fits the pose at ``t_ref`` with camera ``i`` seeing the plate
   through ``D_i`` (:meth:`MultiviewEstimator.estimate`'s ``motions``), adds the result to the
-  model and returns it with the twist at ``t_ref``. Estimators without ``motions`` (the paper
-  method) and sets without a known twist (the first ones) are fused uncompensated.
+  model and returns it with the twist at ``t_ref``. While no twist is known, a skewed set that
+  no rigid pose fits seeds the model with its fit without the residual limit (never
+  published), so a fast-moving plate is tracked from its third set on. Estimators without
+  ``motions`` (the paper method) and sets without a known twist (the first ones) are fused
+  uncompensated.
 """
 
 from __future__ import annotations
 
 from collections import deque
+import copy
+import dataclasses
 from dataclasses import dataclass
 import inspect
 
@@ -56,15 +61,20 @@ class ConstantVelocityModel:
     def reset(self) -> None:
         self._history.clear()
 
-    def add(self, stamp_ns: int, pose: Pose) -> None:
+    def add(self, stamp_ns: int, pose: Pose, seed: bool = False) -> None:
+        """Add an estimate at ``stamp_ns``; ``seed``: an uncompensated fit of a skewed set (it
+        lags its stamp), used only while fewer than two proper estimates are recent."""
         if self._history and stamp_ns <= self._history[-1][0]:
             self.reset()            # time went back: the history says nothing about now
-        self._history.append((int(stamp_ns), pose))
+        self._history.append((int(stamp_ns), pose, bool(seed)))
 
     def twist(self, at_ns: int) -> Twist | None:
         """The twist from the estimates within ``horizon_s`` before ``at_ns``; None with fewer
-        than two."""
-        recent = [(t, p) for t, p in self._history if 0 <= at_ns - t <= self.horizon_ns]
+        than two. Seeds and proper estimates are never mixed (their lags differ)."""
+        recent = [e for e in self._history if 0 <= at_ns - e[0] <= self.horizon_ns]
+        firm = [(t, p) for t, p, seed in recent if not seed]
+        seeds = [(t, p) for t, p, seed in recent if seed]
+        recent = firm if len(firm) >= 2 else seeds
         if len(recent) < 2:
             return None
         t0, ref = recent[-1]
@@ -122,6 +132,20 @@ class SkewCompensatedFusion:
         if reset is not None:
             reset()
 
+    def _seed(self, measurements: dict, ref_ns: int) -> None:
+        """Start the velocity model from a set that no rigid pose fits (the plate moved
+        between the stamps and no twist is known yet): the same fit without the residual
+        limit seeds the model; it is never returned, so never published."""
+        config = getattr(self.estimator, 'config', None)
+        if config is None or not hasattr(config, 'max_rms_residual_px'):
+            return
+        relaxed = copy.copy(self.estimator)
+        relaxed.config = dataclasses.replace(config, max_rms_residual_px=float('inf'))
+        seed = relaxed.estimate(measurements)
+        if seed.valid:
+            self.model.add(ref_ns, seed.pose, seed=True)
+            self.last_pose = (ref_ns, seed.pose)
+
     def fuse(self, measurements: dict, stamps: dict, ref_ns: int,
              ) -> tuple[PoseEstimate, Twist | None]:
         """The pose at ``ref_ns`` (ns) from measurements taken at ``stamps[camera]``, and the
@@ -139,6 +163,8 @@ class SkewCompensatedFusion:
         result = (self.estimator.estimate(measurements, motions=motions) if motions
                   else self.estimator.estimate(measurements))
         if not result.valid:
+            if self.compensate and skewed and motions is None:
+                self._seed(measurements, ref_ns)
             return result, None
         self.model.add(ref_ns, result.pose)
         self.last_pose = (ref_ns, result.pose)
