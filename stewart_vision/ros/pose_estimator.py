@@ -2,26 +2,39 @@
 
 Subscribes ``<camera>/marker`` (PolygonStamped), ``<camera>/camera_info`` and, unless
 ``extrinsics_file`` is set, ``<camera>/camera_pose`` (latched PoseStamped, T_base_optical).
-Marker messages are synchronised by exact stamp; a set with a camera missing, late, or older
-than ``max_age_s`` against this node's clock is not fused. Publishes ``pose``
-(geometry_msgs/PoseStamped, plate in base_link, m) and ``pose_with_covariance``
-(geometry_msgs/PoseWithCovarianceStamped), both with the images' stamp; what it cannot trust
-(too few markers, large residual, outside the workspace, non-finite) goes to ``/diagnostics``
-instead.
+Marker messages of free-running (or triggered) cameras are grouped into frame sets by
+:class:`~stewart_vision.estimation.frame_sync.FrameSetSynchronizer`: each camera's newest
+marker, each used once, all within ``sync_window_s`` of each other and none older than
+``max_age_s`` against this node's clock; the time policy there refuses zero, future and
+backward stamps and resets on a clock jump back. A set is fused at its reference time, the
+newest stamp of the set, with the plate's motion between the stamps compensated
+(:mod:`~stewart_vision.estimation.motion`, ``skew_compensation``).
+
+Publishes ``pose`` (geometry_msgs/PoseStamped, plate in base_link, m),
+``pose_with_covariance`` (geometry_msgs/PoseWithCovarianceStamped) and ``twist``
+(geometry_msgs/TwistStamped, the plate's linear (m/s) and angular (rad/s) velocity in
+base_link axes, once two recent estimates exist), all stamped with the set's reference time;
+what it cannot trust (too few markers, large residual, outside the workspace, non-finite, a
+set that cannot be formed) goes to ``/diagnostics`` instead.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import (PolygonStamped, PoseStamped, PoseWithCovarianceStamped,
+                               TwistStamped)
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from stewart_vision.camera.model import load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
-from stewart_vision.ros.conversions import camera_from_info, msg_to_pose, pose_to_msg, stamp_to_ns
-from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
+from stewart_vision.estimation.motion import SkewCompensatedFusion
+from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status, TimestampStatus
+from stewart_vision.ros.conversions import (camera_from_info, msg_to_pose, ns_to_stamp,
+                                            pose_to_msg, stamp_to_ns)
+from stewart_vision.ros.diagnostics import ERROR, OK, WARN, Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
@@ -38,8 +51,17 @@ SPECS = (
           'paper: the paper\'s section 2.3.1', choices=tuple(METHODS)),
     cameras_param('Cameras looking at A, B, C'),
     PLATFORM_FILE,
-    Param('max_age_s', 0.5, 'Marker sets older than this (node clock) are not fused',
+    Param('max_age_s', 0.5, 'Markers older than this (node clock) are not fused',
           min_value=0.001, max_value=60.0, unit='s'),
+    Param('sync_window_s', 0.0, 'Largest spread of the stamps of one frame set; 0: one frame '
+          'period of the slowest camera (median gap of its marker stamps; until measured, '
+          'identical stamps only)', min_value=0.0, max_value=10.0, unit='s'),
+    Param('future_tolerance_s', 0.2, 'Markers stamped further ahead of the node clock are '
+          'refused', min_value=0.0, max_value=10.0, unit='s'),
+    Param('skew_compensation', True, 'Fuse each set at its newest stamp with the plate\'s '
+          'motion between the cameras\' stamps removed (constant-velocity model)'),
+    Param('velocity_window_s', 0.3, 'The twist is fitted to the estimates of this last span',
+          min_value=0.01, max_value=10.0, unit='s'),
     Param('extrinsics_file', '', 'Camera poses YAML (calibrate_extrinsics); empty: use the '
           '<camera>/camera_pose topics'),
     Param('paper_calibration_file', '', 'paper: gains and zero points YAML; empty: calibrate '
@@ -70,13 +92,21 @@ class PoseEstimatorNode(Node):
                 raise ValueError(f'{self.p["extrinsics_file"]} has no pose for {missing}')
         self.infos, self.poses = {}, dict(self.fixed_poses or {})
         self.estimator, self._estimator_key, self.models = None, None, {}
-        self.sync = FrameSetSynchronizer(self.cameras, int(self.p['max_age_s'] * 1e9))
+        window = self.p['sync_window_s']
+        self.sync = FrameSetSynchronizer(
+            self.cameras, int(self.p['max_age_s'] * 1e9),
+            int(window * 1e9) if window > 0 else None, int(self.p['future_tolerance_s'] * 1e9))
+        self.fusion = None
         self.published = self.rejected = self.errors = 0
+        self.compensated = 0
         self.last_reason = 'no marker set yet'
+        self._stamp_problem: tuple[float, str] | None = None   # (monotonic s, text)
+        self._reset_event: tuple[float, str] | None = None
+        self._last_set_s = -float('inf')
         self.pose_pub = self.create_publisher(PoseStamped, 'pose', RESULT_QOS)
         self.cov_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_with_covariance',
                                              RESULT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.twist_pub = self.create_publisher(TwistStamped, 'twist', RESULT_QOS)
         for cam in self.cameras:
             self.create_subscription(PolygonStamped, f'{cam}/marker',
                                      lambda m, c=cam: self._on_marker(c, m), RESULT_QOS)
@@ -87,7 +117,11 @@ class PoseEstimatorNode(Node):
                     PoseStamped, f'{cam}/camera_pose',
                     lambda m, c=cam: self.poses.__setitem__(c, msg_to_pose(m.pose)),
                     LATCHED_QOS)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.pose_rate = FrequencyStatus(None)
+        self.pose_stamps = TimestampStatus(self.p['future_tolerance_s'], self.p['max_age_s'])
+        self.updater = Updater(self)
+        self.updater.add('pose', self._pose_status)
+        self.updater.add('sync', self._sync_status)
 
     def _ensure_estimator(self) -> bool:
         if any(c not in self.infos or c not in self.poses for c in self.cameras):
@@ -104,6 +138,8 @@ class PoseEstimatorNode(Node):
                            'max_rms_residual_px': self.p['max_rms_residual_px'],
                            'corner_noise_px': self.p['corner_noise_px']}
             self.estimator = make_estimator(self.p['method'], self.platform, models, **options)
+            self.fusion = SkewCompensatedFusion(self.estimator, self.p['skew_compensation'],
+                                                horizon_s=self.p['velocity_window_s'])
             self._estimator_key = key
         return True
 
@@ -112,31 +148,49 @@ class PoseEstimatorNode(Node):
             pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
             found = len(pts) == 4 and np.all(np.isfinite(pts))
             now = self.get_clock().now().nanoseconds
+            stats = self.sync.stats
+            before = (stats.zero_stamps + stats.future_stamps + stats.backwards_stamps,
+                      stats.clock_resets)
             frame_set = self.sync.add(cam, stamp_to_ns(msg.header.stamp),
                                       pts if found else None, now)
+            after = (stats.zero_stamps + stats.future_stamps + stats.backwards_stamps,
+                     stats.clock_resets)
+            if after[1] > before[1]:
+                self._reset_event = (time.monotonic(), self.sync.last_problem)
+                self.get_logger().warning(self.sync.last_problem)
+                if self.fusion is not None:
+                    self.fusion.reset()
+                if after[0] == before[0]:
+                    self.last_reason = self.sync.last_problem
+            if after[0] > before[0]:
+                self._stamp_problem = (time.monotonic(), self.sync.last_problem)
+                self.get_logger().warning(self.sync.last_problem, throttle_duration_sec=5.0)
             if frame_set is not None:
-                self._fuse(frame_set, msg.header.stamp)
+                self._last_set_s = time.monotonic()
+                self._fuse(frame_set)
         except Exception as exc:  # noqa: BLE001 - one bad message must never wedge the node
             self.errors += 1
             self.last_reason = f'error: {exc!r}'
             self.get_logger().error(f'marker set failed: {exc!r}', throttle_duration_sec=5.0)
 
-    def _fuse(self, frame_set, stamp) -> None:
+    def _fuse(self, frame_set) -> None:
         if not self._ensure_estimator():
             self.rejected += 1
             self.last_reason = 'waiting for camera_info and camera poses'
             return
         measurements = {c: measurement_from_corners(c, corners, self.models[c])
                         for c, corners in frame_set.items.items()}
-        result = self.estimator.estimate(measurements)
+        result, twist = self.fusion.fuse(measurements, frame_set.stamps, frame_set.stamp_ns)
         if not result.valid:
             self.rejected += 1
             self.last_reason = result.reason
             return
         self.published += 1
+        self.compensated += int(self.fusion.compensated)
         self.last_reason = ''
         msg = PoseStamped()
-        msg.header.stamp, msg.header.frame_id = stamp, self.p['base_frame']
+        msg.header.stamp = ns_to_stamp(frame_set.stamp_ns)
+        msg.header.frame_id = self.p['base_frame']
         msg.pose = pose_to_msg(result.pose)
         cov = PoseWithCovarianceStamped()
         cov.header = msg.header
@@ -144,21 +198,60 @@ class PoseEstimatorNode(Node):
         cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
         self.pose_pub.publish(msg)
         self.cov_pub.publish(cov)
+        if twist is not None:
+            tw = TwistStamped()
+            tw.header = msg.header
+            (tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z) = (
+                float(v) for v in twist.linear)
+            (tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z) = (
+                float(v) for v in twist.angular)
+            self.twist_pub.publish(tw)
+        self.pose_rate.tick(time.monotonic())
+        self.pose_stamps.tick(frame_set.stamp_ns * 1e-9, self.get_clock().now().nanoseconds * 1e-9)
 
-    def _publish_diagnostics(self) -> None:
+    def _pose_status(self, now_s: float) -> Status:
+        """The published pose stream (ERROR when nothing is published) and its stamps."""
+        rate = self.pose_rate.status(now_s)
+        stamps = self.pose_stamps.status(self.get_clock().now().nanoseconds * 1e-9)
+        values = {**rate.values, **stamps.values, 'method': self.p['method'],
+                  'published': self.published, 'rejected': self.rejected,
+                  'compensated': self.compensated, 'errors': self.errors}
+        if rate.level == ERROR:
+            why = self.last_reason or self.sync.last_problem
+            return Status(ERROR, f'not publishing ({rate.message})' + (f': {why}' if why else ''),
+                          values)
+        if self.last_reason:
+            return Status(WARN, f'publishing {rate.message}; last set rejected: '
+                          f'{self.last_reason}', values)
+        level = OK if stamps.level == OK or stamps.level == WARN else stamps.level
+        return Status(level, f'publishing {rate.message}' if level == OK else stamps.message,
+                      values)
+
+    def _sync_status(self, now_s: float) -> Status:
+        """Frame sets: why they cannot be formed, the skew, the time policy's refusals."""
+        st, sync = self.sync.stats, self.sync
         now = self.get_clock().now().nanoseconds
-        silent = self.sync.silent_cameras(now)
+        values = {'sets': st.emitted, 'window_s': f'{sync.window_ns * 1e-9:.4f}',
+                  'skew_last_s': 'none' if st.last_skew_ns is None
+                  else f'{st.last_skew_ns * 1e-9:.4f}',
+                  'skew_max_s': f'{st.max_skew_ns * 1e-9:.4f}',
+                  'out_of_window': st.out_of_window, 'stale': st.stale,
+                  'zero_stamps': st.zero_stamps, 'future_stamps': st.future_stamps,
+                  'backwards_stamps': st.backwards_stamps, 'clock_resets': st.clock_resets,
+                  'skew_compensation': self.p['skew_compensation']}
+        for cam in self.cameras:
+            period = sync.period_ns(cam)
+            values[f'{cam}_period_s'] = 'unknown' if period is None else f'{period * 1e-9:.4f}'
+        silent = sync.silent_cameras(now)
         if silent:
-            level, text = ERROR, f'no markers from {silent}'
-        elif self.last_reason:
-            level, text = WARN, self.last_reason
-        else:
-            level, text = OK, 'publishing'
-        s = self.sync.stats
-        self.diag_pub.publish(diagnostic_array(self, [diagnostic(self, 'pose', level, text, {
-            'method': self.p['method'], 'published': self.published, 'rejected': self.rejected,
-            'errors': self.errors, 'sets_incomplete': s.incomplete_dropped, 'stale': s.stale,
-            'late': s.late})]))
+            return Status(ERROR, f'no markers from {silent}', values)
+        if self._stamp_problem and now_s - self._stamp_problem[0] <= 1.0:
+            return Status(ERROR, self._stamp_problem[1], values)
+        if self._reset_event and now_s - self._reset_event[0] <= 1.0:
+            return Status(WARN, self._reset_event[1], values)
+        if sync.last_problem and now_s - self._last_set_s > self.pose_rate.timeout_s:
+            return Status(WARN, sync.last_problem, values)
+        return Status(OK, 'frame sets ok', values)
 
 
 def main(args=None) -> int:
