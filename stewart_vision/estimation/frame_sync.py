@@ -1,12 +1,20 @@
 """Frame sets from free-running cameras, and the estimator's time policy (no rclpy).
 
-:class:`FrameSetSynchronizer` keeps each camera's newest measurement. A set is formed from the
-newest measurement of every camera as soon as
+:class:`FrameSetSynchronizer` keeps each camera's recent measurements. A set holds one
+measurement per camera such that
 
 * none of them was used for a set already (a measurement is fused at most once, and never one
   older than the last one used from its camera),
 * their stamps lie within the window (``max - min <= window_ns``), and
 * none is older than ``max_age_ns`` against the caller's clock.
+
+Which measurements go together follows from the stamps, not from the order they arrive in
+(a busy detector delivers them late and out of order): the cameras' phases (latest stamps
+modulo the frame period) say which camera closes each set (the one before the largest gap
+between phases, so that the spread is the smallest possible) and how far behind it each
+other camera is; a set is emitted as soon as the measurement of every camera near its
+expected stamp (within half a period) has arrived. A set whose camera dropped that frame is
+skipped with a diagnostic; a camera that stops stops the sets at once.
 
 Identical stamps (triggered cameras) are the zero-skew case. The window is ``window_ns`` when
 given, else derived: one frame period of the slowest camera, the median gap between its recent
@@ -23,11 +31,13 @@ The time policy (one place, applied to every measurement before it is stored):
 * a clock that jumps back (sim restart, bag loop) resets the synchroniser: every stored
   measurement and period is forgotten and the measurement is then taken as the first one, so
   fusing resumes at once (not after the length of the jump);
-* a stamp older than ``max_age_ns`` is refused as stale.
+* a stamp older than ``max_age_ns`` is refused as stale (and a stored one that ages past it
+  while its set is incomplete is dropped).
 
 Each refusal and each set that cannot be formed leaves a one-line reason in
-:attr:`FrameSetSynchronizer.last_problem` (which camera, how far apart) and a count in
-:attr:`SyncStats`; nothing is fused from it.
+:attr:`FrameSetSynchronizer.last_problem` (which camera, how far apart; kept until the next
+set) and a count in :attr:`SyncStats`; nothing is fused from it. :attr:`waiting` says what an
+incomplete set waits for.
 
 :class:`StreamPeriod` (median period of a stream) and :class:`DropCounter` (frames missing
 against that period, reset after a pause) serve the detector's ``frames_dropped`` too.
@@ -138,6 +148,8 @@ class FrameSet:
 class FrameSetSynchronizer:
     """Builds frame sets from free-running (or triggered) cameras; see the module doc.
 
+    Each camera keeps its last 8 unused measurements; ``add`` returns at most one set.
+
     Args:
         cameras: the cameras every set needs.
         max_age_ns: measurements older than this against the clock are never fused.
@@ -160,15 +172,16 @@ class FrameSetSynchronizer:
         self.fixed_window_ns = None if window_ns is None else int(window_ns)
         self.future_tolerance_ns = int(future_tolerance_ns)
         self.stats = SyncStats()
-        self.last_problem = 'no measurement yet'
+        self.last_problem = ''          # the last refusal, until a set is formed
+        self.waiting = 'no measurement yet'
         self._last_now: int | None = None
         self.reset()
 
     def reset(self) -> None:
         """Forget every stored measurement, stamp and period (the stats stay)."""
-        self._newest: dict[str, tuple[int, object]] = {}
-        self._used_ns: dict[str, int] = {}
+        self._buffers: dict[str, deque] = {c: deque(maxlen=8) for c in self.cameras}
         self._periods = {c: StreamPeriod() for c in self.cameras}
+        self._closer: str | None = None
 
     @property
     def window_ns(self) -> int:
@@ -218,36 +231,95 @@ class FrameSetSynchronizer:
             self._refuse('stale', f'{camera}: measurement {(now_ns - stamp_ns) / 1e9:.3f} s old '
                          f'(max_age {self.max_age_ns / 1e9:g} s) refused')
             return None
-        self._newest[camera] = (stamp_ns, item)
+        self._buffers[camera].append((stamp_ns, item))
         return self._try_set(now_ns)
 
+    def _period(self) -> int | None:
+        periods = [self._periods[c].period_ns for c in self.cameras]
+        return None if any(p is None for p in periods) else max(periods)
+
+    def _layout(self, period: int) -> tuple[str, dict]:
+        """The camera that closes each set (its stamp is the set's newest) and how far behind
+        it each camera's stamp is in a set (ns, in [0, period)), from the phases of the
+        cameras' latest stamps: the closer is the camera before the largest gap between
+        phases, which makes the spread of a set the smallest possible."""
+        last = {c: self._periods[c].last_ns for c in self.cameras}
+        phase = {c: (last[c] - last[self.cameras[0]]) % period for c in self.cameras}
+        order = sorted(self.cameras, key=lambda c: (phase[c], self.cameras.index(c)))
+        gaps = [((phase[order[(i + 1) % len(order)]] - phase[c]) % period) or
+                (period if i == len(order) - 1 else 0) for i, c in enumerate(order)]
+        gap = dict(zip(order, gaps))
+        # Hysteresis: with nearly equal gaps, jitter must not flip the grouping every frame.
+        closer = max(order, key=gap.get)
+        if self._closer in gap and gap[self._closer] >= gap[closer] - period // 8:
+            closer = self._closer
+        self._closer = closer
+        return closer, {c: (phase[closer] - phase[c]) % period for c in self.cameras}
+
     def _try_set(self, now_ns: int) -> FrameSet | None:
-        waiting = [c for c in self.cameras if c not in self._newest
-                   or self._newest[c][0] <= self._used_ns.get(c, -1)]
+        for c in self.cameras:
+            buf = self._buffers[c]
+            while buf and now_ns - buf[0][0] > self.max_age_ns:
+                buf.popleft()
+                self._refuse('stale', f'{c}: measurement aged past max_age '
+                             f'({self.max_age_ns / 1e9:g} s) before its set was complete')
+        waiting = [c for c in self.cameras if not self._buffers[c]]
         if waiting:
-            self.last_problem = f'waiting for a new measurement from {waiting}'
+            self.waiting = f'waiting for a new measurement from {waiting}'
             return None
-        stamps = {c: self._newest[c][0] for c in self.cameras}
-        oldest = min(stamps, key=stamps.get)
-        newest = max(stamps, key=stamps.get)
-        skew, window = stamps[newest] - stamps[oldest], self.window_ns
-        if now_ns - stamps[oldest] > self.max_age_ns:
-            # Cannot become fresh again: wait for that camera's next measurement.
-            self._refuse('stale', f'{oldest}: newest measurement '
-                         f'{(now_ns - stamps[oldest]) / 1e9:.3f} s old (max_age '
-                         f'{self.max_age_ns / 1e9:g} s)')
-            return None
-        if skew > window:
-            self._refuse('out_of_window', f'{oldest} is {skew / 1e9:.4f} s behind {newest} '
-                         f'(window {window / 1e9:.4f} s)')
-            return None
-        items = {c: self._newest[c][1] for c in self.cameras}
-        self._used_ns.update(stamps)
+        period = self._period()
+        if period is None:          # periods unknown yet: identical stamps only
+            common = set.intersection(*({t for t, _ in self._buffers[c]} for c in self.cameras))
+            if not common:
+                self.waiting = 'no identical stamps yet (frame periods not measured)'
+                return None
+            t = max(common)
+            return self._emit({c: next(m for m in self._buffers[c] if m[0] == t)
+                               for c in self.cameras})
+        closer, behind = self._layout(period)
+        while self._buffers[closer]:
+            t = self._buffers[closer][0][0]
+            members, missing = {closer: self._buffers[closer][0]}, None
+            for c in self.cameras:
+                if c == closer:
+                    continue
+                expected = t - behind[c]
+                best = min(self._buffers[c], key=lambda m: abs(m[0] - expected))
+                if abs(best[0] - expected) <= period // 2:
+                    members[c] = best
+                elif self._periods[c].last_ns < expected + period // 2:
+                    self.waiting = f'waiting for {c} (expected near {expected / 1e9:.4f} s)'
+                    return None
+                else:
+                    missing = c
+                    break
+            if missing is None:
+                stamps = [m[0] for m in members.values()]
+                skew = max(stamps) - min(stamps)
+                if skew <= self.window_ns:
+                    return self._emit(members)
+                oldest = min(members, key=lambda c: members[c][0])
+                newest = max(members, key=lambda c: members[c][0])
+                self._refuse('out_of_window', f'{oldest} is {skew / 1e9:.4f} s behind '
+                             f'{newest} (window {self.window_ns / 1e9:.4f} s)')
+            else:
+                self._refuse('out_of_window', f'{missing} has no measurement within half a '
+                             f'period of {(t - behind[missing]) / 1e9:.4f} s (dropped frame)')
+            self._buffers[closer].popleft()
+        return None
+
+    def _emit(self, members: dict) -> FrameSet:
+        stamps = {c: members[c][0] for c in self.cameras}
+        for c in self.cameras:                    # used, and everything older, is gone
+            buf = self._buffers[c]
+            while buf and buf[0][0] <= stamps[c]:
+                buf.popleft()
+        skew = max(stamps.values()) - min(stamps.values())
         self.stats.emitted += 1
         self.stats.last_skew_ns = skew
         self.stats.max_skew_ns = max(self.stats.max_skew_ns, skew)
-        self.last_problem = ''
-        return FrameSet(stamps[newest], items, stamps)
+        self.last_problem = self.waiting = ''
+        return FrameSet(max(stamps.values()), {c: members[c][1] for c in self.cameras}, stamps)
 
     def silent_cameras(self, now_ns: int) -> list[str]:
         """Cameras that delivered nothing within max_age of now (clock time)."""

@@ -14,11 +14,11 @@ accounts for the motion between the stamps with a constant-velocity model:
   ``p_i = p + v dt``).
 * :class:`SkewCompensatedFusion` fits the pose at ``t_ref`` with camera ``i`` seeing the plate
   through ``D_i`` (:meth:`MultiviewEstimator.estimate`'s ``motions``), adds the result to the
-  model and returns it with the twist at ``t_ref``. While no twist is known, a skewed set that
-  no rigid pose fits seeds the model with its fit without the residual limit (never
-  published), so a fast-moving plate is tracked from its third set on. Estimators without
-  ``motions`` (the paper method) and sets without a known twist (the first ones) are fused
-  uncompensated.
+  model and returns it with the twist at ``t_ref``. While no twist is known (the first two
+  sets, after a gap longer than ``horizon_s`` or a reset), a skewed set is not the pose at any
+  one time: it only seeds the model, with its fit without the residual limit (so a
+  fast-moving plate is tracked too), and is returned as rejected, so never published.
+  Estimators without ``motions`` (the paper method) fuse every set uncompensated.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import inspect
 
 import numpy as np
 
-from stewart_vision.estimation.types import PoseEstimate
+from stewart_vision.estimation.types import PoseEstimate, rejected
 from stewart_vision.geometry.pose import (Pose, matrix_to_rotation_vector,
                                           rotation_vector_to_matrix)
 
@@ -133,14 +133,14 @@ class SkewCompensatedFusion:
             reset()
 
     def _seed(self, measurements: dict, ref_ns: int) -> None:
-        """Start the velocity model from a set that no rigid pose fits (the plate moved
-        between the stamps and no twist is known yet): the same fit without the residual
-        limit seeds the model; it is never returned, so never published."""
+        """Start the velocity model from a skewed set while no twist is known: its fit
+        (without the residual limit, which a moving plate's skewed set can fail) seeds the
+        model; it is never returned, so never published."""
         config = getattr(self.estimator, 'config', None)
-        if config is None or not hasattr(config, 'max_rms_residual_px'):
-            return
-        relaxed = copy.copy(self.estimator)
-        relaxed.config = dataclasses.replace(config, max_rms_residual_px=float('inf'))
+        relaxed = self.estimator
+        if config is not None and hasattr(config, 'max_rms_residual_px'):
+            relaxed = copy.copy(self.estimator)
+            relaxed.config = dataclasses.replace(config, max_rms_residual_px=float('inf'))
         seed = relaxed.estimate(measurements)
         if seed.valid:
             self.model.add(ref_ns, seed.pose, seed=True)
@@ -155,16 +155,19 @@ class SkewCompensatedFusion:
         skewed = any(t != ref_ns for t in stamps.values())
         if self.compensate and skewed and self._takes_motions:
             twist = self.model.twist(ref_ns)
-            if twist is not None and self.last_pose is not None:
-                t_last, pose_last = self.last_pose
-                centre = predict(pose_last, twist, (ref_ns - t_last) * 1e-9).position
-                motions = skew_motions(stamps, ref_ns, twist, centre)
-                self.compensated = True
+            if twist is None or self.last_pose is None:
+                # The motion between the stamps is unknown: an uncompensated pose of a skewed
+                # set is not the pose at any one time, so it only seeds the model.
+                self._seed(measurements, ref_ns)
+                return rejected('velocity unknown yet: skewed set used to start the '
+                                'constant-velocity model'), None
+            t_last, pose_last = self.last_pose
+            centre = predict(pose_last, twist, (ref_ns - t_last) * 1e-9).position
+            motions = skew_motions(stamps, ref_ns, twist, centre)
+            self.compensated = True
         result = (self.estimator.estimate(measurements, motions=motions) if motions
                   else self.estimator.estimate(measurements))
         if not result.valid:
-            if self.compensate and skewed and motions is None:
-                self._seed(measurements, ref_ns)
             return result, None
         self.model.add(ref_ns, result.pose)
         self.last_pose = (ref_ns, result.pose)

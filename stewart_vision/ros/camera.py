@@ -5,9 +5,12 @@ Publishes ``<camera>/image_raw`` (sensor_msgs/Image, rgb8) and ``<camera>/camera
 frame_id ``<camera>_optical_frame``; and ``<camera>/camera_pose`` (geometry_msgs/PoseStamped,
 latched: T_base_optical in base_link, when known).
 
-Backends: ``mujoco`` renders the simulated platform at each ground-truth pose the sim
-publishes (``ground_truth/pose``; the sim's frame trigger), ``v4l2`` reads a real camera,
-``file`` replays a folder of images or a video.
+Backends: ``mujoco`` renders the simulated platform: with ``trigger: sync`` at each
+ground-truth pose the sim publishes (``ground_truth/pose``; the sim's frame trigger, so the
+three cameras share stamps), with ``trigger: free_running`` at its own capture times
+``phase_s + k / rate_hz`` (+- ``jitter_s``) of sim time, showing the plate at that instant
+(interpolated in the sim's per-tick ``ground_truth/pose_tick``), as a webcam would;
+``v4l2`` reads a real camera, ``file`` replays a folder of images or a video.
 """
 
 from __future__ import annotations
@@ -22,13 +25,16 @@ from std_msgs.msg import Header
 from stewart_vision.camera.model import load_camera_info, load_extrinsics
 from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
                                            check_camera_matches)
+from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
 from stewart_vision.sim.source import MujocoSource
-from stewart_vision.ros.conversions import camera_info_msg, image_to_msg, msg_to_pose, pose_to_msg
+from stewart_vision.ros.conversions import (camera_info_msg, image_to_msg, msg_to_pose,
+                                            ns_to_stamp, pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, RESULT_QOS, image_qos
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.shared_params import PLATFORM_FILE, check_camera_names
+from stewart_vision.ros.sim import TICK_QOS
 from stewart_vision.geometry.platform import load_platform
 
 SPECS = (
@@ -36,8 +42,16 @@ SPECS = (
     Param('backend', 'mujoco', 'Image source', choices=('mujoco', 'v4l2', 'file')),
     Param('width', 640, 'Image width', min_value=16, max_value=8192, unit='px'),
     Param('height', 480, 'Image height', min_value=12, max_value=8192, unit='px'),
-    Param('rate_hz', 10.0, 'Frame rate of the v4l2 and file backends (mujoco: the sim '
-          'frame_rate_hz triggers frames)', min_value=0.1, max_value=240.0, unit='Hz'),
+    Param('rate_hz', 10.0, 'Frame rate of the v4l2 and file backends and of a free-running '
+          'mujoco camera (a triggered one follows the sim\'s frame_rate_hz)', min_value=0.1,
+          max_value=240.0, unit='Hz'),
+    Param('trigger', 'sync', 'mujoco: sync: a frame at every sim frame trigger (shared stamps); '
+          'free_running: frames at this camera\'s own times on sim time',
+          choices=('sync', 'free_running')),
+    Param('phase_s', 0.0, 'mujoco free_running: capture times are phase_s + k / rate_hz',
+          min_value=0.0, max_value=10.0, unit='s'),
+    Param('jitter_s', 0.0, 'mujoco free_running: each capture time moves by a uniform random '
+          'offset within +-jitter_s', min_value=0.0, max_value=0.1, unit='s'),
     Param('qos', 'sensor_data', 'QoS of image_raw and camera_info', choices=QOS_CHOICES),
     Param('supersample', 1, 'mujoco: render this many times larger and average down '
           '(pixel-area integration)', min_value=1, max_value=4),
@@ -77,8 +91,15 @@ class CameraNode(Node):
                                        self.p['width'], self.p['height'], self.p['supersample'],
                                        self.p['distortion'])
             self.camera = self.source.camera
-            self.create_subscription(PoseStamped, 'ground_truth/pose', self._on_scene_state,
-                                     RESULT_QOS)
+            if self.p['trigger'] == 'free_running':
+                self.free_run = FreeRunningClock(self.p['rate_hz'], self.p['phase_s'],
+                                                 self.p['jitter_s'], seed=self.name)
+                self.scene = PoseHistory()
+                self.create_subscription(PoseStamped, 'ground_truth/pose_tick',
+                                         self._on_tick, TICK_QOS)
+            else:
+                self.create_subscription(PoseStamped, 'ground_truth/pose',
+                                         self._on_scene_state, RESULT_QOS)
         else:
             if not self.p['camera_info_file']:
                 raise ValueError(f'backend {backend} needs camera_info_file (a '
@@ -121,6 +142,27 @@ class CameraNode(Node):
                                     throttle_duration_sec=5.0)
             return
         self._publish(image, msg.header.stamp)
+
+    def _on_tick(self, msg: PoseStamped) -> None:
+        """Free-running: the newest capture time the ticks now cover is rendered at the plate
+        state interpolated there (earlier ones the camera missed are dropped, as a busy
+        camera drops them)."""
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not self.scene.add(stamp, msg_to_pose(msg.pose)):
+            self.free_run.reset()           # sim restart: time went back
+        due = self.free_run.due(stamp, self.scene.oldest_ns)
+        if due is None:
+            return
+        pose = self.scene.at(due)
+        if pose is None:
+            return
+        try:
+            image = self.source.render(pose)
+        except ValueError as exc:
+            self.get_logger().error(f'cannot render {self.name}: {exc}',
+                                    throttle_duration_sec=5.0)
+            return
+        self._publish(image, ns_to_stamp(due))
 
     def _on_timer(self) -> None:
         try:

@@ -217,7 +217,7 @@ class PoseEstimatorNode(Node):
                   'published': self.published, 'rejected': self.rejected,
                   'compensated': self.compensated, 'errors': self.errors}
         if rate.level == ERROR:
-            why = self.last_reason or self.sync.last_problem
+            why = self.last_reason or self.sync.last_problem or self.sync.waiting
             return Status(ERROR, f'not publishing ({rate.message})' + (f': {why}' if why else ''),
                           values)
         if self.last_reason:
@@ -249,8 +249,8 @@ class PoseEstimatorNode(Node):
             return Status(ERROR, self._stamp_problem[1], values)
         if self._reset_event and now_s - self._reset_event[0] <= 1.0:
             return Status(WARN, self._reset_event[1], values)
-        if sync.last_problem and now_s - self._last_set_s > self.pose_rate.timeout_s:
-            return Status(WARN, sync.last_problem, values)
+        if now_s - self._last_set_s > self.pose_rate.timeout_s:
+            return Status(WARN, sync.last_problem or sync.waiting or 'no frame set', values)
         return Status(OK, 'frame sets ok', values)
 
 

@@ -3,7 +3,12 @@
 Publishes ``/clock`` (rosgraph_msgs/Clock), ``ground_truth/pose`` (geometry_msgs/PoseStamped,
 base frame, m) and ``ground_truth/leg_lengths`` (sensor_msgs/JointState, leg_1..leg_6
 extensions in m) at ``frame_rate_hz`` of sim time; every ground-truth pose is also the frame
-trigger for the MuJoCo cameras, so the three cameras of a frame set share one exact stamp.
+trigger for the MuJoCo cameras with ``trigger: sync``, so the three cameras of a frame set
+share one exact stamp. At every physics tick it also publishes ``ground_truth/pose_tick``
+(PoseStamped) and ``ground_truth/twist`` (geometry_msgs/TwistStamped: the plate's linear and
+angular velocity in base_link axes, m/s and rad/s): free-running cameras interpolate the
+plate state at their own capture times in the ticks, and so can anyone who compares a result
+with the ground truth at its stamp.
 Subscribes ``leg_commands`` (std_msgs/Float64MultiArray, six extensions in m) in ``command``
 mode.
 """
@@ -11,8 +16,9 @@ mode.
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -27,6 +33,9 @@ from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.shared_params import PLATFORM_FILE
 from stewart_vision.geometry.platform import LEG_NAMES, load_platform
 
+# Per-tick ground truth: reliable and deep enough that a camera busy rendering loses no tick.
+TICK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                      reliability=ReliabilityPolicy.RELIABLE)
 SPECS = (
     PLATFORM_FILE,
     Param('mode', 'demo', 'demo: follow a smooth multi-axis trajectory; command: follow '
@@ -62,6 +71,8 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', 10)
         self.pose_pub = self.create_publisher(PoseStamped, 'ground_truth/pose', RESULT_QOS)
         self.legs_pub = self.create_publisher(JointState, 'ground_truth/leg_lengths', RESULT_QOS)
+        self.tick_pub = self.create_publisher(PoseStamped, 'ground_truth/pose_tick', TICK_QOS)
+        self.twist_pub = self.create_publisher(TwistStamped, 'ground_truth/twist', TICK_QOS)
         from diagnostic_msgs.msg import DiagnosticArray
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'leg_commands', self._on_command, RESULT_QOS)
@@ -95,9 +106,23 @@ class SimNode(Node):
         self.sim.step(dt)
         now_ns = int(round((self._t0 + self.sim.time) * 1e9))
         self.clock_pub.publish(Clock(clock=ns_to_stamp(now_ns)))
+        self._publish_tick(now_ns)
         if self.sim.time + 1e-9 >= self._next_frame:
             self._next_frame += self._frame_period
             self._publish_ground_truth(now_ns)
+
+    def _publish_tick(self, now_ns: int) -> None:
+        stamp = ns_to_stamp(now_ns)
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, 'base_link'
+        pose.pose = pose_to_msg(self.sim.plate_pose())
+        self.tick_pub.publish(pose)
+        linear, angular = self.sim.plate_twist()
+        twist = TwistStamped()
+        twist.header = pose.header
+        twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = map(float, linear)
+        twist.twist.angular.x, twist.twist.angular.y, twist.twist.angular.z = map(float, angular)
+        self.twist_pub.publish(twist)
 
     def _publish_ground_truth(self, now_ns: int) -> None:
         stamp = ns_to_stamp(now_ns)

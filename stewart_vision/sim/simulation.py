@@ -157,6 +157,14 @@ class PlatformSimulation:
     def leg_velocities(self) -> np.ndarray:
         return self.data.qvel[self._slide_dof].copy()
 
+    def plate_twist(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth plate velocity in base_link axes: (linear m/s of the plate origin,
+        angular rad/s). MuJoCo's free joint holds the angular velocity in the plate's axes."""
+        dof = self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT,
+                                                      'plate')]
+        v = self.data.qvel[dof:dof + 6]
+        return v[:3].copy(), self.plate_pose().rotation @ v[3:6]
+
     # --- cameras ------------------------------------------------------------------------------
     def camera_model(self, name: str) -> CameraModel:
         """Exact intrinsics and base-frame pose of a MuJoCo camera (for camera_info)."""

@@ -1,0 +1,223 @@
+"""Free-running simulated cameras: the plate state at any instant, and the graph fusing
+unsynchronised cameras (small images, loopback, the test run's own domain)."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, JointState
+
+from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.ros.qos import SENSOR_QOS
+from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
+
+MS = 1_000_000
+
+
+def demo_ticks(platform, tick_s, seconds):
+    """(stamp_ns, pose) of the physics on the sim's demo trajectory every tick_s."""
+    from stewart_vision.sim.simulation import PlatformSimulation, demo_pose
+    out = []
+    with PlatformSimulation(platform, 16, 12) as sim:
+        sim.set_pose(demo_pose(platform, 0.0))
+        while sim.time < seconds:
+            target = demo_pose(platform, sim.time + tick_s)
+            sim.set_leg_targets(inverse_kinematics(platform, target).extensions_m[0])
+            sim.step(tick_s)
+            out.append((int(round(sim.time * 1e9)), sim.plate_pose()))
+    return out
+
+
+def test_interpolated_plate_state_is_within_a_micrometre_of_the_physics(platform):
+    fine = demo_ticks(platform, 0.001, 3.0)             # 1 ms: the physics time step
+    history = PoseHistory(maxlen=10_000)
+    for stamp, pose in fine[9::10]:                     # the sim's 10 ms ticks
+        history.add(stamp, pose)
+    pos, rot = [], []
+    for stamp, pose in fine[1000:-20]:                  # after the start-up transient
+        d = history.at(stamp).distance_to(pose)
+        pos.append(d[0])
+        rot.append(d[1])
+    # README: interpolation error of the free-running cameras' scene state (~0.3 um).
+    assert max(pos) < 1e-6 and max(rot) < 1e-5, (max(pos), max(rot))
+    assert history.at(fine[0][0]) is None               # outside the samples: unknown
+
+
+def test_free_running_clock_phase_jitter_and_restart():
+    clock = FreeRunningClock(30.0, phase_s=0.011, jitter_s=0.002, seed='camera_b')
+    times = []
+    for now in range(1000 * MS, 2000 * MS, 10 * MS):    # 10 ms ticks
+        t = clock.due(now, 990 * MS)
+        if t is not None:
+            assert t <= now
+            times.append(t)
+    period = round(1e9 / 30)
+    k = np.round((np.array(times) - 11 * MS) / period)
+    off = np.array(times) - 11 * MS - k * period
+    assert np.all(np.abs(off) <= 2 * MS) and np.std(off) > 0.3 * MS
+    assert np.all(np.diff(k) == 1)                      # one capture per period, none missed
+    clock.reset()
+    assert clock.due(500 * MS, 490 * MS) is None or clock.due(600 * MS) <= 600 * MS
+
+
+# --- through the ROS graph --------------------------------------------------------------------
+PHASES = {'camera_a': 0.0, 'camera_b': 0.011, 'camera_c': 0.023}
+RATE_HZ = 10.0
+# Leg tolerance at 320x240 against the ground truth at each stamp (the triggered pipeline's).
+LEG_TOLERANCE_M = 2e-4
+
+
+class Listener(Node):
+    def __init__(self, context, platform):
+        super().__init__('free_running_listener', context=context)
+        self.platform = platform
+        self.legs, self.twists = [], []
+        self.frames = {c: [] for c in PHASES}
+        self.truth = PoseHistory(maxlen=100_000)
+        self.create_subscription(JointState, '/stewart/leg_lengths',
+                                 lambda m: self.legs.append((time.monotonic(), m)), 10)
+        self.create_subscription(TwistStamped, '/stewart/twist', self.twists.append, 10)
+        self.create_subscription(PoseStamped, '/stewart/ground_truth/pose_tick', self._tick,
+                                 50)
+        for cam in PHASES:
+            self.create_subscription(
+                CameraInfo, f'/stewart/{cam}/camera_info',
+                lambda m, c=cam: self.frames[c].append(
+                    (time.monotonic(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)),
+                SENSOR_QOS)
+
+    def _tick(self, msg):
+        from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
+        self.truth.add(stamp_to_ns(msg.header.stamp), msg_to_pose(msg.pose))
+
+    def leg_truth(self, stamp_ns):
+        pose = self.truth.at(stamp_ns)
+        return None if pose is None else inverse_kinematics(self.platform, pose).extensions_m[0]
+
+
+def free_running_graph(context):
+    from stewart_vision.ros.camera import CameraNode
+    from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
+    from stewart_vision.ros.marker_detector import MarkerDetectorNode
+    from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    from stewart_vision.ros.sim import SimNode
+    small = [Parameter('width', value=320), Parameter('height', value=240)]
+    sim_time = [Parameter('use_sim_time', value=True)]
+    nodes = [SimNode(context=context, parameter_overrides=small)]
+    for cam, phase in PHASES.items():
+        nodes.append(CameraNode(camera_name=cam, context=context, parameter_overrides=[
+            *small, *sim_time, Parameter('camera_name', value=cam),
+            Parameter('trigger', value='free_running'), Parameter('rate_hz', value=RATE_HZ),
+            Parameter('phase_s', value=phase), Parameter('jitter_s', value=0.001)]))
+    for factory in (MarkerDetectorNode, PoseEstimatorNode, InverseKinematicsNode):
+        nodes.append(factory(context=context, parameter_overrides=sim_time))
+    return nodes
+
+
+class Graph:
+    """Each node on its own executor thread; one node can be stopped and started again."""
+
+    def __init__(self, context, nodes):
+        self.context, self.nodes = context, list(nodes)
+        self.executors = [None] * len(self.nodes)
+        self.threads = [None] * len(self.nodes)
+        for i in range(len(self.nodes)):
+            self.start(i)
+
+    def start(self, i):
+        ex = SingleThreadedExecutor(context=self.context)
+        ex.add_node(self.nodes[i])
+        self.executors[i] = ex
+        self.threads[i] = threading.Thread(target=ex.spin, daemon=True)
+        self.threads[i].start()
+
+    def stop_one(self, i):
+        self.executors[i].shutdown(timeout_sec=2.0)
+        self.threads[i].join(timeout=2.0)
+        self.executors[i] = None
+
+    def wait_for(self, predicate, timeout_s):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not predicate():
+            time.sleep(0.02)
+        return predicate()
+
+    def stop(self):
+        for ex in self.executors:
+            if ex is not None:
+                ex.shutdown(timeout_sec=2.0)
+        for t in self.threads:
+            t.join(timeout=2.0)
+        for n in self.nodes:
+            n.destroy_node()
+
+
+@pytest.fixture
+def graph(ros_context):
+    platform = load_platform()
+    listener = Listener(ros_context, platform)
+    g = Graph(ros_context, [*free_running_graph(ros_context), listener])
+    yield g, listener
+    g.stop()
+
+
+def legs_in(listener, t0, t1):
+    return [m for t, m in listener.legs if t0 <= t < t1]
+
+
+def test_free_running_cameras_give_leg_lengths_for_the_frame_sets_at_their_stamps(graph):
+    g, listener = graph
+    assert g.wait_for(lambda: len(listener.legs) >= 5, 60.0), 'no leg lengths'
+    t0 = time.monotonic()
+
+    def frame_sets(t1):
+        # The frame sets in [t0, t1): one per period of the camera with the fewest frames.
+        return min(sum(1 for t, _ in listener.frames[c] if t0 <= t < t1) for c in PHASES)
+
+    assert g.wait_for(lambda: frame_sets(time.monotonic()) >= 25, 120.0)
+    t1 = time.monotonic()
+    g.wait_for(lambda: False, 1.0)          # the sets of the last frames are still on the way
+    legs = legs_in(listener, t0, t1 + 1.0)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in legs]
+    sets = frame_sets(t1)
+    est = next(n for n in g.nodes if n.get_name() == 'pose_estimator')
+    assert len(legs) >= 0.95 * sets, (len(legs), sets, est.sync.stats, est.rejected,
+                                      est.last_reason)
+    errors = []
+    for msg, stamp in zip(legs, stamps):
+        truth = listener.leg_truth(stamp)
+        assert truth is not None, 'leg lengths carry a stamp outside the ground truth'
+        errors.append(np.abs(np.array(msg.position) - truth).max())
+    assert max(errors) < LEG_TOLERANCE_M, max(errors)
+    # Each set is stamped at its newest camera: camera_c's phase (23 ms), +-1 ms jitter.
+    phase = (np.array(stamps) % (10**9 // int(RATE_HZ))) / 1e6
+    assert np.all(np.abs(phase - 23.0) <= 1.5), phase
+    assert len(listener.twists) >= 0.9 * len(legs)
+    assert all(t.header.frame_id == 'base_link' for t in listener.twists)
+
+
+def test_a_stopped_camera_stops_the_legs_within_two_periods_and_its_return_restarts_them(
+        graph):
+    g, listener = graph
+    assert g.wait_for(lambda: len(listener.legs) >= 5, 60.0), 'no leg lengths'
+    index = next(i for i, n in enumerate(g.nodes) if n.get_name() == 'camera_c')
+    g.stop_one(index)
+    stopped = time.monotonic()
+    g.wait_for(lambda: False, 0.5)
+    last_c = max(s for _, s in listener.frames['camera_c'])
+    g.wait_for(lambda: False, 2.0)
+    period_ns = int(1e9 / RATE_HZ)
+    after = [m for t, m in listener.legs if t > stopped]
+    late = [m for m in after
+            if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec > last_c + 2 * period_ns]
+    assert late == [], f'{len(late)} leg lengths without camera_c'
+    restarted = time.monotonic()
+    g.start(index)
+    assert g.wait_for(lambda: len([1 for t, _ in listener.legs if t > restarted]) >= 5, 20.0), \
+        'no leg lengths after camera_c came back'
