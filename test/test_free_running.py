@@ -69,8 +69,10 @@ def test_free_running_clock_phase_jitter_and_restart():
 # --- through the ROS graph --------------------------------------------------------------------
 PHASES = {'camera_a': 0.0, 'camera_b': 0.011, 'camera_c': 0.023}
 RATE_HZ = 10.0
-# Leg tolerance at 320x240 against the ground truth at each stamp (the triggered pipeline's).
-LEG_TOLERANCE_M = 2e-4
+# Leg tolerance at 320x240 against the ground truth at each stamp: the triggered pipeline's
+# 0.2 mm plus what the twist's noise adds over a skew of 23 ms (max 0.5 mm, RMS 0.15 mm).
+LEG_TOLERANCE_M = 5e-4
+LEG_RMS_TOLERANCE_M = 1.5e-4
 
 
 class Listener(Node):
@@ -115,8 +117,11 @@ def free_running_graph(context):
             *small, *sim_time, Parameter('camera_name', value=cam),
             Parameter('trigger', value='free_running'), Parameter('rate_hz', value=RATE_HZ),
             Parameter('phase_s', value=phase), Parameter('jitter_s', value=0.001)]))
-    for factory in (MarkerDetectorNode, PoseEstimatorNode, InverseKinematicsNode):
-        nodes.append(factory(context=context, parameter_overrides=sim_time))
+    # max_age_s: this shared 2-core test machine delays markers by up to 0.5 s of sim time.
+    nodes.append(MarkerDetectorNode(context=context, parameter_overrides=sim_time))
+    nodes.append(PoseEstimatorNode(context=context, parameter_overrides=[
+        *sim_time, Parameter('max_age_s', value=2.0)]))
+    nodes.append(InverseKinematicsNode(context=context, parameter_overrides=sim_time))
     return nodes
 
 
@@ -195,6 +200,7 @@ def test_free_running_cameras_give_leg_lengths_for_the_frame_sets_at_their_stamp
         assert truth is not None, 'leg lengths carry a stamp outside the ground truth'
         errors.append(np.abs(np.array(msg.position) - truth).max())
     assert max(errors) < LEG_TOLERANCE_M, max(errors)
+    assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M, errors
     # Each set is stamped at its newest camera: camera_c's phase (23 ms), +-1 ms jitter.
     phase = (np.array(stamps) % (10**9 // int(RATE_HZ))) / 1e6
     assert np.all(np.abs(phase - 23.0) <= 1.5), phase

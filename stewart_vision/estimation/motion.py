@@ -50,7 +50,7 @@ ZERO_TWIST = Twist(np.zeros(3), np.zeros(3))
 class ConstantVelocityModel:
     """A twist fitted to the recent pose estimates (see the module doc)."""
 
-    def __init__(self, samples: int = 5, horizon_s: float = 0.3):
+    def __init__(self, samples: int = 5, horizon_s: float = 1.0):
         if samples < 2:
             raise ValueError('the constant-velocity model needs >= 2 samples')
         if not horizon_s > 0:
@@ -114,7 +114,7 @@ class SkewCompensatedFusion:
     """
 
     def __init__(self, estimator, compensate: bool = True, samples: int = 5,
-                 horizon_s: float = 0.3):
+                 horizon_s: float = 1.0):
         self.estimator = estimator
         self.compensate = bool(compensate)
         self.model = ConstantVelocityModel(samples, horizon_s)

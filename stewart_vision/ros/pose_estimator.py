@@ -60,8 +60,8 @@ SPECS = (
           'refused', min_value=0.0, max_value=10.0, unit='s'),
     Param('skew_compensation', True, 'Fuse each set at its newest stamp with the plate\'s '
           'motion between the cameras\' stamps removed (constant-velocity model)'),
-    Param('velocity_window_s', 0.3, 'The twist is fitted to the estimates of this last span',
-          min_value=0.01, max_value=10.0, unit='s'),
+    Param('velocity_window_s', 1.0, 'The twist is fitted to the last five estimates within '
+          'this span before the set', min_value=0.01, max_value=10.0, unit='s'),
     Param('extrinsics_file', '', 'Camera poses YAML (calibrate_extrinsics); empty: use the '
           '<camera>/camera_pose topics'),
     Param('paper_calibration_file', '', 'paper: gains and zero points YAML; empty: calibrate '
