@@ -23,6 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, detect_marker,
                                                draw_overlay, warm_up)
+from stewart_vision.estimation.frame_sync import DropCounter
 from stewart_vision.ros.conversions import (camera_from_info, image_to_msg, msg_to_image,
                                             stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
@@ -64,9 +65,7 @@ class _CameraState:
         self.missed = 0
         self.status = 'no image yet'
         self.detect_ms = NAN
-        self.last_stamp_ns = None
-        self.period_ns = None
-        self.dropped = 0
+        self.drops = DropCounter()     # against the stream's median period; reset on a pause
         self.errors = 0
 
 
@@ -122,13 +121,7 @@ class MarkerDetectorNode(Node):
 
     def _on_image(self, cam: str, msg: Image) -> None:
         st = self.state[cam]
-        stamp = stamp_to_ns(msg.header.stamp)
-        if st.last_stamp_ns is not None:
-            dt = stamp - st.last_stamp_ns
-            if dt > 0:
-                st.period_ns = dt if st.period_ns is None else min(st.period_ns, dt)
-                st.dropped += max(0, round(dt / st.period_ns) - 1)
-        st.last_stamp_ns = stamp
+        st.drops.add(stamp_to_ns(msg.header.stamp))
         try:
             image = msg_to_image(msg)
             t0 = time.perf_counter()
@@ -169,7 +162,7 @@ class MarkerDetectorNode(Node):
         for cam, st in self.state.items():
             level = OK if st.status == 'found' else (ERROR if st.errors else WARN)
             statuses.append(diagnostic(self, cam, level, st.status, {
-                'found': st.found, 'not_found': st.missed, 'frames_dropped': st.dropped,
+                'found': st.found, 'not_found': st.missed, 'frames_dropped': st.drops.dropped,
                 'detection_ms': 'nan' if math.isnan(st.detect_ms) else f'{st.detect_ms:.3f}',
                 'tracking': self.p['tracking'], 'bad_images': st.errors}))
         self.diag_pub.publish(diagnostic_array(self, statuses))
