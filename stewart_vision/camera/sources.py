@@ -8,7 +8,9 @@ device, missing folder) raise CameraSourceError with one line saying what to do.
 from __future__ import annotations
 
 import glob
+import math
 import os
+import time
 
 import numpy as np
 
@@ -21,19 +23,65 @@ class CameraSourceError(RuntimeError):
     """A camera that cannot be opened or read, with a message saying why."""
 
 
-class V4l2Source:
-    """A real camera through OpenCV's V4L2 capture."""
+class DriverClock:
+    """Maps a driver's capture time on CLOCK_MONOTONIC onto the node's clock.
 
-    def __init__(self, device: str, width: int, height: int, fps: float):
+    V4L2 stamps each buffer with CLOCK_MONOTONIC when the frame was captured (the end of
+    exposure / start of transfer, driver-dependent), and OpenCV's CAP_V4L2 backend returns it
+    in ``CAP_PROP_POS_MSEC``. The node's clock (system time, or sim time) runs at a different
+    origin: at every read the offset ``node_now - monotonic_now`` is sampled (two clock reads
+    microseconds apart) and added to the capture time. The residual error is the spread of
+    that pair of reads (microseconds) plus the driver's own stamping point; the time ``read()``
+    returned (what was used before) lags the capture by the transfer and queueing delay, a
+    frame period or more.
+
+    A capture time that is missing (0, non-finite), in the future or older than
+    ``max_age_s`` is not trusted: the read time is used and :attr:`fallbacks` counts it.
+    """
+
+    def __init__(self, node_clock_ns, monotonic_ns=time.monotonic_ns, max_age_s: float = 1.0):
+        self.node_clock_ns = node_clock_ns
+        self.monotonic_ns = monotonic_ns
+        self.max_age_ns = int(max_age_s * 1e9)
+        self.fallbacks = 0
+
+    def stamp_ns(self, driver_msec: float) -> int:
+        """Node-clock stamp (ns) of a frame whose driver capture time is ``driver_msec``
+        (ms on CLOCK_MONOTONIC)."""
+        mono = self.monotonic_ns()
+        node = self.node_clock_ns()
+        if not (math.isfinite(driver_msec) and driver_msec > 0):
+            self.fallbacks += 1
+            return node
+        capture = int(round(driver_msec * 1e6))
+        age = mono - capture
+        if age < 0 or age > self.max_age_ns:
+            self.fallbacks += 1
+            return node
+        return node - age
+
+
+class V4l2Source:
+    """A real camera through OpenCV's V4L2 capture.
+
+    With ``node_clock_ns`` (a function returning the node clock in ns), :attr:`last_stamp_ns`
+    is the frame's driver capture time mapped onto that clock (:class:`DriverClock`);
+    without it, None.
+    """
+
+    def __init__(self, device: str, width: int, height: int, fps: float,
+                 node_clock_ns=None, capture=None):
         import cv2
-        if isinstance(device, str) and device.isdigit():
-            device = f'/dev/video{device}'
-        if not os.path.exists(device):
-            present = sorted(glob.glob('/dev/video*'))
-            raise CameraSourceError(
-                f'camera device {device} does not exist (present: {present or "none"}); '
-                'plug the camera in or set the device parameter')
-        cap = cv2.VideoCapture(device, cv2.CAP_V4L2)
+        if capture is None:
+            if isinstance(device, str) and device.isdigit():
+                device = f'/dev/video{device}'
+            if not os.path.exists(device):
+                present = sorted(glob.glob('/dev/video*'))
+                raise CameraSourceError(
+                    f'camera device {device} does not exist (present: {present or "none"}); '
+                    'plug the camera in or set the device parameter')
+            capture = cv2.VideoCapture(device, cv2.CAP_V4L2)
+        cap = capture
         if not cap.isOpened():
             raise CameraSourceError(f'cannot open {device}: busy (used by another program) or '
                                     'not a video capture device')
@@ -41,12 +89,16 @@ class V4l2Source:
         cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
         cap.set(cv2.CAP_PROP_FPS, fps)
         self.device, self.cap = device, cap
+        self.clock = DriverClock(node_clock_ns) if node_clock_ns is not None else None
+        self.last_stamp_ns: int | None = None
 
     def read(self) -> np.ndarray:
         import cv2
         ok, frame = self.cap.read()
         if not ok or frame is None:
             raise CameraSourceError(f'{self.device} returned no frame (unplugged?)')
+        if self.clock is not None:
+            self.last_stamp_ns = self.clock.stamp_ns(float(self.cap.get(cv2.CAP_PROP_POS_MSEC)))
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
 
     def close(self) -> None:

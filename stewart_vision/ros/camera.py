@@ -113,7 +113,8 @@ class CameraNode(Node):
             try:
                 if backend == 'v4l2':
                     self.source = V4l2Source(self.p['device'], self.camera.width,
-                                             self.camera.height, self.p['rate_hz'])
+                                             self.camera.height, self.p['rate_hz'],
+                                             lambda: self.get_clock().now().nanoseconds)
                 else:
                     self.source = FileSource(self.p['file_path'], self.p['loop'])
             except CameraSourceError as exc:
@@ -173,7 +174,9 @@ class CameraNode(Node):
         except CameraSourceError as exc:
             self.get_logger().error(str(exc), throttle_duration_sec=5.0)
             return
-        self._publish(image, self.get_clock().now().to_msg())
+        # v4l2: the driver's capture time on the node clock; file: the timer's time.
+        stamp = getattr(self.source, 'last_stamp_ns', None)
+        self._publish(image, ns_to_stamp(stamp) if stamp else self.get_clock().now().to_msg())
 
     def destroy_node(self):
         self.source.close()
