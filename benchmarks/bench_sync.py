@@ -1,0 +1,181 @@
+#!/usr/bin/env python3
+"""Free-running cameras: accuracy of the frame sets against the simulator's ground truth.
+
+The sim's demo trajectory at its default speed (demo_fraction 0.8, 10 ms physics ticks) is
+run once; three cameras at ``--rate`` Hz capture it at their own times, each image rendered
+at the plate state interpolated at its stamp (what the ``trigger: free_running`` camera node
+does), detected (MarkerTracker per camera), and fed in stamp order (5 ms latency) to the
+estimator's core: FrameSetSynchronizer + SkewCompensatedFusion + MultiviewEstimator. So the
+run drives the core directly rather than through DDS, which makes it deterministic (a seed
+picks the phases). The ground truth is the physics interpolated at each published stamp.
+
+Rows: (a) triggered, synchronised cameras (one stamp per set); (b) free-running, random
+phases, skew compensation on; (c) the same images with ``skew_compensation: false``.
+Columns: leg error RMS and max, position and rotation RMS, linear and angular velocity RMS
+against the sim's, % of frame sets (capture periods) that gave a leg length.
+
+    python3 benchmarks/bench_sync.py                                   # 640x480 and 1280x960
+    python3 benchmarks/bench_sync.py --width 320 --height 240 --duration 3   # CI size
+
+Targets: (b) leg RMS <= 1.5 x (a), >= 95 % of sets give legs; ``--check`` exits 1 if missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+from machine_info import machine_line  # noqa: E402 (benchmarks/ is on sys.path)
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+os.environ.setdefault('MUJOCO_GL', 'egl')
+
+from stewart_vision.detection.detector import DetectorConfig, MarkerTracker  # noqa: E402
+from stewart_vision.estimation.frame_sync import FrameSetSynchronizer  # noqa: E402
+from stewart_vision.estimation.motion import SkewCompensatedFusion  # noqa: E402
+from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402
+from stewart_vision.estimation.types import measurement_from_detection  # noqa: E402
+from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402
+from stewart_vision.geometry.platform import load_platform  # noqa: E402
+from stewart_vision.sim.interpolation import PoseHistory  # noqa: E402
+from stewart_vision.sim.simulation import PlatformSimulation, demo_pose  # noqa: E402
+
+MS = 1_000_000
+TICK_S = 0.01
+WARM_UP_S = 1.0          # the start-up transient of the physics is skipped
+LATENCY_NS = 5 * MS
+
+
+def physics(platform, seconds: float):
+    """Per-tick (stamp_ns, pose) and (stamp_ns, linear, angular) of the demo trajectory."""
+    poses, twists = PoseHistory(maxlen=1_000_000), []
+    with PlatformSimulation(platform, 16, 12) as sim:
+        sim.set_pose(demo_pose(platform, 0.0))
+        while sim.time < seconds:
+            target = demo_pose(platform, sim.time + TICK_S)
+            sim.set_leg_targets(inverse_kinematics(platform, target).extensions_m[0])
+            sim.step(TICK_S)
+            t = int(round(sim.time * 1e9))
+            poses.add(t, sim.plate_pose())
+            twists.append((t, *sim.plate_twist()))
+    return poses, twists
+
+
+def twist_at(twists, t_ns):
+    times = np.array([t for t, _, _ in twists], dtype=float)
+    lin = np.array([v for _, v, _ in twists])
+    ang = np.array([w for _, _, w in twists])
+    return (np.array([np.interp(t_ns, times, lin[:, i]) for i in range(3)]),
+            np.array([np.interp(t_ns, times, ang[:, i]) for i in range(3)]))
+
+
+def capture(platform, truth, width, height, times: dict):
+    """Detections of each camera at its capture times: [(stamp_ns, camera, measurement)]."""
+    events = []
+    with PlatformSimulation(platform, width, height) as sim:
+        cameras = sim.cameras()
+        trackers = {c: MarkerTracker(DetectorConfig()) for c in cameras}
+        for cam, stamps in times.items():
+            for t in stamps:
+                sim.set_pose(truth.at(t))
+                det = trackers[cam].detect(sim.render(cam))
+                events.append((t, cam, measurement_from_detection(cam, det)))
+    events.sort(key=lambda e: (e[0], e[1]))
+    return cameras, events
+
+
+def run_row(platform, cameras, events, truth, twists, compensate: bool, periods: int):
+    names = platform.cameras.names
+    sync = FrameSetSynchronizer(names, 500 * MS)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), compensate)
+    legs, pos, rot, lin, ang, skews = [], [], [], [], [], []
+    for t, cam, meas in events:
+        frame_set = sync.add(cam, t, meas, t + LATENCY_NS)
+        if frame_set is None:
+            continue
+        skews.append(frame_set.skew_ns)
+        result, twist = fusion.fuse(frame_set.items, frame_set.stamps, frame_set.stamp_ns)
+        if not result.valid:
+            continue
+        ref = truth.at(frame_set.stamp_ns)
+        legs.append(inverse_kinematics(platform, result.pose).extensions_m[0]
+                    - inverse_kinematics(platform, ref).extensions_m[0])
+        d = ref.distance_to(result.pose)
+        pos.append(d[0])
+        rot.append(d[1])
+        if twist is not None:
+            v, w = twist_at(twists, frame_set.stamp_ns)
+            lin.append(np.linalg.norm(twist.linear - v))
+            ang.append(np.linalg.norm(twist.angular - w))
+    legs = np.array(legs)
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float('nan')
+    return {'legs_rms_mm': rms(legs) * 1e3, 'legs_max_mm': float(np.abs(legs).max()) * 1e3
+            if len(legs) else float('nan'), 'pos_rms_mm': rms(pos) * 1e3,
+            'rot_rms_deg': np.degrees(rms(rot)), 'vel_rms_mm_s': rms(lin) * 1e3,
+            'ang_rms_mrad_s': rms(ang) * 1e3, 'sets_pct': 100.0 * len(legs) / periods,
+            'skew_max_ms': max(skews) / MS if skews else float('nan')}
+
+
+def bench(width: int, height: int, duration: float, rate: float, seed: int) -> dict:
+    platform = load_platform()
+    truth, twists = physics(platform, WARM_UP_S + duration + 0.1)
+    period = int(round(1e9 / rate))
+    start = int(WARM_UP_S * 1e9)
+    k = np.arange(int(duration * rate))
+    rng = np.random.default_rng(seed)
+    phases = {c: int(rng.uniform(0, period)) for c in platform.cameras.names}
+    triggered = {c: start + k * period for c in platform.cameras.names}
+    free = {c: start + k * period + phases[c] for c in platform.cameras.names}
+    rows = {}
+    cameras, events = capture(platform, truth, width, height, triggered)
+    rows['(a) triggered, synchronised'] = run_row(platform, cameras, events, truth, twists,
+                                                  True, len(k))
+    cameras, events = capture(platform, truth, width, height, free)
+    rows['(b) free-running, compensated'] = run_row(platform, cameras, events, truth, twists,
+                                                    True, len(k))
+    rows['(c) free-running, uncompensated'] = run_row(platform, cameras, events, truth,
+                                                      twists, False, len(k))
+    return {'rows': rows, 'phases_ms': {c: p / MS for c, p in phases.items()}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--width', type=int)
+    ap.add_argument('--height', type=int)
+    ap.add_argument('--duration', type=float, default=10.0, help='seconds of camera time')
+    ap.add_argument('--rate', type=float, default=30.0, help='camera frame rate (Hz)')
+    ap.add_argument('--seed', type=int, default=1, help='picks the cameras\' phases')
+    ap.add_argument('--check', action='store_true', help='exit 1 when a target is missed')
+    args = ap.parse_args(argv)
+    sizes = [(args.width, args.height)] if args.width and args.height else \
+        [(640, 480), (1280, 960)]
+    print(f'Machine: {machine_line()}')
+    print(f'{len(sizes)} size(s), {args.duration:g} s of the demo trajectory, three cameras at '
+          f'{args.rate:g} Hz\n')
+    print('| size | row | legs RMS (mm) | legs max (mm) | position RMS (mm) | rotation RMS (deg) '
+          '| velocity RMS (mm/s) | angular RMS (mrad/s) | sets with legs (%) | max skew (ms) |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    ok = True
+    for w, h in sizes:
+        out = bench(w, h, args.duration, args.rate, args.seed)
+        for name, r in out['rows'].items():
+            print(f'| {w}x{h} | {name} | {r["legs_rms_mm"]:.4f} | {r["legs_max_mm"]:.4f} | '
+                  f'{r["pos_rms_mm"]:.4f} | {r["rot_rms_deg"]:.5f} | {r["vel_rms_mm_s"]:.2f} | '
+                  f'{r["ang_rms_mrad_s"]:.2f} | {r["sets_pct"]:.1f} | {r["skew_max_ms"]:.1f} |')
+        a, b = out['rows']['(a) triggered, synchronised'], \
+            out['rows']['(b) free-running, compensated']
+        ok &= b['legs_rms_mm'] <= 1.5 * a['legs_rms_mm'] and b['sets_pct'] >= 95.0
+        phases = ', '.join(f'{c} {p:.1f}' for c, p in out['phases_ms'].items())
+        print(f'|  | phases (ms): {phases} | | | | | | | | |')
+    print(f'\ntargets ((b) legs RMS <= 1.5 x (a), >= 95 % of sets): '
+          f'{"met" if ok else "MISSED"}')
+    return 0 if ok or not args.check else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
