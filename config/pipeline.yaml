@@ -11,6 +11,9 @@
     width: 640
     height: 480
     rate_hz: 10.0
+    trigger: sync
+    phase_s: 0.0
+    jitter_s: 0.0
     qos: sensor_data
     supersample: 1
     distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -27,6 +30,9 @@
     width: 640
     height: 480
     rate_hz: 10.0
+    trigger: sync
+    phase_s: 0.0
+    jitter_s: 0.0
     qos: sensor_data
     supersample: 1
     distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -43,6 +49,9 @@
     width: 640
     height: 480
     rate_hz: 10.0
+    trigger: sync
+    phase_s: 0.0
+    jitter_s: 0.0
     qos: sensor_data
     supersample: 1
     distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -70,6 +79,10 @@
     cameras: [camera_a, camera_b, camera_c]
     platform_file: ''
     max_age_s: 0.5
+    sync_window_s: 0.0
+    future_tolerance_s: 0.2
+    skew_compensation: true
+    velocity_window_s: 1.0
     extrinsics_file: ''
     paper_calibration_file: ''
     min_markers: 3
