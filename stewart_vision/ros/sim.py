@@ -112,11 +112,15 @@ class SimNode(Node):
             self._publish_ground_truth(now_ns)
 
     def _publish_tick(self, now_ns: int) -> None:
+        """Per-tick ground truth, only while someone listens (it costs ~1 ms a tick)."""
         stamp = ns_to_stamp(now_ns)
         pose = PoseStamped()
         pose.header.stamp, pose.header.frame_id = stamp, 'base_link'
-        pose.pose = pose_to_msg(self.sim.plate_pose())
-        self.tick_pub.publish(pose)
+        if self.tick_pub.get_subscription_count() > 0:
+            pose.pose = pose_to_msg(self.sim.plate_pose())
+            self.tick_pub.publish(pose)
+        if self.twist_pub.get_subscription_count() == 0:
+            return
         linear, angular = self.sim.plate_twist()
         twist = TwistStamped()
         twist.header = pose.header

@@ -91,6 +91,7 @@ class PlatformSimulation:
                 self.model, mujoco.mjtObj.mjOBJ_JOINT, n + '_base')] for n in LEG_NAMES])
         plate_joint = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, 'plate')
         self._plate_qpos = self.model.jnt_qposadr[plate_joint]
+        self._plate_dof = self.model.jnt_dofadr[plate_joint]
         self._plate_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, 'plate')
         self._home_rotations = np.array([rotation_z_to(u) for u in home_leg_directions(platform)])
         self._camera_ids = {
@@ -160,9 +161,7 @@ class PlatformSimulation:
     def plate_twist(self) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth plate velocity in base_link axes: (linear m/s of the plate origin,
         angular rad/s). MuJoCo's free joint holds the angular velocity in the plate's axes."""
-        dof = self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT,
-                                                      'plate')]
-        v = self.data.qvel[dof:dof + 6]
+        v = self.data.qvel[self._plate_dof:self._plate_dof + 6]
         return v[:3].copy(), self.plate_pose().rotation @ v[3:6]
 
     # --- cameras ------------------------------------------------------------------------------
