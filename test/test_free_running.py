@@ -227,3 +227,47 @@ def test_a_stopped_camera_stops_the_legs_within_two_periods_and_its_return_resta
     g.start(index)
     assert g.wait_for(lambda: len([1 for t, _ in listener.legs if t > restarted]) >= 5, 20.0), \
         'no leg lengths after camera_c came back'
+
+
+def test_three_file_cameras_on_their_own_timers_give_leg_lengths(ros_context, tmp_path):
+    """The issue's user route: three folders of rendered frames replayed by ``backend: file``
+    (free-running timers, wall clock) with camera_info and extrinsics files."""
+    import cv2
+    from stewart_vision.camera.model import extrinsics_to_yaml, save_camera_info
+    from stewart_vision.geometry.pose import Pose
+    from stewart_vision.ros.camera import CameraNode
+    from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
+    from stewart_vision.ros.marker_detector import MarkerDetectorNode
+    from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    from stewart_vision.sim.simulation import PlatformSimulation
+    platform = load_platform()
+    pose = Pose.from_rpy(*(platform.home_pose.position + [0.004, -0.003, 0.005]),
+                         0.03, -0.02, 0.01)
+    with PlatformSimulation(platform, 320, 240) as sim:
+        sim.set_pose(pose)
+        cameras = sim.cameras()
+        for cam in PHASES:
+            (tmp_path / cam).mkdir()
+            for i in range(3):
+                cv2.imwrite(str(tmp_path / cam / f'{i}.png'), sim.render(cam)[..., ::-1])
+            save_camera_info(cameras[cam], str(tmp_path / f'{cam}.yaml'))
+    (tmp_path / 'extrinsics.yaml').write_text(
+        extrinsics_to_yaml({c: m.pose for c, m in cameras.items()}))
+    nodes = [CameraNode(camera_name=cam, context=ros_context, parameter_overrides=[
+        Parameter('camera_name', value=cam), Parameter('backend', value='file'),
+        Parameter('file_path', value=str(tmp_path / cam)), Parameter('rate_hz', value=10.0),
+        Parameter('camera_info_file', value=str(tmp_path / f'{cam}.yaml')),
+        Parameter('extrinsics_file', value=str(tmp_path / 'extrinsics.yaml'))])
+        for cam in PHASES]
+    nodes += [MarkerDetectorNode(context=ros_context), PoseEstimatorNode(context=ros_context),
+              InverseKinematicsNode(context=ros_context)]
+    listener = Listener(ros_context, platform)
+    g = Graph(ros_context, [*nodes, listener])
+    try:
+        assert g.wait_for(lambda: len(listener.legs) >= 15, 60.0), \
+            f'{len(listener.legs)} leg lengths from three free-running file cameras'
+    finally:
+        g.stop()
+    truth = inverse_kinematics(platform, pose).extensions_m[0]
+    errors = [np.abs(np.array(m.position) - truth).max() for _, m in listener.legs]
+    assert max(errors) < LEG_TOLERANCE_M, errors
