@@ -148,3 +148,16 @@ def test_drop_counter_counts_real_gaps_not_jitter_or_pauses():
     for s in [k * period for k in range(20)] + [17 * 1_000 * MS + k * period for k in range(20)]:
         pause.add(s)
     assert pause.dropped == 0 and pause.pauses == 1
+
+
+def test_a_triggered_rig_skips_a_set_with_a_dropped_frame_instead_of_mixing_stamps():
+    sync = FrameSetSynchronizer(CAMS, 500 * MS)
+    ev = [e for e in free_running((0, 0, 0), 30)
+          if not (e[0] == 'camera_c' and e[1] == 10_000 * MS + 12 * PERIOD)]
+    sets = feed(sync, ev)
+    assert sync.triggered and sync.window_ns == 0
+    assert len(sets) == 29 and all(s.skew_ns == 0 for s in sets)
+    assert sync.stats.superseded == 2             # camera_a's and camera_b's frames of it
+    # The same rig turned free-running is noticed within a few periods.
+    later = feed(sync, free_running((0, 11, 23), 30, start=12_000 * MS))
+    assert len(later) >= 20 and all(0 < s.skew_ns <= sync.window_ns for s in later[-10:])

@@ -19,8 +19,10 @@ skipped with a diagnostic; a camera that stops stops the sets at once.
 Identical stamps (triggered cameras) are the zero-skew case. The window is ``window_ns`` when
 given, else derived: one frame period of the slowest camera, the median gap between its recent
 stamps (three free-running cameras at one rate always have a newest frame each within one
-period of each other, whatever their phases). Until every camera has a measured period only
-identical stamps are fused.
+period of each other, whatever their phases). Until every camera has a measured period, and
+while the rig is triggered (its last sets all shared one stamp), only identical stamps are
+fused, so a triggered rig that loses one camera's frame skips that set rather than fusing
+stamps a period apart.
 
 The time policy (one place, applied to every measurement before it is stored):
 
@@ -125,6 +127,7 @@ class SyncStats:
     backwards_stamps: int = 0
     stale: int = 0                # measurements older than max_age
     out_of_window: int = 0        # sets not formed: newest stamps further apart than the window
+    superseded: int = 0           # measurements never fused: a newer set was formed first
     clock_resets: int = 0         # the clock jumped back: synchroniser reset
     last_skew_ns: int | None = None
     max_skew_ns: int = 0
@@ -182,17 +185,30 @@ class FrameSetSynchronizer:
         self._buffers: dict[str, deque] = {c: deque(maxlen=8) for c in self.cameras}
         self._periods = {c: StreamPeriod() for c in self.cameras}
         self._closer: str | None = None
+        self._recent_skews: deque = deque(maxlen=8)
+        self._last_set_ns = 0
 
     @property
     def window_ns(self) -> int:
-        """The current window: fixed, or the slowest camera's median period (0 until every
-        camera has one)."""
+        """The current window: fixed, or derived: 0 (identical stamps only) until every camera
+        has a measured period and while the rig is triggered (the last sets all had one
+        stamp), else the slowest camera's median period."""
         if self.fixed_window_ns is not None:
             return self.fixed_window_ns
-        periods = [self._periods[c].period_ns for c in self.cameras]
-        if any(p is None for p in periods):
+        period = self._period()
+        if period is None or self.triggered:
             return 0
-        return min(max(periods), self.max_age_ns)
+        return min(period, self.max_age_ns)
+
+    @property
+    def triggered(self) -> bool:
+        """The cameras share stamps: the last (at least three) sets all had zero skew and the
+        newest came within five periods of the newest measurement (a triggered rig that turns
+        free-running is noticed)."""
+        period = self._period()
+        newest = max((self._periods[c].last_ns or 0) for c in self.cameras)
+        return (len(self._recent_skews) >= 3 and not any(self._recent_skews)
+                and period is not None and newest - self._last_set_ns <= 5 * period)
 
     def period_ns(self, camera: str) -> int | None:
         return self._periods[camera].period_ns
@@ -267,15 +283,19 @@ class FrameSetSynchronizer:
         if waiting:
             self.waiting = f'waiting for a new measurement from {waiting}'
             return None
-        period = self._period()
-        if period is None:          # periods unknown yet: identical stamps only
-            common = set.intersection(*({t for t, _ in self._buffers[c]} for c in self.cameras))
-            if not common:
-                self.waiting = 'no identical stamps yet (frame periods not measured)'
-                return None
+        # One stamp shared by every camera is the best set there is (zero skew).
+        common = set.intersection(*({t for t, _ in self._buffers[c]} for c in self.cameras))
+        if common:
             t = max(common)
             return self._emit({c: next(m for m in self._buffers[c] if m[0] == t)
                                for c in self.cameras})
+        period = self._period()
+        if period is None:          # periods unknown yet: identical stamps only
+            self.waiting = 'no identical stamps yet (frame periods not measured)'
+            return None
+        if self.window_ns == 0:     # a triggered rig: a set with a camera's frame missing
+            self._drop_unmatched(period)
+            return None
         closer, behind = self._layout(period)
         while self._buffers[closer]:
             t = self._buffers[closer][0][0]
@@ -308,14 +328,28 @@ class FrameSetSynchronizer:
             self._buffers[closer].popleft()
         return None
 
+    def _drop_unmatched(self, period: int) -> None:
+        """Triggered rig: measurements whose stamp the other cameras have passed can never
+        complete a set; drop them with a diagnostic."""
+        passed = min(self._periods[c].last_ns for c in self.cameras)
+        for c in self.cameras:
+            buf = self._buffers[c]
+            while buf and buf[0][0] < passed:
+                t = buf.popleft()[0]
+                self._refuse('out_of_window', f'{c}: no other camera has a frame stamped '
+                             f'{t / 1e9:.4f} s (triggered cameras, window 0)')
+        self.waiting = 'waiting for the other cameras\' frames of the same stamp'
+
     def _emit(self, members: dict) -> FrameSet:
         stamps = {c: members[c][0] for c in self.cameras}
         for c in self.cameras:                    # used, and everything older, is gone
             buf = self._buffers[c]
             while buf and buf[0][0] <= stamps[c]:
-                buf.popleft()
+                self.stats.superseded += buf.popleft()[0] < stamps[c]
         skew = max(stamps.values()) - min(stamps.values())
         self.stats.emitted += 1
+        self._recent_skews.append(skew)
+        self._last_set_ns = max(stamps.values())
         self.stats.last_skew_ns = skew
         self.stats.max_skew_ns = max(self.stats.max_skew_ns, skew)
         self.last_problem = self.waiting = ''

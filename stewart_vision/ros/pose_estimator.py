@@ -235,7 +235,8 @@ class PoseEstimatorNode(Node):
                   'skew_last_s': 'none' if st.last_skew_ns is None
                   else f'{st.last_skew_ns * 1e-9:.4f}',
                   'skew_max_s': f'{st.max_skew_ns * 1e-9:.4f}',
-                  'out_of_window': st.out_of_window, 'stale': st.stale,
+                  'out_of_window': st.out_of_window, 'superseded': st.superseded,
+                  'stale': st.stale,
                   'zero_stamps': st.zero_stamps, 'future_stamps': st.future_stamps,
                   'backwards_stamps': st.backwards_stamps, 'clock_resets': st.clock_resets,
                   'skew_compensation': self.p['skew_compensation']}
