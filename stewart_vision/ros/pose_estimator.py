@@ -54,8 +54,9 @@ SPECS = (
     Param('max_age_s', 0.5, 'Markers older than this (node clock) are not fused',
           min_value=0.001, max_value=60.0, unit='s'),
     Param('sync_window_s', 0.0, 'Largest spread of the stamps of one frame set; 0: one frame '
-          'period of the slowest camera (median gap of its marker stamps; until measured, '
-          'identical stamps only)', min_value=0.0, max_value=10.0, unit='s'),
+          'period of the slowest camera (median gap of its marker stamps; identical stamps '
+          'only until measured and while the cameras share stamps)', min_value=0.0,
+          max_value=10.0, unit='s'),
     Param('future_tolerance_s', 0.2, 'Markers stamped further ahead of the node clock are '
           'refused', min_value=0.0, max_value=10.0, unit='s'),
     Param('skew_compensation', True, 'Fuse each set at its newest stamp with the plate\'s '
