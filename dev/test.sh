@@ -17,5 +17,6 @@ python benchmarks/bench_latency.py --frames 20 --width 640 --height 480
 python benchmarks/bench_viewer.py --frames 10 --width 320 --height 240
 python benchmarks/bench_faults.py --fault-s 1 --sizes 320x240,640x480 --frames 10 \
     --soak-s 60 --width 320 --height 240
+python benchmarks/bench_sync.py --width 320 --height 240 --duration 3 --check
 echo "== tests"
 python -m pytest -q test "$@"
