@@ -23,8 +23,9 @@ from stewart_vision.camera.model import load_camera_info, load_extrinsics
 from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
                                            check_camera_matches)
 from stewart_vision.sim.source import MujocoSource
-from stewart_vision.ros.conversions import camera_info_msg, image_to_msg, msg_to_pose, pose_to_msg
+from stewart_vision.ros.conversions import camera_info_msg, msg_to_pose, pose_to_msg
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, RESULT_QOS, image_qos
 from stewart_vision.ros.parameter_spec import Param
@@ -64,7 +65,8 @@ class CameraNode(Node):
         self.name = check_camera_names([self.p['camera_name']], self.platform)[0]
         self.frame_id = f'{self.name}_optical_frame'
         qos = image_qos(self.p['qos'])
-        self.image_pub = self.create_publisher(Image, f'{self.name}/image_raw', qos)
+        self.image_pub = intra_process.publisher(   # in-process: the array, no serialising
+            self, self.create_publisher(Image, f'{self.name}/image_raw', qos))
         self.info_pub = self.create_publisher(CameraInfo, f'{self.name}/camera_info', qos)
         self.pose_pub = self.create_publisher(PoseStamped, f'{self.name}/camera_pose',
                                               LATCHED_QOS)
@@ -109,7 +111,7 @@ class CameraNode(Node):
 
     def _publish(self, image, stamp) -> None:
         header = Header(stamp=stamp, frame_id=self.frame_id)
-        self.image_pub.publish(image_to_msg(image, header))
+        self.image_pub.publish(intra_process.LocalImage(header, intra_process.readonly(image)))
         self.info_pub.publish(camera_info_msg(self.camera, header))
         self.frames += 1
 

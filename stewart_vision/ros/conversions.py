@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose as PoseMsg
+from geometry_msgs.msg import Point32, PolygonStamped, Pose as PoseMsg
 from sensor_msgs.msg import CameraInfo, Image
 
 from stewart_vision.camera.model import CameraModel
@@ -35,7 +35,11 @@ ENCODINGS = {'rgb8': (3, False), 'bgr8': (3, True), 'mono8': (1, False)}
 
 def msg_to_image(msg: Image) -> np.ndarray:
     """sensor_msgs/Image (rgb8, bgr8 or mono8) to an RGB uint8 array without copying when it
-    can; raises ValueError for other encodings or inconsistent sizes."""
+    can (a view of the message's buffer); raises ValueError for other encodings or inconsistent
+    sizes. An in-process frame (intra_process.LocalImage) gives its array as it is."""
+    local = getattr(msg, 'image', None)
+    if local is not None:
+        return local
     if msg.encoding not in ENCODINGS:
         raise ValueError(f'image encoding {msg.encoding!r} is not supported '
                          f'(use one of {list(ENCODINGS)})')
@@ -79,5 +83,31 @@ def pose_to_msg(pose: Pose) -> PoseMsg:
 
 
 def msg_to_pose(msg: PoseMsg) -> Pose:
+    """geometry_msgs/Pose to a core Pose (a core Pose, from an in-process hand-over, as it is)."""
+    if isinstance(msg, Pose):
+        return msg
     o, p = msg.orientation, msg.position
     return Pose([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
+
+
+def corners_to_polygon(corners: np.ndarray | None, header) -> PolygonStamped:
+    """A marker's four corners (4, 2) in px (None: not found, an empty polygon)."""
+    poly = PolygonStamped()
+    poly.header = header
+    if corners is not None:
+        poly.polygon.points = [Point32(x=float(x), y=float(y), z=0.0) for x, y in corners]
+    return poly
+
+
+def marker_corners(msg) -> np.ndarray | None:
+    """The (4, 2) corners in px of a ``<camera>/marker`` message (PolygonStamped, or an
+    in-process intra_process.LocalMarker); None when the marker was not found (an empty or
+    non-finite polygon)."""
+    if hasattr(msg, 'corners'):
+        pts = msg.corners
+        if pts is None:
+            return None
+        pts = np.asarray(pts, dtype=float)
+    else:
+        pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
+    return pts if pts.shape == (4, 2) and np.all(np.isfinite(pts)) else None

@@ -20,6 +20,7 @@ from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.ros.conversions import msg_to_pose
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS
 from stewart_vision.ros.shared_params import PLATFORM_FILE
@@ -41,7 +42,11 @@ class InverseKinematicsNode(Node):
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS)
+        intra_process.subscribe(self, self.create_subscription(
+            PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS))
+        self._out = JointState(name=list(LEG_NAMES), position=[0.0] * 6)
+        self._arr = Float64MultiArray()
+        self._arr.layout.dim = [MultiArrayDimension(label='leg', size=6, stride=6)]
         self.published = self.out_of_stroke = self.invalid = 0
         self.last_problem = 'no pose yet'
         self.create_timer(1.0, self._publish_diagnostics)
@@ -53,7 +58,9 @@ class InverseKinematicsNode(Node):
             self.invalid += 1
             self.last_problem = f'invalid pose: {exc}'
             return
-        ik = inverse_kinematics(self.platform, pose)
+        ik = getattr(msg, 'legs', None)    # in-process: the estimator's IK of this pose
+        if ik is None or not _same_platform(getattr(msg, 'platform', None), self.platform):
+            ik = inverse_kinematics(self.platform, pose)
         ext = ik.extensions_m[0]
         if not np.all(np.isfinite(ext)):
             self.invalid += 1
@@ -66,13 +73,9 @@ class InverseKinematicsNode(Node):
                                  f'{np.round(ext, 5).tolist()}')
             return
         self.last_problem = ''
-        out = JointState()
+        out, arr = self._out, self._arr    # reused: publish() serialises at once
         out.header = msg.header
-        out.name = list(LEG_NAMES)
-        out.position = [float(v) for v in ext]
-        arr = Float64MultiArray()
-        arr.layout.dim = [MultiArrayDimension(label='leg', size=6, stride=6)]
-        arr.data = out.position
+        out.position = arr.data = ext.tolist()
         self.legs_pub.publish(out)
         self.array_pub.publish(arr)
         self.published += 1
@@ -83,6 +86,10 @@ class InverseKinematicsNode(Node):
             self, 'legs', level, self.last_problem or 'publishing',
             {'published': self.published, 'out_of_stroke': self.out_of_stroke,
              'invalid': self.invalid})]))
+
+
+def _same_platform(a, b) -> bool:
+    return a is b or (a is not None and bool(a.source) and a.source == b.source)
 
 
 def main(args=None) -> int:

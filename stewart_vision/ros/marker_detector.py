@@ -17,7 +17,7 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point32, PointStamped, PolygonStamped
+from geometry_msgs.msg import PointStamped, PolygonStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -27,6 +27,7 @@ from stewart_vision.ros.conversions import (camera_from_info, image_to_msg, msg_
                                             stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import RESULT_QOS, image_qos
 from stewart_vision.ros.parameter_spec import Param
@@ -85,13 +86,13 @@ class MarkerDetectorNode(Node):
         self.marker_pub, self.centroid_pub, self.overlay_pub = {}, {}, {}
         for cam in self.cameras:
             self.state[cam] = _CameraState(self.config)
-            self.marker_pub[cam] = self.create_publisher(PolygonStamped, f'{cam}/marker',
-                                                         RESULT_QOS)
+            self.marker_pub[cam] = intra_process.publisher(self, self.create_publisher(
+                PolygonStamped, f'{cam}/marker', RESULT_QOS))
             self.centroid_pub[cam] = self.create_publisher(
                 PointStamped, f'{cam}/marker_centroid', RESULT_QOS)
             self.overlay_pub[cam] = self.create_publisher(Image, f'{cam}/marker_overlay', qos)
-            self.create_subscription(Image, f'{cam}/image_raw',
-                                     lambda m, c=cam: self._on_image(c, m), qos)
+            intra_process.subscribe(self, self.create_subscription(
+                Image, f'{cam}/image_raw', lambda m, c=cam: self._on_image(c, m), qos))
             self.create_subscription(CameraInfo, f'{cam}/camera_info',
                                      lambda m, c=cam: self._on_info(c, m), qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -151,17 +152,15 @@ class MarkerDetectorNode(Node):
             self.overlay_pub[cam].publish(image_to_msg(draw_overlay(image, det), msg.header))
 
     def _publish_result(self, cam: str, header, det) -> None:
-        poly = PolygonStamped()
-        poly.header = header
         point = PointStamped()
         point.header = header
         if det is None:
             point.point.x = point.point.y = point.point.z = NAN
         else:
-            poly.polygon.points = [Point32(x=float(x), y=float(y), z=0.0) for x, y in det.corners]
             point.point.x, point.point.y = float(det.centroid[0]), float(det.centroid[1])
             point.point.z = float(det.area)
-        self.marker_pub[cam].publish(poly)
+        self.marker_pub[cam].publish(intra_process.LocalMarker(
+            header, None if det is None else det.corners))
         self.centroid_pub[cam].publish(point)
 
     def _publish_diagnostics(self) -> None:

@@ -17,12 +17,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import Header
 
 from stewart_vision.camera.model import load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
-from stewart_vision.ros.conversions import camera_from_info, msg_to_pose, pose_to_msg, stamp_to_ns
+from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
+                                            pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, diagnostic, diagnostic_array
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.parameter_spec import Param
@@ -73,13 +76,15 @@ class PoseEstimatorNode(Node):
         self.sync = FrameSetSynchronizer(self.cameras, int(self.p['max_age_s'] * 1e9))
         self.published = self.rejected = self.errors = 0
         self.last_reason = 'no marker set yet'
-        self.pose_pub = self.create_publisher(PoseStamped, 'pose', RESULT_QOS)
+        self.pose_pub = intra_process.publisher(
+            self, self.create_publisher(PoseStamped, 'pose', RESULT_QOS))
         self.cov_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_with_covariance',
                                              RESULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for cam in self.cameras:
-            self.create_subscription(PolygonStamped, f'{cam}/marker',
-                                     lambda m, c=cam: self._on_marker(c, m), RESULT_QOS)
+            intra_process.subscribe(self, self.create_subscription(
+                PolygonStamped, f'{cam}/marker', lambda m, c=cam: self._on_marker(c, m),
+                RESULT_QOS))
             self.create_subscription(CameraInfo, f'{cam}/camera_info',
                                      lambda m, c=cam: self.infos.__setitem__(c, m), SENSOR_QOS)
             if self.fixed_poses is None:
@@ -109,11 +114,9 @@ class PoseEstimatorNode(Node):
 
     def _on_marker(self, cam: str, msg: PolygonStamped) -> None:
         try:
-            pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
-            found = len(pts) == 4 and np.all(np.isfinite(pts))
+            pts = marker_corners(msg)     # None: not found
             now = self.get_clock().now().nanoseconds
-            frame_set = self.sync.add(cam, stamp_to_ns(msg.header.stamp),
-                                      pts if found else None, now)
+            frame_set = self.sync.add(cam, stamp_to_ns(msg.header.stamp), pts, now)
             if frame_set is not None:
                 self._fuse(frame_set, msg.header.stamp)
         except Exception as exc:  # noqa: BLE001 - one bad message must never wedge the node
@@ -135,15 +138,15 @@ class PoseEstimatorNode(Node):
             return
         self.published += 1
         self.last_reason = ''
-        msg = PoseStamped()
-        msg.header.stamp, msg.header.frame_id = stamp, self.p['base_frame']
-        msg.pose = pose_to_msg(result.pose)
-        cov = PoseWithCovarianceStamped()
-        cov.header = msg.header
-        cov.pose.pose = msg.pose
-        cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
-        self.pose_pub.publish(msg)
-        self.cov_pub.publish(cov)
+        header = Header(stamp=stamp, frame_id=self.p['base_frame'])
+        self.pose_pub.publish(intra_process.LocalPose(header, result.pose, result.legs,
+                                                      self.platform))
+        if self.cov_pub.get_subscription_count() > 0:
+            cov = PoseWithCovarianceStamped()
+            cov.header = header
+            cov.pose.pose = pose_to_msg(result.pose)
+            cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
+            self.cov_pub.publish(cov)
 
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now().nanoseconds
