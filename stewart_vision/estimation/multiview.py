@@ -27,11 +27,15 @@ import itertools
 import numpy as np
 
 from stewart_vision.camera.model import CameraModel
+from stewart_vision.estimation import multiview_kernels as kernels
 from stewart_vision.estimation.types import MarkerMeasurement, PoseEstimate, rejected, signed_area
-from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.kinematics import inverse_kinematics_arrays
 from stewart_vision.geometry.platform import Platform
 from stewart_vision.geometry.polygon import SQUARE_CORNER_ORDERINGS, polygon_area_centroid
-from stewart_vision.geometry.pose import Pose, rotation_vector_to_matrix
+from stewart_vision.geometry.pose import Pose
+
+_NO_JAC = np.empty((0, 6))
+_ORDERINGS = np.ascontiguousarray(SQUARE_CORNER_ORDERINGS, dtype=np.int64)
 
 
 @dataclass
@@ -75,9 +79,11 @@ class MultiviewEstimator:
             self._cam_rt[n] = (inv.rotation, inv.position)
         self._stacks: dict = {}
         self._last: Pose | None = None
+        self._last_rt = None        # (rotation, position) of _last, as the fit left them
+        kernels.warm_up()
 
     def reset(self) -> None:
-        self._last = None
+        self._last = self._last_rt = None
 
     # ---------------------------------------------------------------------------------------------
     def _usable(self, measurements: dict[str, MarkerMeasurement]):
@@ -112,8 +118,10 @@ class MultiviewEstimator:
                 rcb=rep(lambda n: self._cam_rt[n][0]), tcb=rep(lambda n: self._cam_rt[n][1]),
                 kk=rep(lambda n: self.cameras[n].k[:2, :2]),
                 cc=rep(lambda n: self.cameras[n].k[:2, 2]),
-                d=rep(lambda n: self.cameras[n].d),
-                distorted=any(self.cameras[n].has_distortion for n in names))
+                d=rep(lambda n: np.asarray(self.cameras[n].d, dtype=float).reshape(5)),
+                distorted=bool(any(self.cameras[n].has_distortion for n in names)))
+            cached = {k: np.ascontiguousarray(v, dtype=float) if isinstance(v, np.ndarray)
+                      else v for k, v in cached.items()}
             self._stacks[names] = cached
         return cached
 
@@ -121,124 +129,43 @@ class MultiviewEstimator:
         """Pixels (4*len(names), 2) of the model corners of ``names`` for plate pose (rot, t),
         and optionally the Jacobian (8*len(names), 6) w.r.t. [dt, w] (base-axis perturbation)."""
         st = self._stack(tuple(names))
-        arm = st['model'] @ rot.T                                   # R p
-        pc = np.einsum('nij,nj->ni', st['rcb'], arm + t) + st['tcb']
-        z = pc[:, 2]
-        x, y = pc[:, 0] / z, pc[:, 1] / z
-        if st['distorted']:
-            k1, k2, p1, p2, k3 = st['d'].T
-            r2 = x * x + y * y
-            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-            yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        else:
-            xd, yd = x, y
-        kk = st['kk']
-        px = np.empty((len(pc), 2))
-        px[:, 0] = kk[:, 0, 0] * xd + kk[:, 0, 1] * yd + st['cc'][:, 0]
-        px[:, 1] = kk[:, 1, 0] * xd + kk[:, 1, 1] * yd + st['cc'][:, 1]
-        if not jac:
-            return px, None
-        dn = np.zeros((len(pc), 2, 3))
-        dn[:, 0, 0] = dn[:, 1, 1] = 1 / z
-        dn[:, 0, 2] = -x / z
-        dn[:, 1, 2] = -y / z
-        if st['distorted']:
-            drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-            jd = np.empty((len(pc), 2, 2))
-            jd[:, 0, 0] = radial + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
-            jd[:, 0, 1] = jd[:, 1, 0] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-            jd[:, 1, 1] = radial + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
-            kk = kk @ jd
-        dpx = kk @ dn @ st['rcb']                                   # d px / d x_base
-        j = np.empty((len(pc), 2, 6))
-        j[:, :, :3] = dpx
-        # d x_base / d w = -[R p]x, so a row a of dpx maps to a (-[arm]x) = arm x a.
-        a0, a1, a2 = arm[:, None, 0], arm[:, None, 1], arm[:, None, 2]
-        j[:, :, 3] = a1 * dpx[:, :, 2] - a2 * dpx[:, :, 1]
-        j[:, :, 4] = a2 * dpx[:, :, 0] - a0 * dpx[:, :, 2]
-        j[:, :, 5] = a0 * dpx[:, :, 1] - a1 * dpx[:, :, 0]
-        return px, j.reshape(-1, 6)
+        n = len(st['model'])
+        px = np.empty((n, 2))
+        j = np.empty((2 * n, 6)) if jac else _NO_JAC
+        kernels.project(st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'],
+                        st['distorted'], np.ascontiguousarray(rot, dtype=float),
+                        np.ascontiguousarray(t, dtype=float), px, j, jac)
+        return px, (j if jac else None)
 
-    def _match(self, observed: dict[str, np.ndarray], pose: Pose) -> dict[str, np.ndarray]:
+    def _match(self, observed: dict[str, np.ndarray], rot: np.ndarray,
+               t: np.ndarray) -> dict[str, np.ndarray]:
         """Reorder each camera's corners to the model order: the cyclic shift and direction that
-        best fit the projection of ``pose`` (centroids removed, so translation doesn't matter)."""
+        best fit the projection of pose (rot, t) (centroids removed, so translation doesn't
+        matter)."""
         names = list(observed)
-        pred, _ = self._project(names, pose.rotation, pose.position, jac=False)
-        out = {}
-        for i, n in enumerate(names):
-            pr = pred[4 * i:4 * i + 4]
-            pr = pr - pr.mean(axis=0)
-            obs = observed[n]
-            oc = obs - obs.mean(axis=0)
-            cand = oc[SQUARE_CORNER_ORDERINGS]                             # (8, 4, 2)
-            k = int(np.argmin(np.sum((cand - pr) ** 2, axis=(1, 2))))
-            out[n] = obs[SQUARE_CORNER_ORDERINGS[k]]
-        return out
-
-    def _solve(self, observed: dict[str, np.ndarray], start: Pose):
-        """Levenberg-Marquardt from ``start``.
-
-        Returns (pose, J, residual, iterations, converged).
-        """
-        names = list(observed)
+        pred, _ = self._project(names, rot, t, jac=False)
         obs = np.concatenate([observed[n] for n in names])
-        rot, t = start.rotation, start.position.copy()
+        best = kernels.best_orderings(pred, obs, _ORDERINGS)
+        return {n: observed[n][_ORDERINGS[k]] for n, k in zip(names, best)}
 
-        def evaluate(rot, t, jac=True):
-            px, j = self._project(names, rot, t, jac)
-            return (px - obs).ravel(), j
+    def _solve(self, observed: dict[str, np.ndarray], rot: np.ndarray, t: np.ndarray):
+        """Levenberg-Marquardt from (rot, t) (multiview_kernels.levenberg_marquardt: the loop
+        runs compiled).
 
-        r, j = evaluate(rot, t)
-        cost = r @ r
-        lam = 1e-4
-        converged = False
-        it = 0
-        for it in range(1, self.config.max_iterations + 1):
-            if not np.isfinite(cost):
-                break
-            jtj = j.T @ j
-            g = j.T @ r
-            # Converged when the Gauss-Newton step would lower the cost by a negligible amount.
-            try:
-                predicted = g @ np.linalg.solve(jtj, g)
-            except np.linalg.LinAlgError:
-                predicted = np.inf
-            if predicted <= 1e-13 * cost + 1e-26:
-                converged = True
-                break
-            accepted = False
-            for _ in range(14):
-                a = jtj + lam * np.diag(np.diag(jtj))
-                try:
-                    step = -np.linalg.solve(a, g)
-                except np.linalg.LinAlgError:
-                    lam *= 10
-                    continue
-                rot_n = rotation_vector_to_matrix(step[3:]) @ rot
-                t_n = t + step[:3]
-                r_n, _ = evaluate(rot_n, t_n, jac=False)
-                cost_n = r_n @ r_n
-                if np.isfinite(cost_n) and cost_n <= cost:
-                    accepted = True
-                    break
-                lam *= 10
-            if not accepted:
-                # Rounding noise: no step lowers the cost although GN predicts a (small) gain.
-                converged = bool(predicted <= 1e-8 * cost + 1e-20)
-                break
-            rot, t = rot_n, t_n
-            r, j = evaluate(rot, t)
-            cost = r @ r
-            lam = max(lam / 10, 1e-9)
-            if np.max(np.abs(step)) < 1e-12:
-                converged = True
-                break
+        Returns (rot, t, J, residual, iterations, converged); rot is None when not finite.
+        """
+        names = tuple(observed)
+        st = self._stack(names)
+        obs = np.concatenate([observed[n] for n in names])
+        rot, t, r, j, it, converged = kernels.levenberg_marquardt(
+            st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],
+            obs, np.ascontiguousarray(rot, dtype=float), np.ascontiguousarray(t, dtype=float),
+            self.config.max_iterations)
         u, _, vt = np.linalg.svd(rot)            # re-orthonormalise
         rot = u @ vt
         if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(t))):
-            return None, j, r, it, False
-        return Pose.from_matrix(rot, t), j, r, it, converged
+            return None, None, j, r, it, False
+        return rot, t, j, r, it, bool(converged)
 
     def _starts(self, observed: dict[str, np.ndarray]):
         """Start poses, best first, made only when asked for: the warm start (last pose) usually
@@ -290,17 +217,21 @@ class MultiviewEstimator:
         except Exception as exc:  # noqa: BLE001 - never raise on bad measurements
             return rejected(f'estimation failed: {exc!r}')
 
-    def _fit(self, observed, start):
-        matched = self._match(observed, start)
-        pose, j, r, it, conv = self._solve(matched, start)
-        if pose is not None:
-            rematched = self._match(observed, pose)
+    def _fit(self, observed, start: Pose):
+        if start is self._last and self._last_rt is not None:
+            rot0, t0 = self._last_rt                  # the warm start: no quaternion round trip
+        else:
+            rot0, t0 = start.rotation, start.position
+        matched = self._match(observed, rot0, t0)
+        rot, t, j, r, it, conv = self._solve(matched, rot0, t0)
+        if rot is not None:
+            rematched = self._match(observed, rot, t)
             if any(not np.array_equal(rematched[n], matched[n]) for n in observed):
-                pose2, j2, r2, it2, conv2 = self._solve(rematched, pose)
-                if pose2 is not None and r2 @ r2 < r @ r:
-                    pose, j, r, conv = pose2, j2, r2, conv2
+                rot2, t2, j2, r2, it2, conv2 = self._solve(rematched, rot, t)
+                if rot2 is not None and r2 @ r2 < r @ r:
+                    rot, t, j, r, conv = rot2, t2, j2, r2, conv2
                 it += it2
-        return pose, j, r, it, conv
+        return rot, t, j, r, it, conv
 
     def _estimate(self, measurements) -> PoseEstimate:
         cfg = self.config
@@ -312,18 +243,19 @@ class MultiviewEstimator:
         best = None
         total_it = 0
         for start in self._starts(observed):
-            pose, j, r, it, conv = self._fit(observed, start)
+            rot, t, j, r, it, conv = self._fit(observed, start)
             total_it += it
-            if pose is None:
+            if rot is None:
                 continue
             rms = float(np.sqrt(r @ r / n_corners))
             if best is None or (conv, -rms) > (best[3], -best[4]):
-                best = (pose, j, r, conv, rms)
+                best = ((rot, t), j, r, conv, rms)
             if conv and rms <= min(cfg.cold_start_rms_px, cfg.max_rms_residual_px):
                 break
         if best is None:
             return rejected('no finite solution', iterations=total_it)
-        pose, j, r, conv, rms = best
+        (rot, t), j, r, conv, rms = best
+        pose = Pose.from_matrix(rot, t)
         if not np.isfinite(rms):
             return rejected('non-finite residual', iterations=total_it)
         if not conv:
@@ -333,7 +265,7 @@ class MultiviewEstimator:
                             rms, total_it)
         legs = None
         if cfg.check_workspace:
-            legs = ik = inverse_kinematics(self.platform, pose)
+            legs = ik = inverse_kinematics_arrays(self.platform, t[None], rot[None])
             if not ik.reachable[0]:
                 return rejected('pose outside the workspace: leg extensions '
                                 f'{np.round(ik.extensions_m[0] * 1e3, 2).tolist()} mm outside '
@@ -348,5 +280,5 @@ class MultiviewEstimator:
         if not np.all(np.isfinite(cov)):
             return rejected('non-finite covariance', rms, total_it)
         cov = (cov + cov.T) / 2
-        self._last = pose
+        self._last, self._last_rt = pose, (rot, t)
         return PoseEstimate(pose, cov, True, '', rms, total_it, legs)

@@ -1,0 +1,237 @@
+"""numba kernels of the multiview fit: projection with the analytic Jacobian and the whole
+Levenberg-Marquardt loop (the algorithm of :meth:`MultiviewEstimator._solve`, step for step,
+without per-call numpy overhead: ~12 corners and 6 parameters are too small for numpy to pay).
+
+All arrays are C-contiguous float64 (one layout, so numba compiles each kernel once; ``cache``
+keeps the compiled code on disk). :func:`warm_up` compiles them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def project(model, rcb, tcb, kk, cc, d, distorted, rot, t, px, jac, want_jac):
+    """Pixels ``px`` (N, 2) of the plate-frame corners ``model`` (N, 3) at plate pose (rot, t)
+    and, when ``want_jac``, ``jac`` (2N, 6): d px / d [dt, w] for the base-axis perturbation
+    R <- exp([w]x) R, t <- t + dt. Per corner: rcb (3, 3), tcb (3,) base->optical, kk (2, 2),
+    cc (2,) intrinsics, d (5,) plumb_bob."""
+    n = model.shape[0]
+    for i in range(n):
+        m0, m1, m2 = model[i, 0], model[i, 1], model[i, 2]
+        a0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
+        a1 = rot[1, 0] * m0 + rot[1, 1] * m1 + rot[1, 2] * m2
+        a2 = rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2
+        b0, b1, b2 = a0 + t[0], a1 + t[1], a2 + t[2]
+        r = rcb[i]
+        p0 = r[0, 0] * b0 + r[0, 1] * b1 + r[0, 2] * b2 + tcb[i, 0]
+        p1 = r[1, 0] * b0 + r[1, 1] * b1 + r[1, 2] * b2 + tcb[i, 1]
+        p2 = r[2, 0] * b0 + r[2, 1] * b1 + r[2, 2] * b2 + tcb[i, 2]
+        x, y = p0 / p2, p1 / p2
+        if distorted:
+            k1, k2, q1, q2, k3 = d[i, 0], d[i, 1], d[i, 2], d[i, 3], d[i, 4]
+            r2 = x * x + y * y
+            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            xd = x * radial + 2 * q1 * x * y + q2 * (r2 + 2 * x * x)
+            yd = y * radial + q1 * (r2 + 2 * y * y) + 2 * q2 * x * y
+        else:
+            xd, yd = x, y
+        k = kk[i]
+        px[i, 0] = k[0, 0] * xd + k[0, 1] * yd + cc[i, 0]
+        px[i, 1] = k[1, 0] * xd + k[1, 1] * yd + cc[i, 1]
+        if not want_jac:
+            continue
+        if distorted:
+            drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+            j00 = radial + 2 * x * x * drad + 2 * q1 * y + 6 * q2 * x
+            j01 = 2 * x * y * drad + 2 * q1 * x + 2 * q2 * y
+            j11 = radial + 2 * y * y * drad + 6 * q1 * y + 2 * q2 * x
+            e00 = k[0, 0] * j00 + k[0, 1] * j01
+            e01 = k[0, 0] * j01 + k[0, 1] * j11
+            e10 = k[1, 0] * j00 + k[1, 1] * j01
+            e11 = k[1, 0] * j01 + k[1, 1] * j11
+        else:
+            e00, e01, e10, e11 = k[0, 0], k[0, 1], k[1, 0], k[1, 1]
+        iz = 1.0 / p2
+        # (2x3) = E @ dn, dn = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+        f00, f01, f02 = e00 * iz, e01 * iz, -(e00 * x + e01 * y) * iz
+        f10, f11, f12 = e10 * iz, e11 * iz, -(e10 * x + e11 * y) * iz
+        for row in range(2):
+            if row == 0:
+                g0, g1, g2 = f00, f01, f02
+            else:
+                g0, g1, g2 = f10, f11, f12
+            q0 = g0 * r[0, 0] + g1 * r[1, 0] + g2 * r[2, 0]   # d px / d x_base
+            qa = g0 * r[0, 1] + g1 * r[1, 1] + g2 * r[2, 1]
+            qb = g0 * r[0, 2] + g1 * r[1, 2] + g2 * r[2, 2]
+            o = 2 * i + row
+            jac[o, 0], jac[o, 1], jac[o, 2] = q0, qa, qb
+            jac[o, 3] = a1 * qb - a2 * qa
+            jac[o, 4] = a2 * q0 - a0 * qb
+            jac[o, 5] = a0 * qa - a1 * q0
+
+
+@njit(cache=True, nogil=True)
+def _solve6(a, b, out):
+    """Solve a x = b (6x6, partial pivoting) into out; False when a is exactly singular
+    (what makes np.linalg.solve raise)."""
+    m = a.copy()
+    v = b.copy()
+    n = 6
+    for c in range(n):
+        p = c
+        big = abs(m[c, c])
+        for r in range(c + 1, n):
+            if abs(m[r, c]) > big:
+                big, p = abs(m[r, c]), r
+        if big == 0.0 or not np.isfinite(big):
+            return False
+        if p != c:
+            for k in range(n):
+                m[c, k], m[p, k] = m[p, k], m[c, k]
+            v[c], v[p] = v[p], v[c]
+        for r in range(c + 1, n):
+            f = m[r, c] / m[c, c]
+            if f != 0.0:
+                for k in range(c, n):
+                    m[r, k] -= f * m[c, k]
+                v[r] -= f * v[c]
+    for c in range(n - 1, -1, -1):
+        s = v[c]
+        for k in range(c + 1, n):
+            s -= m[c, k] * out[k]
+        out[c] = s / m[c, c]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _rodrigues_times(w, rot, out):
+    """out = exp([w]x) @ rot (the Rodrigues formula of geometry.pose)."""
+    angle = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2] = -w[2], w[1]
+    k[1, 0], k[1, 2] = w[2], -w[0]
+    k[2, 0], k[2, 1] = -w[1], w[0]
+    e = np.eye(3)
+    if angle < 1e-12:
+        e += k
+    else:
+        k /= angle
+        e += np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    out[:, :] = e @ rot
+
+
+@njit(cache=True, nogil=True)
+def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, obs, rot0, t0, max_iterations):
+    """Levenberg-Marquardt from (rot0, t0) over the corners ``obs`` (N, 2) px.
+
+    Returns (rot, t, residual (2N,), jacobian (2N, 6), iterations, converged)."""
+    n = model.shape[0]
+    rot, t = rot0.copy(), t0.copy()
+    px = np.empty((n, 2))
+    jac = np.empty((2 * n, 6))
+    jac_n = np.empty((2 * n, 6))
+    r = np.empty(2 * n)
+    r_n = np.empty(2 * n)
+    project(model, rcb, tcb, kk, cc, d, distorted, rot, t, px, jac, True)
+    for i in range(n):
+        r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+    cost = r @ r
+    lam = 1e-4
+    converged = False
+    it = 0
+    step = np.empty(6)
+    gn = np.empty(6)
+    rot_n = np.empty((3, 3))
+    t_n = np.empty(3)
+    for it in range(1, max_iterations + 1):
+        if not np.isfinite(cost):
+            break
+        jtj = jac.T @ jac
+        g = jac.T @ r
+        predicted = g @ gn if _solve6(jtj, g, gn) else np.inf
+        if predicted <= 1e-13 * cost + 1e-26:
+            converged = True
+            break
+        accepted = False
+        cost_n = np.inf
+        for _ in range(14):
+            a = jtj.copy()
+            for q in range(6):
+                a[q, q] += lam * jtj[q, q]
+            if not _solve6(a, g, step):
+                lam *= 10
+                continue
+            step *= -1.0
+            _rodrigues_times(step[3:], rot, rot_n)
+            t_n[:] = t + step[:3]
+            project(model, rcb, tcb, kk, cc, d, distorted, rot_n, t_n, px, jac_n, False)
+            for i in range(n):
+                r_n[2 * i], r_n[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+            cost_n = r_n @ r_n
+            if np.isfinite(cost_n) and cost_n <= cost:
+                accepted = True
+                break
+            lam *= 10
+        if not accepted:
+            # Rounding noise: no step lowers the cost although GN predicts a (small) gain.
+            converged = predicted <= 1e-8 * cost + 1e-20
+            break
+        rot[:, :] = rot_n
+        t[:] = t_n
+        project(model, rcb, tcb, kk, cc, d, distorted, rot, t, px, jac, True)
+        for i in range(n):
+            r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+        cost = r @ r
+        lam = max(lam / 10, 1e-9)
+        if np.max(np.abs(step)) < 1e-12:
+            converged = True
+            break
+    return rot, t, r, jac, it, converged
+
+
+@njit(cache=True, nogil=True)
+def best_orderings(pred, obs, orderings):
+    """Per marker (4 consecutive rows of pred and obs, px), the index into ``orderings``
+    (K, 4) of the corner order of obs that best fits pred, centroids removed."""
+    m = pred.shape[0] // 4
+    out = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        o = 4 * i
+        pcx = (pred[o, 0] + pred[o + 1, 0] + pred[o + 2, 0] + pred[o + 3, 0]) / 4
+        pcy = (pred[o, 1] + pred[o + 1, 1] + pred[o + 2, 1] + pred[o + 3, 1]) / 4
+        ocx = (obs[o, 0] + obs[o + 1, 0] + obs[o + 2, 0] + obs[o + 3, 0]) / 4
+        ocy = (obs[o, 1] + obs[o + 1, 1] + obs[o + 2, 1] + obs[o + 3, 1]) / 4
+        best, best_cost = 0, np.inf
+        for k in range(orderings.shape[0]):
+            cost = 0.0
+            for c in range(4):
+                q = o + orderings[k, c]
+                dx = (obs[q, 0] - ocx) - (pred[o + c, 0] - pcx)
+                dy = (obs[q, 1] - ocy) - (pred[o + c, 1] - pcy)
+                cost += dx * dx + dy * dy
+            if cost < best_cost:
+                best, best_cost = k, cost
+        out[i] = best
+    return out
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the kernels for the one layout they are called with."""
+    n = 4
+    model = np.zeros((n, 3))
+    model[:, 0] = [0.0, 0.01, 0.01, 0.0]
+    model[:, 1] = [0.0, 0.0, 0.01, 0.01]
+    rcb = np.ascontiguousarray(np.repeat(np.eye(3)[None], n, axis=0))
+    tcb = np.zeros((n, 3))
+    tcb[:, 2] = 1.0
+    kk = np.ascontiguousarray(np.repeat((np.eye(2) * 500.0)[None], n, axis=0))
+    cc = np.full((n, 2), 100.0)
+    d = np.zeros((n, 5))
+    obs = np.zeros((n, 2))
+    best_orderings(obs, obs, np.zeros((1, 4), dtype=np.int64))
+    for distorted in (False, True):
+        levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, obs, np.eye(3),
+                            np.zeros(3), 2)
