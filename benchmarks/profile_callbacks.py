@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Image
     from std_msgs.msg import Header
-    from bench_latency import render_frames
+    from graph_runner import render_frames
     from machine_info import machine_line
     from stewart_vision.ros.conversions import camera_info_msg, image_to_msg, ns_to_stamp
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
