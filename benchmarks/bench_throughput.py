@@ -1,0 +1,100 @@
+#!/usr/bin/env python3
+"""Throughput: replay --duration s of 3 x WxH frame sets at --rate Hz, from frames saved
+beforehand, through the detector -> estimator -> IK graph; count sets fused (leg lengths
+received) and dropped, latency (last image published to leg_lengths received) and CPU as a
+percentage of one core (/proc utime + stime of the benchmark and any node processes).
+
+``--platforms 1 2 3 4`` gives the scaling table: that many platforms (namespaces
+/stewart_1 ... /stewart_N) side by side, each with its own three cameras' frames, detector,
+estimator and IK. ``--mode`` compares delivery modes (graph_runner.py); every run is a fresh
+process. Frames come from --frames-dir (bench_accuracy.py --save-frames DIR), else a few sets
+are rendered and saved to a temporary folder first, then loaded as saved frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+os.environ.setdefault('MUJOCO_GL', 'egl')
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+
+from graph_runner import (MODES, finish_child, load_frames, render_frames,  # noqa: E402
+                          run_child, run_graph, save_frames, stats_ms)
+
+
+def child(args) -> int:
+    platform, cameras, sets = load_frames(args.frames_dir)
+    namespaces = [f'/stewart_{i + 1}' for i in range(args.child_platforms)]
+    n_sets = int(round(args.duration * args.rate))
+    res = run_graph(args.child, platform, cameras, sets, args.rate, n_sets, namespaces)
+    lat, fused, dropped = [], 0, 0
+    for rec in res['ns'].values():
+        fused += len(rec['received'])
+        dropped += len(rec['published']) - len(rec['received'])
+        lat += [rec['received'][s] - t for s, t in rec['published'].items()
+                if s in rec['received']]
+    med, p99 = stats_ms(lat)
+    h, w = sets[0][platform.cameras.names[0]].shape[:2]
+    finish_child({'fused': fused, 'dropped': dropped, 'published': fused + dropped,
+                  'fused_per_s': fused / res['wall_s'], 'median': med, 'p99': p99,
+                  'cpu_pct': 100 * res['cpu_s'] / res['wall_s'], 'size': f'{w}x{h}',
+                  'wall_s': res['wall_s']})
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--duration', type=float, default=60.0, help='seconds replayed')
+    parser.add_argument('--rate', type=float, default=30.0, help='frame sets per second')
+    parser.add_argument('--width', type=int, default=1280)
+    parser.add_argument('--height', type=int, default=960)
+    parser.add_argument('--platforms', type=int, nargs='+', default=[1],
+                        help='platforms side by side, one row each (e.g. 1 2 3 4)')
+    parser.add_argument('--mode', nargs='+', default=['inprocess'], choices=MODES)
+    parser.add_argument('--frames-dir', default='',
+                        help='frame sets saved by bench_accuracy.py --save-frames')
+    parser.add_argument('--render-sets', type=int, default=30,
+                        help='sets to render and save first when no --frames-dir')
+    parser.add_argument('--child', default='', help=argparse.SUPPRESS)
+    parser.add_argument('--child-platforms', type=int, default=1, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        return child(args)
+
+    from machine_info import machine_line
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = args.frames_dir
+        if not folder:
+            platform, cameras, sets = render_frames(args.render_sets, args.width, args.height,
+                                                    7, args.rate)
+            folder = os.path.join(tmp, 'frames')
+            save_frames(folder, cameras, sets)
+        rows = []
+        for mode in args.mode:
+            for n in args.platforms:
+                rows.append((mode, n, run_child(os.path.abspath(__file__), [
+                    '--child', mode, '--child-platforms', str(n), '--frames-dir', folder,
+                    '--duration', str(args.duration), '--rate', str(args.rate)])))
+    size = rows[0][2]['size']
+    print(f'\nThroughput, {size} frames x 3 cameras per platform at {args.rate:g} sets/s, '
+          f'{args.duration:g} s replayed from saved frames; {machine_line()}\n')
+    print('| mode | platforms | sets fused / s | fused / published | dropped sets | '
+          'latency median / p99 ms | CPU (% of one core) |')
+    print('|---|---|---|---|---|---|---|')
+    for mode, n, r in rows:
+        lat = '-' if np.isnan(r['median']) else f'{r["median"]:.2f} / {r["p99"]:.2f}'
+        print(f'| {mode} | {n} | {r["fused_per_s"]:.1f} | {r["fused"]} / {r["published"]} | '
+              f'{r["dropped"]} | {lat} | {r["cpu_pct"]:.0f} |')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
