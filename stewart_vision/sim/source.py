@@ -1,7 +1,17 @@
 """The simulated camera behind the camera node's ``mujoco`` backend: renders one camera of the
-platform's MuJoCo scene at a given plate pose, through an ideal pinhole or a plumb_bob lens."""
+platform's MuJoCo scene at a given plate pose, through an ideal pinhole or a plumb_bob lens.
+
+Pinhole cameras of one process share one scene (:class:`SharedScene`: one MuJoCo model, data
+and offscreen renderer per platform and image size), so the ``pipeline``'s three camera nodes
+build and pose one model, not three; renders are serialised by the scene's lock (the CPU
+renderer uses every core for one render anyway), and a pose is set once for the cameras that
+render the same scene state.
+"""
 
 from __future__ import annotations
+
+import os
+import threading
 
 import numpy as np
 
@@ -11,19 +21,74 @@ from stewart_vision.geometry.pose import Pose
 from stewart_vision.sim.lens import DistortingRenderer, simulation_lens
 from stewart_vision.sim.simulation import PlatformSimulation
 
+# STEWART_VISION_SHARED_SCENE=0: one model per camera, as before (for benchmarks).
+SHARE_SCENES = os.environ.get('STEWART_VISION_SHARED_SCENE', '1') != '0'
+_SCENES: dict = {}
+_SCENES_LOCK = threading.Lock()
+
+
+class SharedScene:
+    """One PlatformSimulation used by several cameras: pose + render under one lock."""
+
+    def __init__(self, key, platform: Platform, width: int, height: int, supersample: int):
+        self.key = key
+        self.sim = PlatformSimulation(platform, width, height, supersample)
+        self.lock = threading.Lock()
+        self.users = 0
+        self._pose_key = None
+        self.renders = self.poses_set = 0
+
+    def render(self, pose: Pose, name: str) -> np.ndarray:
+        key = (*pose.position.tolist(), *pose.quaternion.tolist())
+        with self.lock:
+            if key != self._pose_key:
+                self._pose_key = None
+                self.sim.set_pose(pose)          # raises ValueError outside the stroke
+                self._pose_key = key
+                self.poses_set += 1
+            self.renders += 1
+            return self.sim.render(name)
+
+
+def shared_scene(platform: Platform, width: int, height: int, supersample: int) -> SharedScene:
+    """The process's scene for this platform description and image size (created on first
+    use; release it with :func:`release_scene`)."""
+    key = (platform.source or id(platform), int(width), int(height), int(supersample))
+    with _SCENES_LOCK:
+        scene = _SCENES.get(key)
+        if scene is None:
+            scene = _SCENES[key] = SharedScene(key, platform, width, height, supersample)
+        scene.users += 1
+        return scene
+
+
+def release_scene(scene: SharedScene) -> None:
+    with _SCENES_LOCK:
+        scene.users -= 1
+        if scene.users > 0:
+            return
+        _SCENES.pop(scene.key, None)
+    scene.sim.close()
+
 
 class MujocoSource:
     """Renders one camera of the simulated platform at a given plate pose."""
 
     def __init__(self, platform: Platform, name: str, width: int, height: int,
-                 supersample: int = 1, distortion=None):
+                 supersample: int = 1, distortion=None, share: bool | None = None):
         if name not in platform.cameras.names:
             raise CameraSourceError(f'camera {name!r} is not in the platform description '
                                     f'(cameras.names = {list(platform.cameras.names)})')
         self.name = name
-        self.sim = PlatformSimulation(platform, width, height, supersample)
         self.distortion = None if distortion is None or not np.any(distortion) else \
             np.asarray(distortion, dtype=float)
+        share = SHARE_SCENES if share is None else share
+        self.scene = None
+        if share and self.distortion is None:
+            self.scene = shared_scene(platform, width, height, supersample)
+            self.sim = self.scene.sim
+        else:
+            self.sim = PlatformSimulation(platform, width, height, supersample)
         self._lens_renderer = None
         if self.distortion is None:
             self.camera = self.sim.camera_model(name)
@@ -31,6 +96,8 @@ class MujocoSource:
             self.camera = simulation_lens(self.sim, name, self.distortion)
 
     def render(self, pose: Pose) -> np.ndarray:
+        if self.scene is not None:
+            return self.scene.render(pose, self.name)
         self.sim.set_pose(pose)
         if self.distortion is None:
             return self.sim.render(self.name)
@@ -42,4 +109,8 @@ class MujocoSource:
     def close(self) -> None:
         if self._lens_renderer is not None:
             self._lens_renderer.close()
-        self.sim.close()
+        if self.scene is not None:
+            scene, self.scene = self.scene, None
+            release_scene(scene)
+        else:
+            self.sim.close()
