@@ -1,15 +1,15 @@
 """The simulated camera behind the camera node's ``mujoco`` backend: renders one camera of the
 platform's MuJoCo scene at a given plate pose, through an ideal pinhole or a plumb_bob lens.
 
-Pinhole cameras of one process share one scene (:class:`SharedScene`: one MuJoCo model, data
-and offscreen renderer per platform and image size), so the ``pipeline``'s three camera nodes
-build and pose one model, not three; renders are serialised by the scene's lock (the CPU
-renderer uses every core for one render anyway), and a pose is set once for the cameras that
-render the same scene state.
+Pinhole cameras of one process share one scene (:class:`SharedScene`: one MuJoCo model and
+data per platform and image size), so the ``pipeline``'s three camera nodes build and pose one
+model, not three, and a pose is set once for the cameras that render the same scene state;
+each camera keeps its own renderer, so renders run in parallel.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 
@@ -19,7 +19,8 @@ from stewart_vision.camera.sources import CameraSourceError
 from stewart_vision.geometry.platform import Platform
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.sim.lens import DistortingRenderer, simulation_lens
-from stewart_vision.sim.simulation import PlatformSimulation
+from stewart_vision.sim.simulation import (PlatformSimulation, close_offscreen_renderer,
+                                           new_offscreen_renderer)
 
 # STEWART_VISION_SHARED_SCENE=0: one model per camera, as before (for benchmarks).
 SHARE_SCENES = os.environ.get('STEWART_VISION_SHARED_SCENE', '1') != '0'
@@ -28,7 +29,9 @@ _SCENES_LOCK = threading.Lock()
 
 
 class SharedScene:
-    """One PlatformSimulation used by several cameras: pose + render under one lock."""
+    """One PlatformSimulation used by several cameras. Posing the model and copying it into a
+    camera's scene (mjv_updateScene) happen under the scene's lock; each camera has its own
+    offscreen renderer (GL context), so the renders themselves run in parallel."""
 
     def __init__(self, key, platform: Platform, width: int, height: int, supersample: int):
         self.key = key
@@ -36,18 +39,39 @@ class SharedScene:
         self.lock = threading.Lock()
         self.users = 0
         self._pose_key = None
+        self._renderers: dict = {}
         self.renders = self.poses_set = 0
 
     def render(self, pose: Pose, name: str) -> np.ndarray:
+        sim = self.sim
+        cid = sim._camera_id(name)
         key = (*pose.position.tolist(), *pose.quaternion.tolist())
         with self.lock:
             if key != self._pose_key:
                 self._pose_key = None
-                self.sim.set_pose(pose)          # raises ValueError outside the stroke
+                sim.set_pose(pose)          # raises ValueError outside the stroke
                 self._pose_key = key
                 self.poses_set += 1
+            renderer = self._renderers.get(name)
+            if renderer is None:
+                renderer = self._renderers[name] = new_offscreen_renderer(
+                    sim.model, sim.height * sim.supersample, sim.width * sim.supersample)
+            renderer.update_scene(sim.data, camera=cid)     # CPU only: no GL context
             self.renders += 1
-            return self.sim.render(name)
+        gl = getattr(renderer, '_gl_context', None)
+        with gl.as_current() if hasattr(gl, 'as_current') else contextlib.nullcontext():
+            img = renderer.render()
+        s = sim.supersample
+        if s > 1:
+            img = img.reshape(sim.height, s, sim.width, s, 3).mean(axis=(1, 3))
+            img = np.rint(img).astype(np.uint8)
+        return img
+
+    def close(self) -> None:
+        renderers, self._renderers = self._renderers, {}
+        for r in renderers.values():
+            close_offscreen_renderer(r)
+        self.sim.close()
 
 
 def shared_scene(platform: Platform, width: int, height: int, supersample: int) -> SharedScene:
@@ -68,7 +92,7 @@ def release_scene(scene: SharedScene) -> None:
         if scene.users > 0:
             return
         _SCENES.pop(scene.key, None)
-    scene.sim.close()
+    scene.close()
 
 
 class MujocoSource:
