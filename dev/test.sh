@@ -14,5 +14,9 @@ python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames 20
 python benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
 python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
 python benchmarks/bench_latency.py --frames 20 --width 320 --height 240 --render-sets 5
+python benchmarks/bench_throughput.py --duration 2 --width 320 --height 240 --render-sets 4 \
+    --platforms 1 2
+python benchmarks/bench_demo.py --width 160 --height 120 --duration 8 --warmup 2 --renders 4
+python benchmarks/profile_callbacks.py --width 320 --height 240 --frames 10 --top 0
 echo "== tests"
 python -m pytest -q test "$@"
