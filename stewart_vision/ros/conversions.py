@@ -107,7 +107,7 @@ def marker_corners(msg) -> np.ndarray | None:
         pts = msg.corners
         if pts is None:
             return None
-        pts = np.asarray(pts, dtype=float)
+        pts = np.array(pts, dtype=float)     # a copy: the detector keeps its own
     else:
         pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
     return pts if pts.shape == (4, 2) and np.all(np.isfinite(pts)) else None
