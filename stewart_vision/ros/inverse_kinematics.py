@@ -22,11 +22,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.pose import Pose
 from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
                                                    worst)
 from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.qos import RESULT_QOS
@@ -51,6 +53,8 @@ def pose_msg_problem(msg: PoseStamped, base_frame: str) -> str | None:
         return 'pose stamp is zero (not the stamp of any image)'
     if msg.header.frame_id != base_frame:
         return f'pose frame_id {msg.header.frame_id!r} is not the base frame {base_frame!r}'
+    if isinstance(msg.pose, Pose):      # in-process: a core Pose is finite and unit by design
+        return None
     p, o = msg.pose.position, msg.pose.orientation
     if not all(math.isfinite(v) for v in (p.x, p.y, p.z, o.x, o.y, o.z, o.w)):
         return 'pose is not finite'
@@ -72,7 +76,11 @@ class InverseKinematicsNode(Node):
         self.legs_pub = self.create_publisher(JointState, 'leg_lengths', RESULT_QOS)
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
-        self.create_subscription(PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS)
+        intra_process.subscribe(self, self.create_subscription(
+            PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS))
+        self._out = JointState(name=list(LEG_NAMES), position=[0.0] * 6)
+        self._arr = Float64MultiArray()
+        self._arr.layout.dim = [MultiArrayDimension(label='leg', size=6, stride=6)]
         self.published = self.out_of_stroke = self.invalid = 0
         self.last_problem = 'no pose yet'
         self.rate = FrequencyStatus(None)
@@ -95,7 +103,9 @@ class InverseKinematicsNode(Node):
             pose = msg_to_pose(msg.pose)
         except ValueError as exc:
             return self._refuse(ERROR, f'invalid pose: {exc}')
-        ik = inverse_kinematics(self.platform, pose)
+        ik = getattr(msg, 'legs', None)    # in-process: the estimator's IK of this pose
+        if ik is None or not _same_platform(getattr(msg, 'platform', None), self.platform):
+            ik = inverse_kinematics(self.platform, pose)
         ext = ik.extensions_m[0]
         if not np.all(np.isfinite(ext)):
             return self._refuse(ERROR, 'non-finite leg lengths')
@@ -105,13 +115,9 @@ class InverseKinematicsNode(Node):
             return self._refuse(WARN, f'{legs} outside stroke {list(self.platform.stroke_m)} m:'
                                       f' {np.round(ext, 5).tolist()}')
         self.last_problem = ''
-        out = JointState()
+        out, arr = self._out, self._arr    # reused: publish() serialises at once
         out.header = msg.header
-        out.name = list(LEG_NAMES)
-        out.position = [float(v) for v in ext]
-        arr = Float64MultiArray()
-        arr.layout.dim = [MultiArrayDimension(label='leg', size=6, stride=6)]
-        arr.data = out.position
+        out.position = arr.data = ext.tolist()
         self.legs_pub.publish(out)
         self.array_pub.publish(arr)
         self.published += 1
@@ -128,6 +134,10 @@ class InverseKinematicsNode(Node):
         return Status(top.level, top.message, {
             **rate.values, 'published': self.published, 'out_of_stroke': self.out_of_stroke,
             'refused': self.invalid, 'last_problem': self.last_problem})
+
+
+def _same_platform(a, b) -> bool:
+    return a is b or (a is not None and bool(a.source) and a.source == b.source)
 
 
 def main(args=None) -> int:

@@ -27,15 +27,17 @@ from geometry_msgs.msg import (PolygonStamped, PoseStamped, PoseWithCovarianceSt
                                TwistStamped)
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import Header
 
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
 from stewart_vision.estimation.motion import SkewCompensatedFusion
 from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status, TimestampStatus
-from stewart_vision.ros.conversions import (camera_from_info, msg_to_pose, ns_to_stamp,
-                                            pose_to_msg, stamp_to_ns)
+from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
+                                            ns_to_stamp, pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, Updater
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.parameter_spec import Param
@@ -104,18 +106,19 @@ class PoseEstimatorNode(Node):
         self._stamp_problem: tuple[float, str] | None = None   # (monotonic s, text)
         self._reset_event: tuple[float, str] | None = None
         self._last_set_s = -float('inf')
-        self.pose_pub = self.create_publisher(PoseStamped, 'pose', RESULT_QOS)
+        self.info_refused = 0
+        self._info_problem: tuple[float, str] | None = None
+        self.pose_pub = intra_process.publisher(
+            self, self.create_publisher(PoseStamped, 'pose', RESULT_QOS))
         self.cov_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_with_covariance',
                                              RESULT_QOS)
         self.twist_pub = self.create_publisher(TwistStamped, 'twist', RESULT_QOS)
         for cam in self.cameras:
-            self.create_subscription(PolygonStamped, f'{cam}/marker',
-                                     lambda m, c=cam: self._on_marker(c, m), RESULT_QOS)
-            # A camera_info that camera_info_problem refuses (NaN, k1 = 1e6) is not used: the
-            # last good one stays, and a good one afterwards replaces it.
-            self.create_subscription(CameraInfo, f'{cam}/camera_info', lambda m, c=cam: (
-                camera_info_problem(m.width, m.height, m.k, m.d) is None and
-                self.infos.__setitem__(c, m)), SENSOR_QOS)
+            intra_process.subscribe(self, self.create_subscription(
+                PolygonStamped, f'{cam}/marker', lambda m, c=cam: self._on_marker(c, m),
+                RESULT_QOS))
+            self.create_subscription(CameraInfo, f'{cam}/camera_info',
+                                     lambda m, c=cam: self._on_info(c, m), SENSOR_QOS)
             if self.fixed_poses is None:
                 self.create_subscription(
                     PoseStamped, f'{cam}/camera_pose',
@@ -126,6 +129,16 @@ class PoseEstimatorNode(Node):
         self.updater = Updater(self)
         self.updater.add('pose', self._pose_status)
         self.updater.add('sync', self._sync_status)
+
+    def _on_info(self, cam: str, msg: CameraInfo) -> None:
+        """A camera_info that camera_info_problem refuses (NaN, k1 = 1e6) is not used and is
+        reported; the last good one stays, and a good one afterwards replaces it."""
+        problem = camera_info_problem(msg.width, msg.height, msg.k, msg.d)
+        if problem is None:
+            self.infos[cam] = msg
+            return
+        self.info_refused += 1
+        self._info_problem = (time.monotonic(), f'camera_info of {cam} refused: {problem}')
 
     def _ensure_estimator(self) -> bool:
         if any(c not in self.infos or c not in self.poses for c in self.cameras):
@@ -149,14 +162,13 @@ class PoseEstimatorNode(Node):
 
     def _on_marker(self, cam: str, msg: PolygonStamped) -> None:
         try:
-            pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
-            found = len(pts) == 4 and np.all(np.isfinite(pts))
+            pts = marker_corners(msg)     # None: not found
             now = self.get_clock().now().nanoseconds
             stats = self.sync.stats
             before = (stats.zero_stamps + stats.future_stamps + stats.backwards_stamps,
                       stats.clock_resets)
             frame_set = self.sync.add(cam, stamp_to_ns(msg.header.stamp),
-                                      pts if found else None, now)
+                                      pts, now)
             after = (stats.zero_stamps + stats.future_stamps + stats.backwards_stamps,
                      stats.clock_resets)
             if after[1] > before[1]:
@@ -192,19 +204,18 @@ class PoseEstimatorNode(Node):
         self.published += 1
         self.compensated += int(self.fusion.compensated)
         self.last_reason = ''
-        msg = PoseStamped()
-        msg.header.stamp = ns_to_stamp(frame_set.stamp_ns)
-        msg.header.frame_id = self.p['base_frame']
-        msg.pose = pose_to_msg(result.pose)
-        cov = PoseWithCovarianceStamped()
-        cov.header = msg.header
-        cov.pose.pose = msg.pose
-        cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
-        self.pose_pub.publish(msg)
-        self.cov_pub.publish(cov)
+        header = Header(stamp=ns_to_stamp(frame_set.stamp_ns), frame_id=self.p['base_frame'])
+        self.pose_pub.publish(intra_process.LocalPose(header, result.pose, result.legs,
+                                                      self.platform))
+        if self.cov_pub.get_subscription_count() > 0:
+            cov = PoseWithCovarianceStamped()
+            cov.header = header
+            cov.pose.pose = pose_to_msg(result.pose)
+            cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
+            self.cov_pub.publish(cov)
         if twist is not None:
             tw = TwistStamped()
-            tw.header = msg.header
+            tw.header = header
             (tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z) = (
                 float(v) for v in twist.linear)
             (tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z) = (
@@ -243,7 +254,8 @@ class PoseEstimatorNode(Node):
                   'stale': st.stale,
                   'zero_stamps': st.zero_stamps, 'future_stamps': st.future_stamps,
                   'backwards_stamps': st.backwards_stamps, 'clock_resets': st.clock_resets,
-                  'skew_compensation': self.p['skew_compensation']}
+                  'skew_compensation': self.p['skew_compensation'],
+                  'camera_info_refused': self.info_refused}
         for cam in self.cameras:
             period = sync.period_ns(cam)
             values[f'{cam}_period_s'] = 'unknown' if period is None else f'{period * 1e-9:.4f}'
@@ -254,6 +266,8 @@ class PoseEstimatorNode(Node):
             return Status(ERROR, self._stamp_problem[1], values)
         if self._reset_event and now_s - self._reset_event[0] <= 1.0:
             return Status(WARN, self._reset_event[1], values)
+        if self._info_problem and now_s - self._info_problem[0] <= 1.0:
+            return Status(WARN, self._info_problem[1], values)
         if now_s - self._last_set_s > self.pose_rate.timeout_s:
             return Status(WARN, sync.last_problem or sync.waiting or 'no frame set', values)
         return Status(OK, 'frame sets ok', values)
