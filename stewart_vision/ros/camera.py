@@ -7,7 +7,9 @@ latched: T_base_optical in base_link, when known).
 
 Backends: ``mujoco`` renders the simulated platform at each ground-truth pose the sim
 publishes (``ground_truth/pose``; the sim's frame trigger), ``v4l2`` reads a real camera,
-``file`` replays a folder of images or a video.
+``file`` replays a folder of images or a video, ``bag`` replays this camera's images and
+camera_info (and its camera_pose) from a bag written by ``record``, re-stamped onto this
+node's clock (stewart_vision.recording.replay: recorded order and timing, ``replay_rate``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from stewart_vision.geometry.platform import load_platform
 
 SPECS = (
     Param('camera_name', 'camera_a', 'Camera name: topics are <camera_name>/image_raw etc.'),
-    Param('backend', 'mujoco', 'Image source', choices=('mujoco', 'v4l2', 'file')),
+    Param('backend', 'mujoco', 'Image source', choices=('mujoco', 'v4l2', 'file', 'bag')),
     Param('width', 640, 'Image width', min_value=16, max_value=8192, unit='px'),
     Param('height', 480, 'Image height', min_value=12, max_value=8192, unit='px'),
     Param('rate_hz', 10.0, 'Frame rate of the v4l2 and file backends (mujoco: the sim '
@@ -50,8 +52,18 @@ SPECS = (
           '(calibrate_extrinsics); empty: no camera_pose'),
     Param('file_path', '', 'file: a folder of images (sorted by name) or a video file'),
     Param('loop', True, 'file: start again at the end'),
+    Param('bag_path', '', 'bag: the bag directory (written by record) to replay'),
+    Param('replay_rate', 1.0, 'bag: replay speed factor (2: twice as fast; stamps follow)',
+          min_value=0.01, max_value=100.0),
+    Param('replay_start_s', 0.0, 'bag: node-clock time (s since the epoch) at which the bag\'s '
+          'first image is replayed; 0: replay_delay_s after the first bag camera of this '
+          'process starts (cameras in other processes need the same value)', min_value=0.0,
+          unit='s'),
+    Param('replay_delay_s', 3.0, 'bag: lead time before the first frame when replay_start_s '
+          'is 0 (lets the graph connect)', min_value=0.0, max_value=600.0, unit='s'),
 )
-SUMMARY = 'camera: publishes one camera\'s images and camera_info (mujoco, v4l2 or file).'
+SUMMARY = ('camera: publishes one camera\'s images and camera_info (mujoco, v4l2, file or '
+           'bag).')
 
 
 class CameraNode(Node):
@@ -79,6 +91,8 @@ class CameraNode(Node):
             self.camera = self.source.camera
             self.create_subscription(PoseStamped, 'ground_truth/pose', self._on_scene_state,
                                      RESULT_QOS)
+        elif backend == 'bag':
+            self._open_bag()
         else:
             if not self.p['camera_info_file']:
                 raise ValueError(f'backend {backend} needs camera_info_file (a '
@@ -107,6 +121,71 @@ class CameraNode(Node):
         self.get_logger().info(f'{self.name}: {backend} {self.camera.width}x'
                                f'{self.camera.height}')
 
+    def _open_bag(self) -> None:
+        import threading
+        from rclpy.serialization import deserialize_message
+        from stewart_vision.recording.replay import (BagError, BagSource, ReplayTimeline,
+                                                     shared_start_ns)
+        from stewart_vision.ros.conversions import camera_from_info
+        if self.get_parameter('use_sim_time').value:
+            raise ValueError('backend bag replays on the system clock (it re-stamps the '
+                             'recording onto now): set use_sim_time false (pipeline --no-sim)')
+        try:
+            self.source = BagSource(self.p['bag_path'], self.name, self.get_namespace())
+        except BagError as exc:
+            raise ValueError(f'{self.name}: {exc}') from None
+        frames = self.source.frames()
+        first = next(frames)
+        frames.close()
+        self.camera = camera_from_info(deserialize_message(first.info_cdr, CameraInfo),
+                                       self.name)
+        if self.p['extrinsics_file']:
+            poses = load_extrinsics(self.p['extrinsics_file'])
+            if self.name not in poses:
+                raise ValueError(f'{self.p["extrinsics_file"]} has no pose for {self.name}')
+            self.camera = self.camera.with_pose(poses[self.name])
+        elif self.source.pose_cdr is not None:
+            recorded = deserialize_message(self.source.pose_cdr, PoseStamped)
+            self.camera = self.camera.with_pose(msg_to_pose(recorded.pose))
+        now = self.get_clock().now().nanoseconds
+        start = int(self.p['replay_start_s'] * 1e9) or shared_start_ns(
+            self.p['bag_path'], now + int(self.p['replay_delay_s'] * 1e9))
+        self.timeline = ReplayTimeline(self.source.origin_ns, start, self.p['replay_rate'])
+        self.replay_skipped = 0
+        self._replay_stop = threading.Event()
+        self._replay_thread = threading.Thread(target=self._replay, name=f'{self.name}_bag',
+                                               daemon=True)
+        self._replay_thread.start()
+        self.get_logger().info(
+            f'{self.name}: replaying {self.source.frame_count} frames of '
+            f'{self.source.image_topic} from {self.p["bag_path"]} at {self.timeline.rate}x; '
+            f'recorded stamp {self.source.origin_ns} ns -> {start} ns on this node\'s clock')
+
+    def _replay(self) -> None:
+        """Publish each recorded frame when the node clock reaches its replay stamp, stamped
+        with it; a frame more than 0.25 s overdue (a replay that joined late) is skipped."""
+        from rclpy.serialization import deserialize_message
+        from stewart_vision.ros.conversions import ns_to_stamp
+        for frame in self.source.frames():
+            due = self.timeline.replay_ns(frame.stamp_ns)
+            wait = (due - self.get_clock().now().nanoseconds) / 1e9
+            if wait > 0 and self._replay_stop.wait(wait):
+                return
+            if self._replay_stop.is_set():
+                return
+            if wait < -0.25:
+                self.replay_skipped += 1
+                continue
+            image = deserialize_message(frame.image_cdr, Image)
+            info = deserialize_message(frame.info_cdr, CameraInfo)
+            image.header.stamp = info.header.stamp = ns_to_stamp(due)
+            info.header.frame_id = image.header.frame_id = self.frame_id
+            self.image_pub.publish(image)
+            self.info_pub.publish(info)
+            self.frames += 1
+        self.get_logger().info(f'{self.name}: end of bag ({self.frames} frames replayed, '
+                               f'{self.replay_skipped} skipped as overdue)')
+
     def _publish(self, image, stamp) -> None:
         header = Header(stamp=stamp, frame_id=self.frame_id)
         self.image_pub.publish(image_to_msg(image, header))
@@ -134,6 +213,9 @@ class CameraNode(Node):
         self._publish(image, self.get_clock().now().to_msg())
 
     def destroy_node(self):
+        if getattr(self, '_replay_stop', None) is not None:
+            self._replay_stop.set()
+            self._replay_thread.join(timeout=2.0)
         self.source.close()
         return super().destroy_node()
 

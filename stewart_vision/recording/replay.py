@@ -1,0 +1,175 @@
+"""Replay of one camera from a rosbag2 bag: its recorded frames (image + camera_info, CDR as
+recorded) in recorded order, and the timeline that maps recorded stamps onto the replaying
+clock.
+
+Time mapping. A recorded session's stamps lie in the past (or on an old sim clock), and the
+estimator refuses stale stamps, so a replay re-stamps every frame: the bag's *origin* (the
+earliest image stamp over all cameras in the bag) maps onto a *start* instant on the node
+clock, and a frame recorded at stamp ``s`` is published at, and stamped with,
+``start + (s - origin) / rate``. At ``rate`` 1 that is one constant offset: the intervals
+between frames, within and across cameras, are exactly the recorded ones (to the ns), and a
+result's recorded stamp is ``stamp - (start - origin)``. Every camera replaying the same bag
+with the same start and rate therefore stays in the recorded order and phase. In one process
+the cameras share the start (``shared_start_ns``); across processes, give them the same
+start time.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+from stewart_vision.recording.bag_writer import bag_is_complete, typestore
+
+IMAGE_TYPE = 'sensor_msgs/msg/Image'
+INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
+POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+
+
+class BagError(ValueError):
+    """A bag that cannot be replayed, with one line saying why."""
+
+
+@dataclass(frozen=True)
+class RecordedFrame:
+    """One recorded frame: its header stamp (ns, as recorded) and the CDR of its
+    sensor_msgs/Image and of the camera_info that goes with it."""
+    stamp_ns: int
+    image_cdr: bytes
+    info_cdr: bytes
+
+
+def _header_stamp_ns(store, raw: bytes, msgtype: str) -> int:
+    msg = store.deserialize_cdr(raw, msgtype)
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _find_topic(connections, camera: str, leaf: str, msgtype: str, namespace: str):
+    want = f'{namespace.rstrip("/")}/{camera}/{leaf}'
+    matches = [c for c in connections if c.topic == want and c.msgtype == msgtype]
+    if not matches:
+        matches = [c for c in connections
+                   if c.topic.endswith(f'/{camera}/{leaf}') and c.msgtype == msgtype]
+    topics = sorted({c.topic for c in matches})
+    if len(topics) > 1:
+        raise BagError(f'the bag has {topics} for {camera}; record one namespace per bag')
+    return [c for c in matches if c.topic == topics[0]] if topics else []
+
+
+class BagSource:
+    """One camera's recorded frames from a bag (rosbags reader; no rclpy).
+
+    Args:
+        path: the bag directory (metadata.yaml + .mcap).
+        camera: camera name; its topics are ``<namespace>/<camera>/image_raw`` and
+            ``.../camera_info`` (else the bag's only ``*/<camera>/image_raw``).
+        namespace: the namespace the camera was recorded in.
+
+    Raises:
+        BagError: missing or unreadable bag, or no images or camera_info for this camera.
+    """
+
+    def __init__(self, path: str | os.PathLike, camera: str, namespace: str = '/stewart'):
+        from rosbags.rosbag2 import Reader
+        self.path = Path(path)
+        if not str(path):
+            raise BagError('backend bag needs bag_path (a bag directory written by record)')
+        if not self.path.exists():
+            raise BagError(f'bag {self.path} does not exist')
+        if self.path.is_dir() and not bag_is_complete(self.path) and any(
+                self.path.glob('*.mcap')):
+            raise BagError(f'bag {self.path} has no metadata.yaml (its recorder was killed?): '
+                           f'repair it with `record --repair {self.path}`')
+        self.camera = camera
+        self._store = typestore()
+        try:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        except Exception as exc:  # noqa: BLE001 - rosbags raises several kinds
+            raise BagError(f'cannot read bag {self.path}: {exc}') from None
+        conns = self._reader.connections
+        self._images = _find_topic(conns, camera, 'image_raw', IMAGE_TYPE, namespace)
+        self._infos = _find_topic(conns, camera, 'camera_info', INFO_TYPE, namespace)
+        self.frame_count = sum(c.msgcount for c in self._images)
+        if not self.frame_count:
+            topics = sorted({c.topic for c in conns})
+            self.close()
+            raise BagError(f'bag {self.path} has no images of {camera} (topics: {topics})')
+        if not sum(c.msgcount for c in self._infos):
+            self.close()
+            raise BagError(f'bag {self.path} has no camera_info of {camera}')
+        self.image_topic = self._images[0].topic
+        poses = _find_topic(conns, camera, 'camera_pose', POSE_TYPE, namespace)
+        self.pose_cdr = None      # the recorded camera_pose (PoseStamped CDR), if any
+        for _, _, raw in self._reader.messages(connections=poses):
+            self.pose_cdr = bytes(raw)
+        self.origin_ns = self._origin_ns(conns)
+
+    def _origin_ns(self, conns) -> int:
+        """The earliest image stamp over every camera in the bag (shared by all cameras)."""
+        first = []
+        for conn in (c for c in conns if c.msgtype == IMAGE_TYPE):
+            for _, _, raw in self._reader.messages(connections=[conn]):
+                first.append(_header_stamp_ns(self._store, raw, IMAGE_TYPE))
+                break
+        return min(first)
+
+    def frames(self) -> Iterator[RecordedFrame]:
+        """The camera's frames in recorded order, each with the camera_info of its stamp (or
+        the latest one before it)."""
+        info_ids = {c.id for c in self._infos}
+        pending, last_info = None, None
+        for conn, _, raw in self._reader.messages(connections=self._images + self._infos):
+            if conn.id in info_ids:
+                stamp = _header_stamp_ns(self._store, raw, INFO_TYPE)
+                last_info = bytes(raw)
+                if pending is not None and pending[0] == stamp:
+                    yield RecordedFrame(pending[0], pending[1], last_info)
+                    pending = None
+                continue
+            if pending is not None and last_info is not None:
+                yield RecordedFrame(pending[0], pending[1], last_info)
+            pending = (_header_stamp_ns(self._store, raw, IMAGE_TYPE), bytes(raw))
+        if pending is not None and last_info is not None:
+            yield RecordedFrame(pending[0], pending[1], last_info)
+
+    def close(self) -> None:
+        if getattr(self, '_reader', None) is not None:
+            self._reader.close()
+            self._reader = None
+
+
+@dataclass(frozen=True)
+class ReplayTimeline:
+    """Recorded stamps -> replay stamps: ``start + (recorded - origin) / rate`` (ns)."""
+    origin_ns: int
+    start_ns: int
+    rate: float = 1.0
+
+    def __post_init__(self):
+        if not self.rate > 0:
+            raise ValueError(f'replay rate must be > 0, got {self.rate}')
+
+    def replay_ns(self, recorded_ns: int) -> int:
+        offset = recorded_ns - self.origin_ns
+        if self.rate == 1.0:
+            return self.start_ns + offset
+        return self.start_ns + int(round(offset / self.rate))
+
+    def recorded_ns(self, replay_ns: int) -> int:
+        """The inverse (exact at rate 1; within 1 ns otherwise)."""
+        offset = replay_ns - self.start_ns
+        if self.rate == 1.0:
+            return self.origin_ns + offset
+        return self.origin_ns + int(round(offset * self.rate))
+
+
+_SHARED_STARTS: dict[str, int] = {}
+
+
+def shared_start_ns(bag_path: str | os.PathLike, proposed_ns: int) -> int:
+    """The replay start of ``bag_path`` in this process: the first caller's proposal, so the
+    cameras of one pipeline process replay one bag on one timeline."""
+    return _SHARED_STARTS.setdefault(os.path.realpath(bag_path), int(proposed_ns))
