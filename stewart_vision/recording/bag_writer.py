@@ -167,7 +167,8 @@ def read_mcap_stream(path: str | os.PathLike):
     with open(mcap_file(path), 'rb') as f:
         reader = NonSeekingReader(f, validate_crcs=True)
         try:
-            yield from reader.iter_messages()
+            # File order: a time-ordered read would hold everything back until the end.
+            yield from reader.iter_messages(log_time_order=False)
         except (McapError, EOFError, ValueError, OSError):
             return
 

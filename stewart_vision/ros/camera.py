@@ -57,10 +57,10 @@ SPECS = (
           min_value=0.01, max_value=100.0),
     Param('replay_start_s', 0.0, 'bag: node-clock time (s since the epoch) at which the bag\'s '
           'first image is replayed; 0: replay_delay_s after the first bag camera of this '
-          'process starts (cameras in other processes need the same value)', min_value=0.0,
+          'process has a subscriber (cameras in other processes need the same value)', min_value=0.0,
           unit='s'),
-    Param('replay_delay_s', 3.0, 'bag: lead time before the first frame when replay_start_s '
-          'is 0 (lets the graph connect)', min_value=0.0, max_value=600.0, unit='s'),
+    Param('replay_delay_s', 2.0, 'bag: lead time before the first frame when replay_start_s '
+          'is 0 (lets the rest of the graph connect)', min_value=0.0, max_value=600.0, unit='s'),
 )
 SUMMARY = ('camera: publishes one camera\'s images and camera_info (mujoco, v4l2, file or '
            'bag).')
@@ -124,8 +124,7 @@ class CameraNode(Node):
     def _open_bag(self) -> None:
         import threading
         from rclpy.serialization import deserialize_message
-        from stewart_vision.recording.replay import (BagError, BagSource, ReplayTimeline,
-                                                     shared_start_ns)
+        from stewart_vision.recording.replay import BagError, BagSource
         from stewart_vision.ros.conversions import camera_from_info
         if self.get_parameter('use_sim_time').value:
             raise ValueError('backend bag replays on the system clock (it re-stamps the '
@@ -147,25 +146,39 @@ class CameraNode(Node):
         elif self.source.pose_cdr is not None:
             recorded = deserialize_message(self.source.pose_cdr, PoseStamped)
             self.camera = self.camera.with_pose(msg_to_pose(recorded.pose))
-        now = self.get_clock().now().nanoseconds
-        start = int(self.p['replay_start_s'] * 1e9) or shared_start_ns(
-            self.p['bag_path'], now + int(self.p['replay_delay_s'] * 1e9))
-        self.timeline = ReplayTimeline(self.source.origin_ns, start, self.p['replay_rate'])
+        self.timeline = None
         self.replay_skipped = 0
         self._replay_stop = threading.Event()
         self._replay_thread = threading.Thread(target=self._replay, name=f'{self.name}_bag',
                                                daemon=True)
         self._replay_thread.start()
+
+    def _replay_timeline(self):
+        """The replay's timeline: from replay_start_s, else replay_delay_s after the first
+        camera of this process replaying this bag has a subscriber (None if stopped first)."""
+        from stewart_vision.recording.replay import ReplayTimeline, shared_start_ns
+        start = int(self.p['replay_start_s'] * 1e9)
+        if not start:
+            while not self.image_pub.get_subscription_count():
+                if self._replay_stop.wait(0.05):
+                    return None
+            start = shared_start_ns(self.p['bag_path'], self.get_clock().now().nanoseconds +
+                                    int(self.p['replay_delay_s'] * 1e9))
+        timeline = ReplayTimeline(self.source.origin_ns, start, self.p['replay_rate'])
         self.get_logger().info(
             f'{self.name}: replaying {self.source.frame_count} frames of '
-            f'{self.source.image_topic} from {self.p["bag_path"]} at {self.timeline.rate}x; '
-            f'recorded stamp {self.source.origin_ns} ns -> {start} ns on this node\'s clock')
+            f'{self.source.image_topic} from {self.p["bag_path"]} at {timeline.rate}x; '
+            f'recorded stamp {timeline.origin_ns} ns -> {start} ns on this node\'s clock')
+        return timeline
 
     def _replay(self) -> None:
         """Publish each recorded frame when the node clock reaches its replay stamp, stamped
         with it; a frame more than 0.25 s overdue (a replay that joined late) is skipped."""
         from rclpy.serialization import deserialize_message
         from stewart_vision.ros.conversions import ns_to_stamp
+        self.timeline = self._replay_timeline()
+        if self.timeline is None:
+            return
         for frame in self.source.frames():
             due = self.timeline.replay_ns(frame.stamp_ns)
             wait = (due - self.get_clock().now().nanoseconds) / 1e9

@@ -1,0 +1,302 @@
+"""Record and replay through the ROS graph: ``record`` and ``pipeline`` as subprocesses (real
+DDS, loopback, this run's domain), the bags read back independently with the ``mcap`` library's
+reader and rclpy's deserializer (not rosbags, which writes them)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import NonSeekingReader, make_reader
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from ros_helpers import Spinner
+from stewart_vision.camera.rig import nominal_cameras
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.recording.replay import ReplayTimeline
+from stewart_vision.ros.qos import SENSOR_QOS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CAMERAS = load_platform().cameras.names
+# The simulated cameras of the recorded session. At merge time with free-running sim cameras
+# (helper "sync"), set this to ['-p', 'trigger:=free_running'] and FREE_RUNNING = True: frame
+# sets are then counted per slowest camera and the truth is interpolated at each stamp.
+SIM_CAMERA_PARAMS: list[str] = []
+FREE_RUNNING = False
+SESSION_S = 12.0          # wall seconds of simulated session (after the pipeline is built)
+SMALL = ['-p', 'width:=320', '-p', 'height:=240']
+
+
+def module(name, *args):
+    return [sys.executable, '-m', f'stewart_vision.ros.{name}', *args]
+
+
+def start(cmd):
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def stop(proc, sig=signal.SIGINT, timeout=30.0):
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def read_topic(bag, topic, msg_type):
+    """(log_time_ns, message) of one topic, read with the mcap library (seeking reader)."""
+    with open(next(p for p in (bag / n for n in os.listdir(bag)) if p.suffix == '.mcap'),
+              'rb') as f:
+        return [(m.log_time, deserialize_message(m.data, msg_type))
+                for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory):
+    """A simulated session (sim, three cameras, detector, estimator, IK, ground truth) recorded
+    by ``record`` in another process, stopped with Ctrl-C (SIGINT)."""
+    bag = tmp_path_factory.mktemp('bags') / 'session'
+    rec = start(module('record', '--output', str(bag)))
+    try:
+        pipe = subprocess.run(module('pipeline', '--duration', str(SESSION_S), '--quiet',
+                                     '--ros-args', *SMALL, *SIM_CAMERA_PARAMS),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, out, err = stop(rec)
+    assert rc == 0, err[-2000:]
+    return bag, out
+
+
+def test_record_writes_a_rosbag2_mcap_bag_the_mcap_reader_reads(session):
+    bag, out = session
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'mcap'
+    topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    for cam in CAMERAS:
+        for leaf in ('image_raw', 'camera_info', 'camera_pose', 'marker'):
+            assert f'/stewart/{cam}/{leaf}' in topics, sorted(topics)
+    for name in ('/stewart/pose', '/stewart/leg_lengths', '/stewart/ground_truth/pose',
+                 '/stewart/ground_truth/leg_lengths', '/diagnostics', '/clock'):
+        assert topics[name]['message_count'] > 0, name
+    image_qos = topics['/stewart/camera_a/image_raw']['topic_metadata']['offered_qos_profiles']
+    pose_qos = topics['/stewart/camera_a/camera_pose']['topic_metadata']['offered_qos_profiles']
+    assert image_qos[0]['reliability'] == 'best_effort'
+    assert pose_qos[0]['durability'] == 'transient_local'
+
+    with open(bag / 'session.mcap', 'rb') as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        by_topic = {c.topic: c for c in summary.channels.values()}
+        counts = summary.statistics.channel_message_counts
+        for name, t in topics.items():
+            channel = by_topic[name]
+            schema = summary.schemas[channel.schema_id]
+            assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg'
+            assert schema.name == t['topic_metadata']['type']
+            assert 'offered_qos_profiles' in channel.metadata
+            assert counts.get(channel.id, 0) == t['message_count'], name
+        image_schema = summary.schemas[by_topic['/stewart/camera_a/image_raw'].schema_id]
+        assert image_schema.name == 'sensor_msgs/msg/Image'
+        assert b'uint8[] data' in image_schema.data
+    info = read_topic(bag, '/stewart/camera_a/camera_info', CameraInfo)[-1][1]
+    assert (info.width, info.height) == (320, 240)
+    assert np.allclose(np.reshape(info.k, (3, 3)),
+                       nominal_cameras(load_platform(), 320, 240)['camera_a'].k)
+    progress = [line for line in out.splitlines() if line.startswith('record: ')]
+    assert len(progress) >= SESSION_S - 2
+    assert ' messages, ' in progress[-2] and ' MB, ' in progress[-2] and ' s recorded' in \
+        progress[-2]
+
+
+def recorded_sets(bag):
+    """Recorded image stamps per camera and the number of frame sets the session holds."""
+    stamps = {c: [stamp_ns(m.header) for _, m in
+                  read_topic(bag, f'/stewart/{c}/camera_info', CameraInfo)] for c in CAMERAS}
+    if FREE_RUNNING:
+        sets = min(len(s) for s in stamps.values())
+    else:
+        sets = len(set.intersection(*(set(s) for s in stamps.values())))
+    return stamps, sets
+
+
+def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp_path):
+    bag, _ = session
+    stamps, sets = recorded_sets(bag)
+    assert sets >= 20, f'only {sets} frame sets recorded'
+    truth = {stamp_ns(m.header): np.array(m.position) for _, m in
+             read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
+    span_s = (max(max(s) for s in stamps.values()) - min(min(s) for s in stamps.values())) / 1e9
+    params = tmp_path / 'replay.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'backend': 'bag', 'bag_path': str(bag)}}}))
+    replayed = tmp_path / 'replayed'
+    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths',
+                       *[f'{c}/camera_info' for c in CAMERAS]))
+    try:
+        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
+                                     str(span_s + 5.0), '--ros-args', '--params-file',
+                                     str(params)),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, _, err = stop(rec, signal.SIGTERM)
+    assert rc == 0, err[-2000:]
+
+    # One constant offset maps every replayed stamp exactly onto a recorded one.
+    infos = {c: [stamp_ns(m.header) for _, m in
+                 read_topic(replayed, f'/stewart/{c}/camera_info', CameraInfo)]
+             for c in CAMERAS}
+    candidates = [r - s for r in infos['camera_a'][:3] for s in stamps['camera_a']]
+    offset = max(set(candidates), key=candidates.count)
+    for cam in CAMERAS:
+        recorded = set(stamps[cam])
+        hits = sum((s - offset) in recorded for s in infos[cam])
+        assert hits == len(infos[cam]) >= 0.95 * len(recorded), (cam, hits, len(recorded))
+
+    legs = [(stamp_ns(m.header) - offset, np.array(m.position))
+            for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
+    assert len(legs) >= 0.95 * sets, f'{len(legs)} leg lengths for {sets} frame sets'
+    if FREE_RUNNING:
+        keys = np.array(sorted(truth))
+        table = np.array([truth[k] for k in keys])
+        errors = [lg - np.array([np.interp(s, keys, table[:, i]) for i in range(6)])
+                  for s, lg in legs]
+    else:
+        assert all(s in truth for s, _ in legs)
+        errors = [lg - truth[s] for s, lg in legs]
+    rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
+    assert rms_mm <= 0.05, f'{rms_mm:.4f} mm RMS against the recorded ground truth'
+
+
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_keeps_the_recorded_timing(session, ros_context, rate):
+    """Replayed frames of one camera arrive at the recorded intervals (divided by the rate):
+    within 15 ms RMS and 60 ms worst, and stamped on the replay timeline exactly."""
+    from stewart_vision.ros.camera import CameraNode
+    from rclpy.node import Node
+    bag, _ = session
+    stamps, _ = recorded_sets(bag)
+    recorded = stamps['camera_b']
+    origin = min(min(s) for s in stamps.values())
+    start_s = time.time() + 2.0
+    cam = CameraNode(camera_name='camera_b', context=ros_context, parameter_overrides=[
+        Parameter('camera_name', value='camera_b'), Parameter('backend', value='bag'),
+        Parameter('bag_path', value=str(bag)), Parameter('replay_rate', value=rate),
+        Parameter('replay_start_s', value=start_s)])
+    probe = Node('timing_probe', context=ros_context)
+    got = []
+    probe.create_subscription(Image, '/stewart/camera_b/image_raw',
+                              lambda m: got.append((time.time_ns(), stamp_ns(m.header))),
+                              SENSOR_QOS)
+    spin = Spinner(ros_context, [cam, probe])
+    try:
+        span = (recorded[-1] - origin) / 1e9 / rate
+        spin.wait_for(lambda: len(got) >= len(recorded), 2.0 + span + 5.0)
+    finally:
+        spin.stop()
+        cam.destroy_node()
+    assert len(got) >= 0.9 * len(recorded), f'{len(got)} of {len(recorded)} frames'
+    timeline = ReplayTimeline(origin, int(start_s * 1e9), rate)
+    by_stamp = {timeline.replay_ns(s): s for s in recorded}
+    assert all(s in by_stamp for _, s in got)      # stamps on the replay timeline, to the ns
+    arrival = np.array([a for a, _ in got], float)
+    expected = np.array([by_stamp[s] for _, s in got], float) / rate
+    error_ms = (np.diff(arrival) - np.diff(expected)) / 1e6
+    rms = float(np.sqrt(np.mean(error_ms ** 2)))
+    assert rms <= 15.0 and np.abs(error_ms).max() <= 60.0, (rms, np.abs(error_ms).max())
+
+
+def test_record_stops_after_its_duration_and_a_bag_without_the_camera_is_one_line(tmp_path):
+    bag = tmp_path / 'empty'
+    proc = subprocess.run(module('record', '--output', str(bag), '--duration', '1.5',
+                                 '/stewart/no_such_topic'),
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert (bag / 'metadata.yaml').is_file()
+    for path, message in ((bag, 'has no images of camera_a'),
+                          (tmp_path / 'missing', 'does not exist'),
+                          (tmp_path, 'cannot read bag')):
+        cam = subprocess.run(module('camera', '--ros-args', '-p', 'backend:=bag',
+                                    '-p', f'bag_path:={path}'),
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert cam.returncode == 2, cam.stderr
+        assert message in cam.stderr and 'Traceback' not in cam.stderr + cam.stdout
+        assert len(cam.stderr.strip().splitlines()) == 1, cam.stderr
+
+
+def test_a_killed_recorder_leaves_a_readable_bag_that_record_repairs(ros_context, tmp_path):
+    from rclpy.node import Node
+    from stewart_vision.ros.qos import RESULT_QOS
+    node = Node('legs_source', namespace='/stewart', context=ros_context)
+    pub = node.create_publisher(JointState, 'leg_lengths', RESULT_QOS)
+    sent = [0]
+
+    def publish():
+        sent[0] += 1
+        pub.publish(JointState(name=['leg_1'], position=[float(sent[0])]))
+    node.create_timer(0.02, publish)
+    spin = Spinner(ros_context, [node])
+    bag = tmp_path / 'killed'
+    rec = start(module('record', '--output', str(bag), 'leg_lengths'))
+    try:
+        lines = []
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            line = rec.stdout.readline()
+            lines.append(line)
+            if line.startswith('record: ') and int(line.split()[1]) >= 100:
+                break
+        rec.send_signal(signal.SIGKILL)
+        rec.communicate(timeout=10)
+    finally:
+        spin.stop()
+    flushed = int(lines[-1].split()[1])
+    assert flushed >= 100, lines
+    assert not (bag / 'metadata.yaml').exists()
+
+    # The .mcap alone: the mcap library's streaming reader gets every flushed message.
+    values = []
+    with open(bag / 'killed.mcap', 'rb') as f:
+        try:
+            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                assert channel.topic == '/stewart/leg_lengths'
+                values.append(deserialize_message(message.data, JointState).position[0])
+        except Exception:  # noqa: BLE001 - the record cut short by the kill
+            pass
+    assert len(values) >= flushed
+    assert values == [values[0] + i for i in range(len(values))]   # none lost or reordered
+
+    # Replay refuses it with one line pointing at the repair; record --repair completes it.
+    cam = subprocess.run(module('camera', '--ros-args', '-p', 'backend:=bag',
+                                '-p', f'bag_path:={bag}'),
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert cam.returncode == 2 and 'record --repair' in cam.stderr, cam.stderr
+    fix = subprocess.run(module('record', '--repair', str(bag)), cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert fix.returncode == 0, fix.stderr
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == len(values)
+    repaired = [m.position[0] for _, m in read_topic(bag, '/stewart/leg_lengths', JointState)]
+    assert repaired == values
+
+
+def test_replay_timeline_is_one_offset_at_1x_and_scaled_at_2x():
+    t = ReplayTimeline(origin_ns=5_000_000_000, start_ns=1_800_000_000_000_000_000)
+    assert t.replay_ns(5_000_000_000) == 1_800_000_000_000_000_000
+    assert t.replay_ns(5_123_456_789) - t.replay_ns(5_000_000_001) == 123_456_788
+    assert t.recorded_ns(t.replay_ns(7_654_321_987)) == 7_654_321_987
+    fast = ReplayTimeline(5_000_000_000, 10, rate=2.0)
+    assert fast.replay_ns(6_000_000_000) == 10 + 500_000_000
+    with pytest.raises(ValueError, match='rate'):
+        ReplayTimeline(0, 0, rate=0.0)
