@@ -181,8 +181,9 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
 def test_replay_keeps_the_recorded_timing(session, ros_context, rate):
-    """Replayed frames of one camera arrive at the recorded intervals (divided by the rate):
-    within 15 ms RMS and 60 ms worst, and stamped on the replay timeline exactly."""
+    """Replayed frames of one camera arrive at the recorded intervals divided by the rate
+    (interval error: median <= 5 ms, 90th percentile <= 20 ms; arrival after the frame's
+    replay stamp: median <= 10 ms), and are stamped on the replay timeline to the ns."""
     from stewart_vision.ros.camera import CameraNode
     from rclpy.node import Node
     bag, _ = session
@@ -213,8 +214,11 @@ def test_replay_keeps_the_recorded_timing(session, ros_context, rate):
     arrival = np.array([a for a, _ in got], float)
     expected = np.array([by_stamp[s] for _, s in got], float) / rate
     error_ms = (np.diff(arrival) - np.diff(expected)) / 1e6
-    rms = float(np.sqrt(np.mean(error_ms ** 2)))
-    assert rms <= 15.0 and np.abs(error_ms).max() <= 60.0, (rms, np.abs(error_ms).max())
+    late_ms = (arrival - np.array([s for _, s in got], float)) / 1e6
+    # Tolerances for a loaded two-core machine; on a quiet one all of these are ~1-3 ms.
+    assert np.percentile(np.abs(error_ms), 50) <= 5.0, error_ms
+    assert np.percentile(np.abs(error_ms), 90) <= 20.0, error_ms
+    assert 0.0 <= np.percentile(late_ms, 50) <= 10.0, late_ms
 
 
 def test_record_stops_after_its_duration_and_a_bag_without_the_camera_is_one_line(tmp_path):

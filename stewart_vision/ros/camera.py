@@ -55,10 +55,10 @@ SPECS = (
     Param('bag_path', '', 'bag: the bag directory (written by record) to replay'),
     Param('replay_rate', 1.0, 'bag: replay speed factor (2: twice as fast; stamps follow)',
           min_value=0.01, max_value=100.0),
-    Param('replay_start_s', 0.0, 'bag: node-clock time (s since the epoch) at which the bag\'s '
-          'first image is replayed; 0: replay_delay_s after the first bag camera of this '
-          'process has a subscriber (cameras in other processes need the same value)', min_value=0.0,
-          unit='s'),
+    Param('replay_start_s', 0.0, 'bag: node-clock time (s since the epoch) at which the '
+          'bag\'s first image is replayed; 0: replay_delay_s after the first bag camera of this '
+          'process has a subscriber (cameras in other processes need the same value)',
+          min_value=0.0, unit='s'),
     Param('replay_delay_s', 2.0, 'bag: lead time before the first frame when replay_start_s '
           'is 0 (lets the rest of the graph connect)', min_value=0.0, max_value=600.0, unit='s'),
 )
