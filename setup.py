@@ -15,6 +15,7 @@ EXECUTABLES = {
     'inverse_kinematics': 'stewart_vision.ros.inverse_kinematics:main',
     'leg_controller': 'stewart_vision.ros.leg_controller:main',
     'monitor': 'stewart_vision.ros.monitor:main',
+    'record': 'stewart_vision.ros.record:main',
     'calibrate_intrinsics': 'stewart_vision.tools.calibrate_intrinsics:main',
     'calibrate_extrinsics': 'stewart_vision.tools.calibrate_extrinsics:main',
     'calibrate_paper': 'stewart_vision.tools.calibrate_paper:main',

@@ -20,6 +20,10 @@
     extrinsics_file: ''
     file_path: ''
     loop: true
+    bag_path: ''
+    replay_rate: 1.0
+    replay_start_s: 0.0
+    replay_delay_s: 2.0
 /**/camera_b:
   ros__parameters:
     camera_name: camera_b
@@ -36,6 +40,10 @@
     extrinsics_file: ''
     file_path: ''
     loop: true
+    bag_path: ''
+    replay_rate: 1.0
+    replay_start_s: 0.0
+    replay_delay_s: 2.0
 /**/camera_c:
   ros__parameters:
     camera_name: camera_c
@@ -52,6 +60,10 @@
     extrinsics_file: ''
     file_path: ''
     loop: true
+    bag_path: ''
+    replay_rate: 1.0
+    replay_start_s: 0.0
+    replay_delay_s: 2.0
 /**/marker_detector:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]

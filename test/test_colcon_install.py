@@ -11,7 +11,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXECUTABLES = ['pipeline', 'sim', 'camera', 'marker_detector', 'pose_estimator',
                'inverse_kinematics', 'leg_controller', 'monitor', 'calibrate_intrinsics',
-               'calibrate_extrinsics', 'calibrate_paper', 'print_markers']
+               'calibrate_extrinsics', 'calibrate_paper', 'print_markers', 'record']
 
 
 @pytest.fixture(scope='module')
