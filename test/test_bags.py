@@ -24,11 +24,12 @@ from stewart_vision.ros.qos import SENSOR_QOS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CAMERAS = load_platform().cameras.names
-# The simulated cameras of the recorded session. At merge time with free-running sim cameras
-# (helper "sync"), set this to ['-p', 'trigger:=free_running'] and FREE_RUNNING = True: frame
-# sets are then counted per slowest camera and the truth is interpolated at each stamp.
-SIM_CAMERA_PARAMS: list[str] = []
+# The simulated cameras of the recorded session: triggered (identical stamps) until the
+# free-running sim cameras land (helper "sync"); then set FREE_RUNNING = True: the session runs
+# with trigger:=free_running, frame sets are counted per slowest camera and the truth is
+# interpolated at each published stamp.
 FREE_RUNNING = False
+SIM_CAMERA_PARAMS = ['-p', 'trigger:=free_running'] if FREE_RUNNING else []
 SESSION_S = 12.0          # wall seconds of simulated session (after the pipeline is built)
 SMALL = ['-p', 'width:=320', '-p', 'height:=240']
 
@@ -206,7 +207,6 @@ def test_replay_keeps_the_recorded_timing(session, ros_context, rate):
         spin.wait_for(lambda: len(got) >= len(recorded), 2.0 + span + 5.0)
     finally:
         spin.stop()
-        cam.destroy_node()
     assert len(got) >= 0.9 * len(recorded), f'{len(got)} of {len(recorded)} frames'
     timeline = ReplayTimeline(origin, int(start_s * 1e9), rate)
     by_stamp = {timeline.replay_ns(s): s for s in recorded}

@@ -131,8 +131,7 @@ class BagWriter:
             storage.close_chunk()
         bio = getattr(storage, 'bio', None)
         if bio is not None:
-            bio.flush()
-            os.fsync(bio.fileno())
+            bio.flush()     # into the OS: survives the process being killed
 
     def close(self) -> None:
         """Write the MCAP summary and metadata.yaml."""
