@@ -237,6 +237,12 @@ def test_record_stops_after_its_duration_and_a_bag_without_the_camera_is_one_lin
         assert cam.returncode == 2, cam.stderr
         assert message in cam.stderr and 'Traceback' not in cam.stderr + cam.stdout
         assert len(cam.stderr.strip().splitlines()) == 1, cam.stderr
+    # The pipeline stops the same way (its first camera cannot open the bag).
+    pipe = subprocess.run(module('pipeline', '--no-sim', '--ros-args', '-p', 'backend:=bag',
+                                 '-p', f'bag_path:={tmp_path / "missing"}'),
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert pipe.returncode == 2 and 'does not exist' in pipe.stderr, pipe.stderr
+    assert 'Traceback' not in pipe.stderr + pipe.stdout
 
 
 def test_a_killed_recorder_leaves_a_readable_bag_that_record_repairs(ros_context, tmp_path):
