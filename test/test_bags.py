@@ -30,7 +30,7 @@ CAMERAS = load_platform().cameras.names
 # interpolated at each published stamp.
 FREE_RUNNING = False
 SIM_CAMERA_PARAMS = ['-p', 'trigger:=free_running'] if FREE_RUNNING else []
-SESSION_S = 12.0          # wall seconds of simulated session (after the pipeline is built)
+SESSION_S = 15.0          # wall seconds of simulated session (after the pipeline is built)
 SMALL = ['-p', 'width:=320', '-p', 'height:=240']
 
 
@@ -177,6 +177,13 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
         assert all(s in truth for s, _ in legs)
         errors = [lg - truth[s] for s, lg in legs]
     rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
+    live = {stamp_ns(m.header): np.array(m.position) for _, m in
+            read_topic(bag, '/stewart/leg_lengths', JointState)}
+    same = [np.abs(lg - live[s]).max() for s, lg in legs if s in live]
+    # Bit-identical images give the live session's leg lengths again (up to the detector's
+    # tracking state, which differs where the live run dropped a frame).
+    assert len(same) >= 0.5 * len(legs) and np.median(same) <= 1e-9, same
+    assert max(same) <= 5e-5, same
     assert rms_mm <= 0.05, f'{rms_mm:.4f} mm RMS against the recorded ground truth'
 
 
