@@ -3,6 +3,7 @@ DDS, loopback, this run's domain), the bags read back independently with the ``m
 reader and rclpy's deserializer (not rosbags, which writes them)."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -131,7 +132,8 @@ def recorded_sets(bag):
     return stamps, sets
 
 
-def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp_path):
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp_path, rate):
     bag, _ = session
     stamps, sets = recorded_sets(bag)
     assert sets >= 20, f'only {sets} frame sets recorded'
@@ -140,13 +142,13 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     span_s = (max(max(s) for s in stamps.values()) - min(min(s) for s in stamps.values())) / 1e9
     params = tmp_path / 'replay.yaml'
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'backend': 'bag', 'bag_path': str(bag)}}}))
+        'backend': 'bag', 'bag_path': str(bag), 'replay_rate': rate}}}))
     replayed = tmp_path / 'replayed'
     rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths',
                        *[f'{c}/camera_info' for c in CAMERAS]))
     try:
         pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
-                                     str(span_s + 5.0), '--ros-args', '--params-file',
+                                     str(span_s / rate + 5.0), '--ros-args', '--params-file',
                                      str(params)),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
@@ -154,20 +156,32 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
         rc, _, err = stop(rec, signal.SIGTERM)
     assert rc == 0, err[-2000:]
 
-    # One constant offset maps every replayed stamp exactly onto a recorded one.
-    infos = {c: [stamp_ns(m.header) for _, m in
-                 read_topic(replayed, f'/stewart/{c}/camera_info', CameraInfo)]
-             for c in CAMERAS}
-    candidates = [r - s for r in infos['camera_a'][:3] for s in stamps['camera_a']]
-    offset = max(set(candidates), key=candidates.count)
-    for cam in CAMERAS:
-        recorded = set(stamps[cam])
-        hits = sum((s - offset) in recorded for s in infos[cam])
-        assert hits == len(infos[cam]) >= 0.95 * len(recorded), (cam, hits, len(recorded))
+    # The cameras log one timeline; it maps every replayed stamp onto a recorded one (exactly
+    # at 1x, to the ns at 2x).
+    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
+    assert len(logged) == 1, pipe.stderr[-2000:]
+    origin, start_ns = (int(v) for v in logged.pop())
+    timeline = ReplayTimeline(origin, start_ns, rate)
+    every = np.array(sorted(set().union(*stamps.values())))
 
-    legs = [(stamp_ns(m.header) - offset, np.array(m.position))
+    def recorded_stamp(replay_ns):
+        guess = timeline.recorded_ns(replay_ns)
+        nearest = int(every[np.argmin(np.abs(every - guess))])
+        assert abs(nearest - guess) <= (0 if rate == 1.0 else 1), (guess, nearest)
+        return nearest
+
+    for cam in CAMERAS:
+        infos = [stamp_ns(m.header) for _, m in
+                 read_topic(replayed, f'/stewart/{cam}/camera_info', CameraInfo)]
+        got = {recorded_stamp(s) for s in infos}
+        assert got <= set(stamps[cam]) and len(got) >= 0.95 * len(stamps[cam]), cam
+
+    legs = [(recorded_stamp(stamp_ns(m.header)), np.array(m.position))
             for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
-    assert len(legs) >= 0.95 * sets, f'{len(legs)} leg lengths for {sets} frame sets'
+    # At 2x the detector must keep up with 60 images/s; on the loaded two-core test machine it
+    # fused 80 % of the sets (latest-value QoS drops the rest), on a quiet one nearly all.
+    coverage = 0.95 if rate == 1.0 else 0.5
+    assert len(legs) >= coverage * sets, f'{len(legs)} leg lengths for {sets} frame sets'
     if FREE_RUNNING:
         keys = np.array(sorted(truth))
         table = np.array([truth[k] for k in keys])
