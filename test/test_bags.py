@@ -144,8 +144,8 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
         'backend': 'bag', 'bag_path': str(bag), 'replay_rate': rate}}}))
     replayed = tmp_path / 'replayed'
-    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths',
-                       *[f'{c}/camera_info' for c in CAMERAS]))
+    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths', 'pose',
+                       *[f'{c}/{t}' for c in CAMERAS for t in ('camera_info', 'marker')]))
     try:
         pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
                                      str(span_s / rate + 5.0), '--ros-args', '--params-file',
@@ -181,7 +181,13 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     # At 2x the detector must keep up with 60 images/s; on the loaded two-core test machine it
     # fused 80 % of the sets (latest-value QoS drops the rest), on a quiet one nearly all.
     coverage = 0.95 if rate == 1.0 else 0.5
-    assert len(legs) >= coverage * sets, f'{len(legs)} leg lengths for {sets} frame sets'
+    if len(legs) < coverage * sets:    # say where the sets were lost
+        from geometry_msgs.msg import PolygonStamped, PoseStamped
+        markers = {c: len(read_topic(replayed, f'/stewart/{c}/marker', PolygonStamped))
+                   for c in CAMERAS}
+        poses = len(read_topic(replayed, '/stewart/pose', PoseStamped))
+        pytest.fail(f'{len(legs)} leg lengths for {sets} frame sets (markers {markers}, '
+                    f'poses {poses}); estimator: {pipe.stderr[-1500:]}')
     if FREE_RUNNING:
         keys = np.array(sorted(truth))
         table = np.array([truth[k] for k in keys])
