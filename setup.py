@@ -16,6 +16,7 @@ EXECUTABLES = {
     'leg_controller': 'stewart_vision.ros.leg_controller:main',
     'monitor': 'stewart_vision.ros.monitor:main',
     'viewer': 'stewart_vision.ros.viewer:main',
+    'record': 'stewart_vision.ros.record:main',
     'calibrate_intrinsics': 'stewart_vision.tools.calibrate_intrinsics:main',
     'calibrate_extrinsics': 'stewart_vision.tools.calibrate_extrinsics:main',
     'calibrate_paper': 'stewart_vision.tools.calibrate_paper:main',

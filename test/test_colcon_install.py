@@ -11,7 +11,8 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXECUTABLES = ['pipeline', 'sim', 'camera', 'marker_detector', 'pose_estimator',
                'inverse_kinematics', 'leg_controller', 'monitor', 'calibrate_intrinsics',
-               'calibrate_extrinsics', 'calibrate_paper', 'print_markers', 'viewer', 'report']
+               'calibrate_extrinsics', 'calibrate_paper', 'print_markers', 'viewer', 'report',
+               'record']
 
 
 @pytest.fixture(scope='module')

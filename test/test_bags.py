@@ -1,0 +1,340 @@
+"""Record and replay through the ROS graph: ``record`` and ``pipeline`` as subprocesses (real
+DDS, loopback, this run's domain), the bags read back independently with the ``mcap`` library's
+reader and rclpy's deserializer (not rosbags, which writes them)."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import NonSeekingReader, make_reader
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from ros_helpers import Spinner
+from stewart_vision.camera.rig import nominal_cameras
+from stewart_vision.geometry.platform import load_platform
+from stewart_vision.recording.replay import ReplayTimeline
+from stewart_vision.ros.qos import SENSOR_QOS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CAMERAS = load_platform().cameras.names
+# The simulated cameras of the recorded session: triggered (identical stamps) until the
+# free-running sim cameras land (helper "sync"); then set FREE_RUNNING = True: the session runs
+# with trigger:=free_running, frame sets are counted per slowest camera and the truth is
+# interpolated at each published stamp.
+FREE_RUNNING = True
+SIM_CAMERA_PARAMS = ['-p', 'trigger:=free_running'] if FREE_RUNNING else []
+SESSION_S = 15.0          # wall seconds of simulated session (after the pipeline is built)
+SMALL = ['-p', 'width:=320', '-p', 'height:=240']
+
+
+def module(name, *args):
+    return [sys.executable, '-m', f'stewart_vision.ros.{name}', *args]
+
+
+def start(cmd):
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def stop(proc, sig=signal.SIGINT, timeout=30.0):
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def read_topic(bag, topic, msg_type):
+    """(log_time_ns, message) of one topic, read with the mcap library (seeking reader)."""
+    with open(next(p for p in (bag / n for n in os.listdir(bag)) if p.suffix == '.mcap'),
+              'rb') as f:
+        return [(m.log_time, deserialize_message(m.data, msg_type))
+                for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory):
+    """A simulated session (sim, three cameras, detector, estimator, IK, ground truth) recorded
+    by ``record`` in another process, stopped with Ctrl-C (SIGINT)."""
+    bag = tmp_path_factory.mktemp('bags') / 'session'
+    rec = start(module('record', '--output', str(bag)))
+    try:
+        pipe = subprocess.run(module('pipeline', '--duration', str(SESSION_S), '--quiet',
+                                     '--ros-args', *SMALL, *SIM_CAMERA_PARAMS),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, out, err = stop(rec)
+    assert rc == 0, err[-2000:]
+    return bag, out
+
+
+def test_record_writes_a_rosbag2_mcap_bag_the_mcap_reader_reads(session):
+    bag, out = session
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'mcap'
+    topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    for cam in CAMERAS:
+        for leaf in ('image_raw', 'camera_info', 'camera_pose', 'marker'):
+            assert f'/stewart/{cam}/{leaf}' in topics, sorted(topics)
+    for name in ('/stewart/pose', '/stewart/leg_lengths', '/stewart/ground_truth/pose',
+                 '/stewart/ground_truth/leg_lengths', '/diagnostics', '/clock'):
+        assert topics[name]['message_count'] > 0, name
+    image_qos = topics['/stewart/camera_a/image_raw']['topic_metadata']['offered_qos_profiles']
+    pose_qos = topics['/stewart/camera_a/camera_pose']['topic_metadata']['offered_qos_profiles']
+    assert image_qos[0]['reliability'] == 'best_effort'
+    assert pose_qos[0]['durability'] == 'transient_local'
+
+    with open(bag / 'session.mcap', 'rb') as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        by_topic = {c.topic: c for c in summary.channels.values()}
+        counts = summary.statistics.channel_message_counts
+        for name, t in topics.items():
+            channel = by_topic[name]
+            schema = summary.schemas[channel.schema_id]
+            assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg'
+            assert schema.name == t['topic_metadata']['type']
+            assert 'offered_qos_profiles' in channel.metadata
+            assert counts.get(channel.id, 0) == t['message_count'], name
+        image_schema = summary.schemas[by_topic['/stewart/camera_a/image_raw'].schema_id]
+        assert image_schema.name == 'sensor_msgs/msg/Image'
+        assert b'uint8[] data' in image_schema.data
+    info = read_topic(bag, '/stewart/camera_a/camera_info', CameraInfo)[-1][1]
+    assert (info.width, info.height) == (320, 240)
+    assert np.allclose(np.reshape(info.k, (3, 3)),
+                       nominal_cameras(load_platform(), 320, 240)['camera_a'].k)
+    progress = [line for line in out.splitlines() if line.startswith('record: ')]
+    assert len(progress) >= SESSION_S - 2
+    assert ' messages, ' in progress[-2] and ' MB, ' in progress[-2] and ' s recorded' in \
+        progress[-2]
+
+
+def recorded_sets(bag):
+    """Recorded image stamps per camera and the number of frame sets the session holds."""
+    stamps = {c: [stamp_ns(m.header) for _, m in
+                  read_topic(bag, f'/stewart/{c}/image_raw', Image)] for c in CAMERAS}
+    if FREE_RUNNING:
+        sets = min(len(s) for s in stamps.values())
+    else:
+        sets = len(set.intersection(*(set(s) for s in stamps.values())))
+    return stamps, sets
+
+
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp_path, rate):
+    bag, _ = session
+    stamps, sets = recorded_sets(bag)
+    assert sets >= 20, f'only {sets} frame sets recorded'
+    truth = {stamp_ns(m.header): np.array(m.position) for _, m in
+             read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
+    span_s = (max(max(s) for s in stamps.values()) - min(min(s) for s in stamps.values())) / 1e9
+    params = tmp_path / 'replay.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'backend': 'bag', 'bag_path': str(bag), 'replay_rate': rate}}}))
+    replayed = tmp_path / 'replayed'
+    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths', 'pose',
+                       *[f'{c}/{t}' for c in CAMERAS for t in ('camera_info', 'marker')]))
+    try:
+        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
+                                     str(span_s / rate + 5.0), '--ros-args', '--params-file',
+                                     str(params)),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, _, err = stop(rec, signal.SIGTERM)
+    assert rc == 0, err[-2000:]
+
+    # The cameras log one timeline; it maps every replayed stamp onto a recorded one (exactly
+    # at 1x, to the ns at 2x).
+    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
+    assert len(logged) == 1, pipe.stderr[-2000:]
+    origin, start_ns = (int(v) for v in logged.pop())
+    timeline = ReplayTimeline(origin, start_ns, rate)
+    every = np.array(sorted(set().union(*stamps.values())))
+
+    def recorded_stamp(replay_ns):
+        guess = timeline.recorded_ns(replay_ns)
+        nearest = int(every[np.argmin(np.abs(every - guess))])
+        assert abs(nearest - guess) <= (0 if rate == 1.0 else 1), (guess, nearest)
+        return nearest
+
+    for cam in CAMERAS:
+        infos = [stamp_ns(m.header) for _, m in
+                 read_topic(replayed, f'/stewart/{cam}/camera_info', CameraInfo)]
+        got = {recorded_stamp(s) for s in infos}
+        assert got <= set(stamps[cam]) and len(got) >= 0.95 * len(stamps[cam]), cam
+
+    legs = [(recorded_stamp(stamp_ns(m.header)), np.array(m.position))
+            for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
+    # At 2x the detector must keep up with 60 images/s; on the loaded two-core test machine it
+    # fused 80 % of the sets (latest-value QoS drops the rest), on a quiet one nearly all.
+    coverage = 0.95 if rate == 1.0 else 0.5
+    if len(legs) < coverage * sets:    # say where the sets were lost
+        from geometry_msgs.msg import PolygonStamped, PoseStamped
+        markers = {c: len(read_topic(replayed, f'/stewart/{c}/marker', PolygonStamped))
+                   for c in CAMERAS}
+        poses = len(read_topic(replayed, '/stewart/pose', PoseStamped))
+        pytest.fail(f'{len(legs)} leg lengths for {sets} frame sets (markers {markers}, '
+                    f'poses {poses}); estimator: {pipe.stderr[-1500:]}')
+    if FREE_RUNNING:
+        keys = np.array(sorted(truth))
+        table = np.array([truth[k] for k in keys])
+        errors = [lg - np.array([np.interp(s, keys, table[:, i]) for i in range(6)])
+                  for s, lg in legs]
+    else:
+        # (a truth message the recorder lost under load leaves its set unjudged)
+        errors = [lg - truth[s] for s, lg in legs if s in truth]
+        assert len(errors) >= 0.9 * len(legs), f'truth for {len(errors)} of {len(legs)}'
+    rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
+    live = {stamp_ns(m.header): np.array(m.position) for _, m in
+            read_topic(bag, '/stewart/leg_lengths', JointState)}
+    same = [np.abs(lg - live[s]).max() for s, lg in legs if s in live]
+    # Bit-identical images give the live session's leg lengths again (up to the detector's
+    # tracking state, which differs where the live run dropped a frame).
+    assert len(same) >= 0.5 * len(legs) and np.median(same) <= 1e-9, same
+    assert max(same) <= 5e-5, same
+    assert rms_mm <= 0.05, f'{rms_mm:.4f} mm RMS against the recorded ground truth'
+
+
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_keeps_the_recorded_timing(session, ros_context, rate):
+    """Replayed frames of one camera arrive at the recorded intervals divided by the rate
+    (interval error: median <= 5 ms, 90th percentile <= 30 ms; arrival after the frame's
+    replay stamp: median <= 10 ms), and are stamped on the replay timeline to the ns."""
+    from stewart_vision.ros.camera import CameraNode
+    from rclpy.node import Node
+    bag, _ = session
+    stamps, _ = recorded_sets(bag)
+    recorded = stamps['camera_b']
+    origin = min(min(s) for s in stamps.values())
+    start_s = time.time() + 2.0
+    cam = CameraNode(camera_name='camera_b', context=ros_context, parameter_overrides=[
+        Parameter('camera_name', value='camera_b'), Parameter('backend', value='bag'),
+        Parameter('bag_path', value=str(bag)), Parameter('replay_rate', value=rate),
+        Parameter('replay_start_s', value=start_s)])
+    probe = Node('timing_probe', context=ros_context)
+    got = []
+    probe.create_subscription(Image, '/stewart/camera_b/image_raw',
+                              lambda m: got.append((time.time_ns(), stamp_ns(m.header))),
+                              SENSOR_QOS)
+    spin = Spinner(ros_context, [cam, probe])
+    try:
+        span = (recorded[-1] - origin) / 1e9 / rate
+        spin.wait_for(lambda: len(got) >= len(recorded), 2.0 + span + 5.0)
+    finally:
+        spin.stop()
+    assert len(got) >= 0.9 * len(recorded), f'{len(got)} of {len(recorded)} frames'
+    timeline = ReplayTimeline(origin, int(start_s * 1e9), rate)
+    by_stamp = {timeline.replay_ns(s): s for s in recorded}
+    assert all(s in by_stamp for _, s in got)      # stamps on the replay timeline, to the ns
+    arrival = np.array([a for a, _ in got], float)
+    expected = np.array([by_stamp[s] for _, s in got], float) / rate
+    error_ms = (np.diff(arrival) - np.diff(expected)) / 1e6
+    late_ms = (arrival - np.array([s for _, s in got], float)) / 1e6
+    # Tolerances for a loaded two-core machine; on a quiet one all of these are ~1-3 ms.
+    assert np.percentile(np.abs(error_ms), 50) <= 5.0, error_ms
+    assert np.percentile(np.abs(error_ms), 90) <= 30.0, error_ms
+    assert 0.0 <= np.percentile(late_ms, 50) <= 10.0, late_ms
+
+
+def test_record_stops_after_its_duration_and_a_bag_without_the_camera_is_one_line(tmp_path):
+    bag = tmp_path / 'empty'
+    proc = subprocess.run(module('record', '--output', str(bag), '--duration', '1.5',
+                                 '/stewart/no_such_topic'),
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert (bag / 'metadata.yaml').is_file()
+    for path, message in ((bag, 'has no images of camera_a'),
+                          (tmp_path / 'missing', 'does not exist'),
+                          (tmp_path, 'cannot read bag')):
+        cam = subprocess.run(module('camera', '--ros-args', '-p', 'backend:=bag',
+                                    '-p', f'bag_path:={path}'),
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert cam.returncode == 2, cam.stderr
+        assert message in cam.stderr and 'Traceback' not in cam.stderr + cam.stdout
+        assert len(cam.stderr.strip().splitlines()) == 1, cam.stderr
+    # The pipeline stops the same way (its first camera cannot open the bag).
+    pipe = subprocess.run(module('pipeline', '--no-sim', '--ros-args', '-p', 'backend:=bag',
+                                 '-p', f'bag_path:={tmp_path / "missing"}'),
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert pipe.returncode == 2 and 'does not exist' in pipe.stderr, pipe.stderr
+    assert 'Traceback' not in pipe.stderr + pipe.stdout
+
+
+def test_a_killed_recorder_leaves_a_readable_bag_that_record_repairs(ros_context, tmp_path):
+    from rclpy.node import Node
+    from stewart_vision.ros.qos import RESULT_QOS
+    node = Node('legs_source', namespace='/stewart', context=ros_context)
+    pub = node.create_publisher(JointState, 'leg_lengths', RESULT_QOS)
+    sent = [0]
+
+    def publish():
+        sent[0] += 1
+        pub.publish(JointState(name=['leg_1'], position=[float(sent[0])]))
+    node.create_timer(0.02, publish)
+    spin = Spinner(ros_context, [node])
+    bag = tmp_path / 'killed'
+    rec = start(module('record', '--output', str(bag), 'leg_lengths'))
+    try:
+        lines = []
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            line = rec.stdout.readline()
+            lines.append(line)
+            if line.startswith('record: ') and int(line.split()[1]) >= 100:
+                break
+        rec.send_signal(signal.SIGKILL)
+        rec.communicate(timeout=10)
+    finally:
+        spin.stop()
+    flushed = int(lines[-1].split()[1])
+    assert flushed >= 100, lines
+    assert not (bag / 'metadata.yaml').exists()
+
+    # The .mcap alone: the mcap library's streaming reader gets every flushed message.
+    values = []
+    with open(bag / 'killed.mcap', 'rb') as f:
+        try:
+            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                assert channel.topic == '/stewart/leg_lengths'
+                values.append(deserialize_message(message.data, JointState).position[0])
+        except Exception:  # noqa: BLE001 - the record cut short by the kill
+            pass
+    assert len(values) >= flushed
+    assert values == [values[0] + i for i in range(len(values))]   # none lost or reordered
+
+    # Replay refuses it with one line pointing at the repair; record --repair completes it.
+    cam = subprocess.run(module('camera', '--ros-args', '-p', 'backend:=bag',
+                                '-p', f'bag_path:={bag}'),
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert cam.returncode == 2 and 'record --repair' in cam.stderr, cam.stderr
+    fix = subprocess.run(module('record', '--repair', str(bag)), cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert fix.returncode == 0, fix.stderr
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == len(values)
+    repaired = [m.position[0] for _, m in read_topic(bag, '/stewart/leg_lengths', JointState)]
+    assert repaired == values
+
+
+def test_replay_timeline_is_one_offset_at_1x_and_scaled_at_2x():
+    t = ReplayTimeline(origin_ns=5_000_000_000, start_ns=1_800_000_000_000_000_000)
+    assert t.replay_ns(5_000_000_000) == 1_800_000_000_000_000_000
+    assert t.replay_ns(5_123_456_789) - t.replay_ns(5_000_000_001) == 123_456_788
+    assert t.recorded_ns(t.replay_ns(7_654_321_987)) == 7_654_321_987
+    fast = ReplayTimeline(5_000_000_000, 10, rate=2.0)
+    assert fast.replay_ns(6_000_000_000) == 10 + 500_000_000
+    with pytest.raises(ValueError, match='rate'):
+        ReplayTimeline(0, 0, rate=0.0)
