@@ -152,12 +152,17 @@ def _run_node(node_factory, summary: str, specs: tuple[Param, ...], args=None) -
         print(f'[ERROR] {problem}', file=sys.stderr)
         return 2
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     node = None
     code = 0
     try:
+        # The executor is made before the node: a signal that arrives during the node's (long)
+        # start-up then finds it whole (an executor half-built on a context that a signal shut
+        # down prints an 'Exception ignored' traceback when it is collected).
+        executor = SingleThreadedExecutor()
         node = node_factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
