@@ -161,3 +161,16 @@ def test_a_triggered_rig_skips_a_set_with_a_dropped_frame_instead_of_mixing_stam
     # The same rig turned free-running is noticed within a few periods.
     later = feed(sync, free_running((0, 11, 23), 30, start=12_000 * MS))
     assert len(later) >= 20 and all(0 < s.skew_ns <= sync.window_ns for s in later[-10:])
+
+
+def test_a_triggered_rig_never_mixes_stamps_while_it_starts():
+    """Triggered cameras that lose a frame while starting (camera_b's second): the periods
+    are known after one interval, before the rig has shown it is triggered (three zero-skew
+    sets), and a window of one period used to open and fuse frames 100 ms apart (a leg 1 mm
+    off at 25 mm/s). Now stamps are only mixed once the cameras have shown they share none."""
+    sync = FrameSetSynchronizer(CAMS, 500 * MS)
+    events = [e for e in free_running((0, 0, 0), 12)
+              if not (e[0] == 'camera_b' and e[1] == 10_000 * MS + PERIOD)]
+    sets = feed(sync, events)
+    assert len(sets) >= 8
+    assert all(s.skew_ns == 0 for s in sets), [s.skew_ns for s in sets]

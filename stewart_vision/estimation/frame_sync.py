@@ -148,6 +148,10 @@ class FrameSet:
         return max(self.stamps.values()) - min(self.stamps.values())
 
 
+# Stamps per camera, none shared with another camera, before the window opens.
+_FREE_RUN_EVIDENCE = 3
+
+
 class FrameSetSynchronizer:
     """Builds frame sets from free-running (or triggered) cameras; see the module doc.
 
@@ -178,6 +182,7 @@ class FrameSetSynchronizer:
         self.last_problem = ''          # the last refusal, until a set is formed
         self.waiting = 'no measurement yet'
         self._last_now: int | None = None
+        self._free_running = False      # kept by reset(): a clock jump does not change the rig
         self.reset()
 
     def reset(self) -> None:
@@ -187,6 +192,7 @@ class FrameSetSynchronizer:
         self._closer: str | None = None
         self._recent_skews: deque = deque(maxlen=8)
         self._last_set_ns = 0
+        self._recent_stamps = {c: deque(maxlen=_FREE_RUN_EVIDENCE) for c in self.cameras}
 
     @property
     def window_ns(self) -> int:
@@ -196,9 +202,21 @@ class FrameSetSynchronizer:
         if self.fixed_window_ns is not None:
             return self.fixed_window_ns
         period = self._period()
-        if period is None or self.triggered:
+        if period is None or self.triggered or not self.free_running:
             return 0
         return min(period, self.max_age_ns)
+
+    @property
+    def free_running(self) -> bool:
+        """The cameras do not share stamps: each has given its last few stamps and no stamp
+        appears at two cameras. Until then (start-up, after a reset) only identical stamps are
+        fused, so a triggered rig that loses a frame while starting never mixes stamps."""
+        if not self._free_running:
+            recent = [set(self._recent_stamps[c]) for c in self.cameras]
+            if all(len(r) >= _FREE_RUN_EVIDENCE for r in recent) and not any(
+                    a & b for i, a in enumerate(recent) for b in recent[i + 1:]):
+                self._free_running = True
+        return self._free_running
 
     @property
     def triggered(self) -> bool:
@@ -243,6 +261,7 @@ class FrameSetSynchronizer:
                          f'(by {(previous - stamp_ns) / 1e9:.3f} s) refused')
             return None
         self._periods[camera].add(stamp_ns)
+        self._recent_stamps[camera].append(stamp_ns)
         if now_ns - stamp_ns > self.max_age_ns:
             self._refuse('stale', f'{camera}: measurement {(now_ns - stamp_ns) / 1e9:.3f} s old '
                          f'(max_age {self.max_age_ns / 1e9:g} s) refused')

@@ -15,6 +15,7 @@ Ctrl-C, SIGINT and SIGTERM end a node with exit code 0 and no traceback.
 
 from __future__ import annotations
 
+import signal
 import sys
 
 from stewart_vision.ros.parameter_spec import Param, markdown_table
@@ -98,9 +99,27 @@ def clock_remap_args(argv) -> list[str]:
     return argv + ['-r', f'/clock:={ns.rstrip("/")}/clock']
 
 
+_ROS_STARTED = False
+
+
+def _on_sigint(signum, frame) -> None:
+    """Python's SIGINT handler. Before rclpy.init a Ctrl-C stops the process as usual
+    (KeyboardInterrupt); afterwards rclpy's own handler, which runs first and then calls this
+    one, has already shut the context down, so every spin returns: raising KeyboardInterrupt
+    as well would land in whatever Python code runs at that instant (a __del__, an executor's
+    wake-up) and print an 'Exception ignored' traceback."""
+    if not _ROS_STARTED:
+        raise KeyboardInterrupt
+
+
 def prepare(argv) -> tuple[list[str] | None, str | None]:
     """What every executable does before rclpy.init: (argv to init with, or None, and the
-    one-line error). Sets the transport profile in this process's environment."""
+    one-line error). Sets the transport profile in this process's environment and the SIGINT
+    handler (see _on_sigint)."""
+    global _ROS_STARTED
+    _ROS_STARTED = False
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_sigint)
     apply_transport_profile()
     for path in params_files(argv):
         problem = params_file_problem(path)
@@ -113,10 +132,12 @@ def init(argv) -> str | None:
     """rclpy.init with the prepared argv; a one-line error instead of RCLError's traceback."""
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
+    global _ROS_STARTED
     try:
         rclpy.init(args=argv)
     except RCLError as exc:
         return ' '.join(str(exc).split(', at ')[0].split())
+    _ROS_STARTED = True
     return None
 
 
