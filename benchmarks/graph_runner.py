@@ -187,7 +187,7 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
             ik = InverseKinematicsNode(namespace=ns)
             _timed(det, '_on_image', rec['detect'],
                    lambda c, m: (stamp_to_ns(m.header.stamp), c))
-            _timed(est, '_fuse', rec['fuse'], lambda fs, stamp: stamp_to_ns(stamp))
+            _timed(est, '_fuse', rec['fuse'], lambda fs: fs.stamp_ns)
             _timed(ik, '_on_pose', rec['ik'], lambda m: stamp_to_ns(m.header.stamp))
             nodes += [det, est, ik]
         rec['img'] = {c: intra_process.publisher(player, player.create_publisher(

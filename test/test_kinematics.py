@@ -95,9 +95,10 @@ def test_pose_helpers_round_trip():
         Pose([np.nan, 0, 0])
 
 
-def test_the_hand_written_matrix_to_quaternion_agrees_with_scipy():
+def test_the_hand_written_rotation_conversions_agree_with_scipy():
     from scipy.spatial.transform import Rotation
-    from stewart_vision.geometry.pose import matrix_to_quaternion
+    from stewart_vision.geometry.pose import (matrix_to_quaternion, matrix_to_rotation_vector,
+                                              quaternion_to_matrix, rotation_vector_to_matrix)
     rotations = Rotation.random(500, random_state=3)
     # The branches of Shepperd's method: near-identity, and half turns about each axis.
     special = Rotation.from_rotvec([[1e-9, 0, 0], [np.pi, 0, 0], [0, np.pi, 0], [0, 0, np.pi],
@@ -108,6 +109,10 @@ def test_the_hand_written_matrix_to_quaternion_agrees_with_scipy():
         want = want if want[3] >= 0 else -want
         assert q[3] >= 0
         assert np.allclose(q, want, atol=1e-9) or np.allclose(q, -want, atol=1e-9)
+        assert np.allclose(quaternion_to_matrix(r.as_quat()), r.as_matrix(), atol=1e-12)
+        assert np.allclose(rotation_vector_to_matrix(r.as_rotvec()), r.as_matrix(), atol=1e-12)
+        assert np.allclose(rotation_vector_to_matrix(matrix_to_rotation_vector(r.as_matrix())),
+                           r.as_matrix(), atol=1e-9)
 
 
 def test_bad_platform_descriptions_are_refused():

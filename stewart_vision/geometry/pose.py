@@ -1,5 +1,9 @@
-"""Rigid poses: a position in metres and a unit quaternion, with REP 103 roll/pitch/yaw helpers
-(conversions by scipy's Rotation).
+"""Rigid poses: a position in metres and a unit quaternion, with REP 103 roll/pitch/yaw helpers.
+
+Roll/pitch/yaw go through scipy's Rotation. The four conversions on the estimator's hot path
+(quaternion <-> matrix, rotation vector <-> matrix) are written here once, by hand: scipy 1.17
+builds a Rotation in 50-200 us here, 5-15x these, and a frame set makes dozens of them;
+test/test_kinematics.py holds each to scipy's result.
 
 Quaternions are stored in ROS order (x, y, z, w). Roll, pitch and yaw are fixed-axis rotations
 about x, y, z applied in that order, so R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (REP 103).
@@ -8,6 +12,7 @@ about x, y, z applied in that order, so R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (REP 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import functools
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -16,16 +21,18 @@ from scipy.spatial.transform import Rotation
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices from quaternions (x, y, z, w), shape (..., 4) -> (..., 3, 3)."""
     q = np.asarray(q, dtype=float)
-    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
 
 
 def matrix_to_quaternion(r: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w) with w >= 0 from one rotation matrix (3, 3).
-
-    The one conversion kept by hand (Shepperd's method): scipy 1.17's ``Rotation.from_matrix``
-    takes about 0.2 ms a call here, 14x this, and every pose estimate makes several;
-    test/test_kinematics.py holds it to scipy's result.
-    """
+    """Quaternion (x, y, z, w) with w >= 0 from one rotation matrix (3, 3) (Shepperd's
+    method)."""
     r = np.asarray(r, dtype=float)
     trace = np.trace(r)
     if trace > 0:
@@ -55,13 +62,23 @@ def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
 
 
 def rotation_vector_to_matrix(v: np.ndarray) -> np.ndarray:
-    """Rotation of angle |v| (radians) about v (Rodrigues' formula, by scipy)."""
-    return Rotation.from_rotvec(np.asarray(v, dtype=float)).as_matrix()
+    """Rodrigues' formula (the one copy): rotation of angle |v| (radians) about v."""
+    v = np.asarray(v, dtype=float)
+    angle = np.linalg.norm(v)
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    if angle < 1e-12:
+        return np.eye(3) + k
+    k /= angle
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
 
 
 def matrix_to_rotation_vector(r: np.ndarray) -> np.ndarray:
     """Rotation vector (axis times angle, radians) of a rotation matrix."""
-    return Rotation.from_quat(matrix_to_quaternion(r)).as_rotvec()
+    q = matrix_to_quaternion(r)
+    s = np.linalg.norm(q[:3])
+    if s < 1e-12:
+        return 2.0 * q[:3]
+    return q[:3] / s * 2.0 * np.arctan2(s, q[3])
 
 
 @dataclass(frozen=True)
@@ -90,9 +107,12 @@ class Pose:
     def from_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> 'Pose':
         return Pose.from_matrix(rpy_to_matrix(roll, pitch, yaw), [x, y, z])
 
-    @property
+    @functools.cached_property
     def rotation(self) -> np.ndarray:
-        return quaternion_to_matrix(self.quaternion)
+        """The rotation matrix (3, 3), computed once per pose; read-only."""
+        r = quaternion_to_matrix(self.quaternion)
+        r.flags.writeable = False
+        return r
 
     def rpy(self) -> np.ndarray:
         return matrix_to_rpy(self.rotation)
