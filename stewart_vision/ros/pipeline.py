@@ -15,6 +15,7 @@ a node thread that dies with an error stops it with exit code 1.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 import time
@@ -108,8 +109,11 @@ def _spin(executor, name: str, errors: list) -> None:
         pass
     except Exception as exc:  # noqa: BLE001 - reported, and the pipeline stops
         if executor.context.ok():
+            import traceback
             errors.append(f'{name}: {exc!r}')
             print(f'[ERROR] node {name} stopped: {exc!r}', file=sys.stderr, flush=True)
+            if os.environ.get('STEWART_VISION_DEBUG'):
+                traceback.print_exc()
 
 
 def main(args=None) -> int:
