@@ -248,7 +248,7 @@ def test_a_camera_that_stops_is_an_error_within_a_second_never_found(ros_context
         dt = wait_level(spin, probe, 'camera_b', ERROR, t0)
         assert dt is not None and dt <= DETECT_S, dt
         assert 'no images' in probe.status('camera_b').message
-        time.sleep(0.6)
+        time.sleep(max(0.0, t0 + DETECT_S + 0.6 - time.monotonic()))   # reports after 1 s
         late = [s for t, s in probe.diag if t > t0 + DETECT_S and 'camera_b' in s.name]
         assert late and all(s.level[0] == ERROR and s.message != 'found' for s in late)
         assert probe.status('camera_a').level[0] == OK
