@@ -141,6 +141,17 @@ def init(argv) -> str | None:
     return None
 
 
+def start(argv) -> list[str] | None:
+    """prepare() and init(): the argv ROS was started with, or None after printing the one
+    error line (the caller exits 2)."""
+    argv, problem = prepare(argv)
+    problem = problem or init(argv)
+    if problem:
+        print(f'[ERROR] {problem}', file=sys.stderr)
+        return None
+    return argv
+
+
 def stopping() -> bool:
     """True once the default context is shut down (a signal arrived, or rclpy.shutdown)."""
     import rclpy
@@ -167,10 +178,8 @@ def _run_node(node_factory, summary: str, specs: tuple[Param, ...], args=None) -
     if wants_help(argv):
         print_help(summary, specs)
         return 0
-    argv, problem = prepare(argv)
-    problem = problem or init(argv)
-    if problem:
-        print(f'[ERROR] {problem}', file=sys.stderr)
+    argv = start(argv)
+    if argv is None:
         return 2
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor

@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 
-from stewart_vision.ros.entry import init, prepare, stopping
+from stewart_vision.ros.entry import start, stopping
 
 USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet]
                 [--foxglove [--foxglove-port N]] [--ros-args ...]
@@ -134,10 +134,7 @@ def _main(args=None) -> int:
     if opts.help:
         print(USAGE)
         return 0
-    argv, problem = prepare(argv)
-    problem = problem or init(argv)
-    if problem:
-        print(f'[ERROR] {problem}', file=sys.stderr)
+    if start(argv) is None:
         return 2
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

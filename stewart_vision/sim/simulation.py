@@ -60,6 +60,15 @@ def render_camera(renderer, data, camera) -> np.ndarray:
         return renderer.render()
 
 
+def average_blocks(img: np.ndarray, s: int) -> np.ndarray:
+    """An image rendered ``s`` times larger, averaged over s x s blocks (the pixel-area
+    integration of a real sensor); ``s == 1`` returns it as it is."""
+    if s <= 1:
+        return img
+    h, w = img.shape[0] // s, img.shape[1] // s
+    return np.rint(img.reshape(h, s, w, s, 3).mean(axis=(1, 3))).astype(np.uint8)
+
+
 def demo_pose(platform: Platform, t: float, fraction: float = 0.8) -> Pose:
     """A smooth multi-axis trajectory inside ``fraction`` of the envelope (t in seconds)."""
     tr, rot = platform.envelope.translation_m * fraction, platform.envelope.rotation_rad * fraction
@@ -187,12 +196,7 @@ class PlatformSimulation:
         if self._renderer is None:
             self._renderer = new_offscreen_renderer(self.model, self.height * self.supersample,
                                                     self.width * self.supersample)
-        img = render_camera(self._renderer, self.data, cid)
-        s = self.supersample
-        if s > 1:
-            img = img.reshape(self.height, s, self.width, s, 3).mean(axis=(1, 3))
-            img = np.rint(img).astype(np.uint8)
-        return img
+        return average_blocks(render_camera(self._renderer, self.data, cid), self.supersample)
 
     def close(self) -> None:
         renderer, self._renderer = self._renderer, None

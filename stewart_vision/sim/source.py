@@ -19,8 +19,8 @@ from stewart_vision.camera.sources import CameraSourceError
 from stewart_vision.geometry.platform import Platform
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.sim.lens import DistortingRenderer, simulation_lens
-from stewart_vision.sim.simulation import (PlatformSimulation, close_offscreen_renderer,
-                                           new_offscreen_renderer)
+from stewart_vision.sim.simulation import (PlatformSimulation, average_blocks,
+                                           close_offscreen_renderer, new_offscreen_renderer)
 
 # STEWART_VISION_SHARED_SCENE=0: one model per camera, as before (for benchmarks).
 SHARE_SCENES = os.environ.get('STEWART_VISION_SHARED_SCENE', '1') != '0'
@@ -61,11 +61,7 @@ class SharedScene:
         gl = getattr(renderer, '_gl_context', None)
         with gl.as_current() if hasattr(gl, 'as_current') else contextlib.nullcontext():
             img = renderer.render()
-        s = sim.supersample
-        if s > 1:
-            img = img.reshape(sim.height, s, sim.width, s, 3).mean(axis=(1, 3))
-            img = np.rint(img).astype(np.uint8)
-        return img
+        return average_blocks(img, sim.supersample)
 
     def close(self) -> None:
         renderers, self._renderers = self._renderers, {}
