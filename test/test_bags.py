@@ -205,8 +205,8 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     # tracking state, which differs where the live run dropped a frame, and, with free-running
     # cameras, the skew compensation's velocity model, which the replay starts afresh: a few
     # nanometres).
-    assert len(same) >= 0.5 * len(legs) and np.median(same) <= (1e-7 if FREE_RUNNING
-                                                                 else 1e-9), same
+    agree_m = 1e-7 if FREE_RUNNING else 1e-9
+    assert len(same) >= 0.5 * len(legs) and np.median(same) <= agree_m, same
     assert max(same) <= 5e-5, same
     assert rms_mm <= 0.05, f'{rms_mm:.4f} mm RMS against the recorded ground truth'
 
