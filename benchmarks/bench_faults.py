@@ -411,4 +411,10 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    code = main()
+    # The fault runs leave DDS and GL threads of rclpy/MuJoCo in this process; letting the
+    # interpreter's teardown race them ended in std::terminate (exit 134) once in CI. The
+    # tables are printed: flush and leave without the C++ static destructors.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -188,4 +188,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    code = main()
+    # As in bench_faults: leave without racing the server's and DDS's threads at teardown.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
