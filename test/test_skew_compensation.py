@@ -1,13 +1,14 @@
-"""Time-skew compensation against a closed-form constant-velocity motion (no ROS)."""
+"""Time-skew compensation against closed-form motions of the plate (no ROS)."""
 
 import numpy as np
 
+from stewart_vision.estimation import multiview_kernels as kernels
 from stewart_vision.estimation.motion import (ConstantVelocityModel, SkewCompensatedFusion,
                                               Twist, predict)
 from stewart_vision.estimation.multiview import MultiviewEstimator
 from stewart_vision.estimation.types import synthetic_measurements
 from stewart_vision.geometry.kinematics import inverse_kinematics
-from stewart_vision.geometry.pose import Pose
+from stewart_vision.geometry.pose import Pose, rotation_vector_to_matrix
 
 MS = 1_000_000
 V = np.array([0.05, -0.03, 0.02])        # m/s
@@ -95,11 +96,94 @@ def test_with_corner_noise_compensation_reaches_the_static_accuracy(platform, ca
     assert rms['plain'] > 5 * rms['comp'], rms
 
 
-def test_identity_motions_take_the_plain_fit(platform, cameras):
+A_LIN = np.array([0.3, -0.2, 0.15])      # m/s^2
+A_ANG = 0.5                              # rad/s^2 about one fixed axis
+TURN_S = 0.23                            # the velocity passes zero here, inside the envelope
+
+
+def accelerating(platform, t_ns):
+    """Closed form: the plate under constant linear acceleration and a rotation about one
+    fixed axis with constant angular acceleration (so the rotations commute); (pose, linear
+    velocity, angular velocity) at ``t_ns``."""
+    dt = (t_ns - 1000 * MS) * 1e-9
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    start = Pose.from_rpy(*(platform.home_pose.position + [0.002, -0.001, 0.003]),
+                          0.01, -0.02, 0.015)
+    angle = A_ANG * (0.5 * dt ** 2 - TURN_S * dt)
+    rot = rotation_vector_to_matrix(axis * angle) @ start.rotation
+    position = start.position + A_LIN * (0.5 * dt ** 2 - TURN_S * dt)
+    return (Pose.from_matrix(rot, position), A_LIN * (dt - TURN_S),
+            axis * A_ANG * (dt - TURN_S))
+
+
+def test_constant_acceleration_is_followed_exactly(platform, cameras):
+    """The joint fit's model holds the acceleration: a velocity fitted as a line through the
+    recent estimates lags it (by tens of micrometres of leg length here)."""
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    errors, twist_errors = [], []
+    for k in range(20):
+        stamps = {c: 1000 * MS + k * PERIOD + ph for c, ph in PHASES.items()}
+        ref = max(stamps.values())
+        meas = {c: synthetic_measurements(platform, {c: cameras[c]},
+                                          accelerating(platform, t)[0])[c]
+                for c, t in stamps.items()}
+        result, twist = fusion.fuse(meas, stamps, ref)
+        if k < 2:
+            assert not result.valid     # the window is filling
+            continue
+        assert result.valid, result.reason
+        truth_pose, v, w = accelerating(platform, ref)
+        errors.append(leg_error(platform, result.pose, truth_pose))
+        twist_errors.append((np.linalg.norm(twist.linear - v), np.linalg.norm(twist.angular - w)))
+    assert max(errors) < 1e-6, errors                  # metres
+    lin, ang = np.max(twist_errors, axis=0)
+    assert lin < 1e-5 and ang < 1e-3, (lin, ang)       # m/s, rad/s
+
+
+def test_a_jolt_restarts_the_window_and_is_never_published(platform, cameras):
+    """A 2 mm jump between two sets does not fit the motion model: that set is refused and
+    the window starts again from it; publishing resumes once it holds three sets."""
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    valid = []
+    for k in range(12):
+        stamps = {c: 1000 * MS + k * PERIOD + ph for c, ph in PHASES.items()}
+        shift = np.array([0.002, 0.0, 0.0]) if k >= 6 else np.zeros(3)
+        meas = {}
+        for c, t in stamps.items():
+            p = truth(platform, t, 0.2)
+            meas[c] = synthetic_measurements(platform, {c: cameras[c]},
+                                             Pose(p.position + shift, p.quaternion))[c]
+        result, _ = fusion.fuse(meas, stamps, max(stamps.values()))
+        valid.append(result.valid)
+        if k == 6:
+            assert 'restarted' in result.reason and 'rms residual' in result.reason, \
+                result.reason
+    assert valid == [False, False, True, True, True, True,
+                     False, False, True, True, True, True], valid
+
+
+def test_project_moving_jacobian_matches_finite_differences(platform, cameras):
     est = MultiviewEstimator(platform, cameras)
-    pose = truth(platform, 1000 * MS)
-    meas = synthetic_measurements(platform, cameras, pose)
-    ident = {c: Pose(np.zeros(3)) for c in cameras}
-    a, b = est.estimate(meas), MultiviewEstimator(platform, cameras).estimate(meas, ident)
-    assert a.valid and b.valid
-    np.testing.assert_array_equal(a.pose.position, b.pose.position)
+    st = est._stack(tuple(platform.cameras.names) * 2)
+    n = len(st['model'])
+    dts = np.repeat(np.random.default_rng(0).uniform(-0.1, 0.0, n // 4), 4)
+    home = platform.home_pose
+    centre = home.position + 0.001
+    motion = np.array([0.05, -0.03, 0.02, 0.02, -0.01, 0.03, 0.1, 0.2, -0.3, 0.1, 0.2, -0.15])
+
+    def pixels(rot, t, m):
+        px, jac = np.empty((n, 2)), np.empty((2 * n, 18))
+        kernels.project_moving(st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'],
+                               st['distorted'], dts, rot, t, centre, m, px, jac, True)
+        return px.ravel(), jac
+
+    p0, jac = pixels(home.rotation, home.position, motion)
+    for k in range(18):
+        e = np.zeros(18)
+        e[k] = 1e-7
+        p1, _ = pixels(rotation_vector_to_matrix(e[3:6]) @ home.rotation, home.position + e[:3],
+                       motion + e[6:])
+        # The motion's angles are perturbed on the left (exp(d) exp(th), not exp(th + d)):
+        # exact at th = 0, within |th| ~ 5e-3 here.
+        np.testing.assert_allclose(jac[:, k], (p1 - p0) / 1e-7, rtol=0,
+                                   atol=1e-2 * np.abs(jac[:, k]).max() + 1e-6)

@@ -2,23 +2,29 @@
 
 Each camera of a free-running rig saw the plate at its own stamp ``t_i``. The estimator
 publishes the pose at the set's reference time ``t_ref`` (the newest stamp of the set) and
-accounts for the motion between the stamps with a constant-velocity model:
+accounts for the motion between the stamps by a joint fit of pose and motion to the corners at
+their own times:
 
-* :class:`ConstantVelocityModel` fits a twist (linear velocity ``v`` in m/s and angular
-  velocity ``w`` in rad/s, both in base_link axes) to the recent pose estimates: a least-squares
-  line through their positions and through their rotation vectors relative to the newest one,
-  over the last ``samples`` estimates not older than ``horizon_s``.
-* :func:`skew_motion` turns a twist into the base-frame rigid motion ``D_i`` of the plate over
-  ``dt = t_i - t_ref`` about the plate origin ``c``: ``x -> exp([w]x dt) (x - c) + c + v dt``,
-  which is exactly the constant-twist motion of the plate (``R_i = exp([w]x dt) R``,
-  ``p_i = p + v dt``).
-* :class:`SkewCompensatedFusion` fits the pose at ``t_ref`` with camera ``i`` seeing the plate
-  through ``D_i`` (:meth:`MultiviewEstimator.estimate`'s ``motions``), adds the result to the
-  model and returns it with the twist at ``t_ref``. While no twist is known (the first two
-  sets, after a gap longer than ``horizon_s`` or a reset), a skewed set is not the pose at any
-  one time: it only seeds the model, with its fit without the residual limit (so a
-  fast-moving plate is tracked too), and is returned as rejected, so never published.
-  Estimators without ``motions`` (the paper method) fuse every set uncompensated.
+* :class:`SkewCompensatedFusion` keeps the matched corners of the last ``window_sets`` frame
+  sets (those not older than ``horizon_s``) and fits, in one Levenberg-Marquardt problem
+  (:meth:`MultiviewEstimator.fit_motion`), the pose at ``t_ref`` and a constant-acceleration
+  motion about it: linear and angular velocity and acceleration in base_link axes, 18
+  unknowns from 8 residuals per camera image (144 with six sets of three cameras). Every fit
+  starts from the raw corners, so an error in one set's pose never feeds the next set's
+  compensation (a velocity fitted to past estimates does: with a model that follows
+  acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
+  ``t_ref``.
+  A skewed set is published only from a window of at least ``min_sets`` sets (the first sets
+  after a start, a gap longer than ``horizon_s`` or a reset are not the pose at any one time:
+  they only fill the window, and are returned as rejected). A set whose cameras share one
+  stamp (a triggered rig) is the plain fit of its own corners, with no motion model in its
+  pose; the window then only gives the twist. A window that the motion model does not fit
+  (an observation's residual above ``max_rms_residual_px``: a jolt, a misdetection) is cut
+  back to the newest set.
+* Estimators without a corner model (the paper method) fuse every set uncompensated, and
+  their twist comes from :class:`ConstantVelocityModel`: a least-squares line through the
+  positions and rotation vectors of the last ``samples`` estimates.
+* :func:`skew_motion` / :func:`predict`: the constant-twist motion of the plate (closed form).
 """
 
 from __future__ import annotations
@@ -27,7 +33,6 @@ from collections import deque
 import copy
 import dataclasses
 from dataclasses import dataclass
-import inspect
 
 import numpy as np
 
@@ -61,20 +66,16 @@ class ConstantVelocityModel:
     def reset(self) -> None:
         self._history.clear()
 
-    def add(self, stamp_ns: int, pose: Pose, seed: bool = False) -> None:
-        """Add an estimate at ``stamp_ns``; ``seed``: an uncompensated fit of a skewed set (it
-        lags its stamp), used only while fewer than two proper estimates are recent."""
+    def add(self, stamp_ns: int, pose: Pose) -> None:
+        """Add an estimate at ``stamp_ns``."""
         if self._history and stamp_ns <= self._history[-1][0]:
             self.reset()            # time went back: the history says nothing about now
-        self._history.append((int(stamp_ns), pose, bool(seed)))
+        self._history.append((int(stamp_ns), pose))
 
     def twist(self, at_ns: int) -> Twist | None:
         """The twist from the estimates within ``horizon_s`` before ``at_ns``; None with fewer
-        than two. Seeds and proper estimates are never mixed (their lags differ)."""
+        than two."""
         recent = [e for e in self._history if 0 <= at_ns - e[0] <= self.horizon_ns]
-        firm = [(t, p) for t, p, seed in recent if not seed]
-        seeds = [(t, p) for t, p, seed in recent if seed]
-        recent = firm if len(firm) >= 2 else seeds
         if len(recent) < 2:
             return None
         t0, ref = recent[-1]
@@ -100,75 +101,126 @@ def predict(pose: Pose, twist: Twist, dt_s: float) -> Pose:
     return skew_motion(twist, pose.position, dt_s).compose(pose)
 
 
-def skew_motions(stamps: dict, ref_ns: int, twist: Twist, centre) -> dict[str, Pose]:
-    """``D_i`` of each camera: the motion from ``ref_ns`` to its stamp (ns)."""
-    return {c: skew_motion(twist, centre, (t - ref_ns) * 1e-9) for c, t in stamps.items()}
-
-
 class SkewCompensatedFusion:
     """Fuses frame sets at their reference time and keeps the plate's twist (module doc).
 
     Args:
-        estimator: a pose estimator (``estimate(measurements[, motions])``).
+        estimator: a pose estimator; with ``fit_motion`` (multiview) the joint fit is used.
         compensate: False fuses every set as if all cameras saw one instant (the baseline).
+        window_sets: frame sets in the joint fit.
+        horizon_s: sets older than this before the newest leave the window.
+        min_sets: fewest sets a skewed set is published from (the constant-acceleration
+            model needs three distinct instants per camera).
     """
 
-    def __init__(self, estimator, compensate: bool = True, samples: int = 5,
-                 horizon_s: float = 1.0):
+    def __init__(self, estimator, compensate: bool = True, window_sets: int = 6,
+                 horizon_s: float = 1.0, min_sets: int = 3):
+        if not 1 <= min_sets <= window_sets:
+            raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
+        if not horizon_s > 0:
+            raise ValueError('the motion horizon must be > 0 s')
         self.estimator = estimator
         self.compensate = bool(compensate)
-        self.model = ConstantVelocityModel(samples, horizon_s)
-        try:
-            self._takes_motions = 'motions' in inspect.signature(estimator.estimate).parameters
-        except (TypeError, ValueError):
-            self._takes_motions = False
-        self.last_pose: tuple[int, Pose] | None = None
+        self.horizon_ns = int(horizon_s * 1e9)
+        self.min_sets = int(min_sets)
+        self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
+        self._state: tuple | None = None   # (ref_ns, rot, t, [v, w, a, alpha] at its origin)
+        self._joint = hasattr(estimator, 'fit_motion')
+        self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
 
     def reset(self) -> None:
+        self._window.clear()
+        self._state = None
         self.model.reset()
-        self.last_pose = None
         reset = getattr(self.estimator, 'reset', None)
         if reset is not None:
             reset()
 
-    def _seed(self, measurements: dict, ref_ns: int) -> None:
-        """Start the velocity model from a skewed set while no twist is known: its fit
-        (without the residual limit, which a moving plate's skewed set can fail) seeds the
-        model; it is never returned, so never published."""
-        config = getattr(self.estimator, 'config', None)
-        relaxed = self.estimator
-        if config is not None and hasattr(config, 'max_rms_residual_px'):
-            relaxed = copy.copy(self.estimator)
-            relaxed.config = dataclasses.replace(config, max_rms_residual_px=float('inf'))
-        seed = relaxed.estimate(measurements)
-        if seed.valid:
-            self.model.add(ref_ns, seed.pose, seed=True)
-            self.last_pose = (ref_ns, seed.pose)
-
     def fuse(self, measurements: dict, stamps: dict, ref_ns: int,
              ) -> tuple[PoseEstimate, Twist | None]:
         """The pose at ``ref_ns`` (ns) from measurements taken at ``stamps[camera]``, and the
-        twist at ``ref_ns`` (None while unknown: fewer than two recent estimates)."""
-        motions = None
+        twist at ``ref_ns`` (None while unknown)."""
         self.compensated = False
         skewed = any(t != ref_ns for t in stamps.values())
-        if self.compensate and skewed and self._takes_motions:
-            twist = self.model.twist(ref_ns)
-            if twist is None or self.last_pose is None:
-                # The motion between the stamps is unknown: an uncompensated pose of a skewed
-                # set is not the pose at any one time, so it only seeds the model.
-                self._seed(measurements, ref_ns)
-                return rejected('velocity unknown yet: skewed set used to start the '
-                                'constant-velocity model'), None
-            t_last, pose_last = self.last_pose
-            centre = predict(pose_last, twist, (ref_ns - t_last) * 1e-9).position
-            motions = skew_motions(stamps, ref_ns, twist, centre)
+        if not self._joint:
+            return self._fuse_estimates(measurements, ref_ns)
+        if self._window and ref_ns <= self._window[-1][0]:
+            self.reset()                      # time went back: the window says nothing now
+        while self._window and ref_ns - self._window[0][0] > self.horizon_ns:
+            self._window.popleft()
+        plain = None
+        if not (skewed and self.compensate) or not self._window:
+            plain = self.estimator.estimate(measurements)
+        start = self._predicted(ref_ns)
+        if start is None:
+            if plain is None or not plain.valid:
+                if not skewed or not self.compensate:
+                    return plain, None
+                plain = self._relaxed_fit(measurements)
+                if not plain.valid:
+                    return plain, None
+            start = (plain.pose.rotation, plain.pose.position, np.zeros(12))
+        rot, t, motion = start
+        matched = self.estimator.matched_corners(measurements, rot, t)
+        if len(matched) < getattr(self.estimator.config, 'min_markers', 1):
+            return (plain if plain is not None else
+                    rejected(f'{len(matched)} usable markers')), None
+        self._window.append((ref_ns, dict(stamps), matched))
+        fit, restarted = None, ''
+        if len(self._window) >= 2:
+            # Constant acceleration from three sets on (three instants per camera), constant
+            # velocity from two.
+            fit = self.estimator.fit_motion(
+                [(c, (ts[c] - ref_ns) * 1e-9, corners) for _, ts, m in self._window
+                 for c, corners in m.items()], rot, t,
+                motion if len(self._window) >= 3 else motion[:6])
+            if not fit.estimate.valid:        # the model does not fit: start over
+                restarted, fit = fit.estimate.reason, None
+                while len(self._window) > 1:
+                    self._window.popleft()
+                self._state = None
+        full = len(self._window) >= self.min_sets
+        twist = None
+        if fit is not None:
+            v, w = fit.velocity()
+            accel = fit.motion[6:] if len(fit.motion) == 12 else np.zeros(6)
+            pose = fit.estimate.pose
+            self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, accel]))
+            twist = Twist(v, w) if full else None
+        if skewed and self.compensate:
+            if fit is None or not full:
+                why = (f'motion window restarted ({restarted})' if restarted else
+                       f'motion window filling ({len(self._window)} of {self.min_sets} sets)')
+                return rejected(f'skewed set not published: {why}'), None
             self.compensated = True
-        result = (self.estimator.estimate(measurements, motions=motions) if motions
-                  else self.estimator.estimate(measurements))
+            return fit.estimate, twist
+        return plain, twist
+
+    def _predicted(self, ref_ns: int):
+        """(rot, t, motion) of the last fit carried to ``ref_ns`` by its motion; None without
+        a recent one."""
+        if self._state is None or ref_ns - self._state[0] > self.horizon_ns:
+            return None
+        t0, rot, pos, motion = self._state
+        dt = (ref_ns - t0) * 1e-9
+        v, w, a, alpha = motion[:3], motion[3:6], motion[6:9], motion[9:12]
+        turn = rotation_vector_to_matrix((w + alpha * dt / 2) * dt)
+        return (turn @ rot, pos + (v + a * dt / 2) * dt,
+                np.concatenate([v + a * dt, w + alpha * dt, a, alpha]))
+
+    def _relaxed_fit(self, measurements: dict) -> PoseEstimate:
+        """The plain fit without the residual limit: a moving plate's skewed set fails the
+        limit, yet its fit is a fine start for the joint fit (it is never published)."""
+        config = self.estimator.config
+        relaxed = copy.copy(self.estimator)
+        relaxed.config = dataclasses.replace(config, max_rms_residual_px=float('inf'))
+        return relaxed.estimate(measurements)
+
+    def _fuse_estimates(self, measurements: dict, ref_ns: int):
+        """Estimators without a corner model: the plain fit, the twist from its estimates."""
+        result = self.estimator.estimate(measurements)
         if not result.valid:
             return result, None
         self.model.add(ref_ns, result.pose)
-        self.last_pose = (ref_ns, result.pose)
         return result, self.model.twist(ref_ns)

@@ -21,7 +21,6 @@ Nothing here raises on bad measurements: :meth:`PoseEstimator.estimate` returns 
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 import itertools
 
@@ -47,6 +46,29 @@ class MultiviewConfig:
     max_iterations: int = 50
     check_workspace: bool = True
     cold_start_rms_px: float = 2.0      # try further starts when a fit ends above this
+
+
+@dataclass(frozen=True)
+class MotionFit:
+    """What :meth:`MultiviewEstimator.fit_motion` found.
+
+    ``estimate``: the pose at the reference time (rejected when the fit failed, did not
+    converge, or any observation's RMS corner residual is above ``max_rms_residual_px``; its
+    covariance is the pose block with the motion marginalised out); ``motion``:
+    [v, w(, a, alpha)] about ``centre`` (base axes, m/s, rad/s, m/s^2, rad/s^2); ``rms_px``:
+    each observation's RMS corner residual (px, in the order given)."""
+
+    estimate: PoseEstimate
+    motion: np.ndarray
+    centre: np.ndarray
+    rms_px: np.ndarray
+
+    def velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """(linear velocity of the plate origin, angular velocity) at the reference time."""
+        v, w = self.motion[:3], self.motion[3:6]
+        d = self.estimate.pose.position - self.centre
+        return v + np.array([w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2],
+                             w[0] * d[1] - w[1] * d[0]]), w.copy()
 
 
 class MultiviewEstimator:
@@ -212,34 +234,63 @@ class MultiviewEstimator:
         except Exception:  # noqa: BLE001 - an initialisation helper must never raise
             return None
 
-    def estimate(self, measurements: dict[str, MarkerMeasurement],
-                 motions: dict[str, Pose] | None = None) -> PoseEstimate:
-        """The plate pose from the measurements.
-
-        ``motions`` (optional, per camera): the base-frame rigid motion ``D_i`` that took the
-        plate from the reference time to the instant camera ``i`` saw it (a camera's corners
-        are the projection of ``D_i`` applied to the plate at the reference time), so the fit
-        is the pose at the reference time; the same as giving camera ``i`` the extrinsics
-        ``T_cam_base * D_i`` for this fit. None or all identity: the plain fit (fast path).
-        """
+    def estimate(self, measurements: dict[str, MarkerMeasurement]) -> PoseEstimate:
+        """The plate pose from the measurements (all taken at one instant)."""
         try:
-            if motions and any(not _is_identity(m) for m in motions.values()):
-                return self._estimate_moved(measurements, motions)
             return self._estimate(measurements)
         except Exception as exc:  # noqa: BLE001 - never raise on bad measurements
             return rejected(f'estimation failed: {exc!r}')
 
-    def _estimate_moved(self, measurements, motions: dict[str, Pose]) -> PoseEstimate:
-        """:meth:`_estimate` on a shallow copy whose cameras see the plate through ``D_i``."""
-        view = copy.copy(self)
-        view._cam_rt, view._stacks = {}, {}
-        for n, (rcb, tcb) in self._cam_rt.items():
-            d = motions.get(n)
-            view._cam_rt[n] = (rcb, tcb) if d is None else (rcb @ d.rotation,
-                                                            rcb @ d.position + tcb)
-        result = view._estimate(measurements)
-        self._last, self._last_rt = view._last, view._last_rt
-        return result
+    def matched_corners(self, measurements: dict[str, MarkerMeasurement], rot: np.ndarray,
+                        t: np.ndarray) -> dict[str, np.ndarray]:
+        """Each usable camera's corners (4, 2) px in the model's order, the order that best
+        fits the projection of the plate at (rot, t)."""
+        observed, _ = self._usable(measurements or {})
+        if not observed:
+            return {}
+        return self._match(observed, rot, t)
+
+    def fit_motion(self, observations: list[tuple[str, float, np.ndarray]], rot: np.ndarray,
+                   t: np.ndarray, start_motion: np.ndarray) -> MotionFit:
+        """The pose at the reference time and the plate's motion about it, fitted jointly to
+        corners seen at other times (multiview_kernels.project_moving).
+
+        ``observations``: (camera, dt_s, corners (4, 2) px in the model order, as
+        :meth:`matched_corners` gives them) with ``dt_s`` the capture time minus the reference
+        time; (rot, t) the start pose. ``start_motion``: [v, w] (constant velocity, 6) or
+        [v, w, a, alpha] (constant acceleration, 12) in base axes about the start position,
+        which stays the centre of the motion during the fit. Never raises: a failed fit's
+        estimate is rejected.
+        """
+        names = tuple(n for n, _, _ in observations)
+        st = self._stack(names)
+        dts = np.repeat(np.array([dt for _, dt, _ in observations], dtype=float), 4)
+        obs = np.ascontiguousarray(np.concatenate([c for _, _, c in observations]),
+                                   dtype=float)
+        centre = np.ascontiguousarray(t, dtype=float)
+        rot, t, motion, r, j, it, conv = kernels.levenberg_marquardt_moving(
+            st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],
+            dts, obs, np.ascontiguousarray(rot, dtype=float), centre.copy(), centre,
+            np.ascontiguousarray(start_motion, dtype=float), self.config.max_iterations)
+        u, _, vt = np.linalg.svd(rot)
+        rot = u @ vt
+        finite = bool(np.all(np.isfinite(rot)) and np.all(np.isfinite(t))
+                      and np.all(np.isfinite(motion)) and np.all(np.isfinite(r)))
+        if not finite:
+            return MotionFit(rejected('no finite solution', iterations=it), motion, centre,
+                             np.full(len(observations), np.inf))
+        per_obs = np.sqrt(np.mean(r.reshape(-1, 8) ** 2, axis=1) * 2)
+        worst = float(per_obs.max())
+        limit = self.config.max_rms_residual_px
+        if not conv:
+            estimate = rejected(f'joint fit: no convergence (rms {worst:.3g} px)', worst, it)
+        elif worst > limit:
+            cam, dt, _ = observations[int(np.argmax(per_obs))]
+            estimate = rejected(f'joint fit: rms residual {worst:.3g} px > {limit} px '
+                                f'({cam} at {dt * 1e3:+.1f} ms)', worst, it)
+        else:
+            estimate = self._result(rot, t, r, j, float(np.sqrt(r @ r * 2 / len(r))), it)
+        return MotionFit(estimate, motion, centre, per_obs)
 
     def _fit(self, observed, start: Pose):
         if start is self._last and self._last_rt is not None:
@@ -279,7 +330,6 @@ class MultiviewEstimator:
         if best is None:
             return rejected('no finite solution', iterations=total_it)
         (rot, t), j, r, conv, rms = best
-        pose = Pose.from_matrix(rot, t)
         if not np.isfinite(rms):
             return rejected('non-finite residual', iterations=total_it)
         if not conv:
@@ -287,6 +337,17 @@ class MultiviewEstimator:
         if rms > cfg.max_rms_residual_px:
             return rejected(f'rms residual {rms:.3g} px > {cfg.max_rms_residual_px} px',
                             rms, total_it)
+        result = self._result(rot, t, r, j, rms, total_it)
+        if result.valid:
+            self._last, self._last_rt = result.pose, (rot, t)
+        return result
+
+    def _result(self, rot, t, r, j, rms: float, iterations: int) -> PoseEstimate:
+        """The estimate of a converged fit within the residual limit: the workspace check, the
+        legs, and the covariance of the pose (the first six columns of ``j``; the others, a
+        joint fit's motion, are marginalised out)."""
+        cfg = self.config
+        pose = Pose.from_matrix(rot, t)
         legs = None
         if cfg.check_workspace:
             legs = ik = inverse_kinematics_arrays(self.platform, t[None], rot[None])
@@ -294,19 +355,13 @@ class MultiviewEstimator:
                 return rejected('pose outside the workspace: leg extensions '
                                 f'{np.round(ik.extensions_m[0] * 1e3, 2).tolist()} mm outside '
                                 f'stroke {[s * 1e3 for s in self.platform.stroke_m]} mm',
-                                rms, total_it)
-        dof = max(2 * n_corners - 6, 1)
+                                rms, iterations)
+        dof = max(len(r) - j.shape[1], 1)
         sigma = max(cfg.corner_noise_px, float(np.sqrt(r @ r / dof)))
         try:
-            cov = sigma ** 2 * np.linalg.inv(j.T @ j)
+            cov = sigma ** 2 * np.linalg.inv(j.T @ j)[:6, :6]
         except np.linalg.LinAlgError:
-            return rejected('singular geometry (J^T J not invertible)', rms, total_it)
+            return rejected('singular geometry (J^T J not invertible)', rms, iterations)
         if not np.all(np.isfinite(cov)):
-            return rejected('non-finite covariance', rms, total_it)
-        cov = (cov + cov.T) / 2
-        self._last, self._last_rt = pose, (rot, t)
-        return PoseEstimate(pose, cov, True, '', rms, total_it, legs)
-
-
-def _is_identity(pose: Pose | None) -> bool:
-    return pose is None or (not np.any(pose.position) and abs(pose.quaternion[3]) == 1.0)
+            return rejected('non-finite covariance', rms, iterations)
+        return PoseEstimate(pose, (cov + cov.T) / 2, True, '', rms, iterations, legs)

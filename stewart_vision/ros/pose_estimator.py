@@ -8,12 +8,14 @@ marker, each used once, all within ``sync_window_s`` of each other and none olde
 ``max_age_s`` against this node's clock; the time policy there refuses zero, future and
 backward stamps and resets on a clock jump back. A set is fused at its reference time, the
 newest stamp of the set, with the plate's motion between the stamps compensated
-(:mod:`~stewart_vision.estimation.motion`, ``skew_compensation``).
+(:mod:`~stewart_vision.estimation.motion`, ``skew_compensation``: a joint fit of the pose and
+the plate's motion to the corners of the recent sets at their own stamps).
 
 Publishes ``pose`` (geometry_msgs/PoseStamped, plate in base_link, m),
 ``pose_with_covariance`` (geometry_msgs/PoseWithCovarianceStamped) and ``twist``
 (geometry_msgs/TwistStamped, the plate's linear (m/s) and angular (rad/s) velocity in
-base_link axes, once two recent estimates exist), all stamped with the set's reference time;
+base_link axes, from the motion fit once its window holds three sets), all stamped with the
+set's reference time;
 what it cannot trust (too few markers, large residual, outside the workspace, non-finite, a
 set that cannot be formed) goes to ``/diagnostics`` instead.
 """
@@ -62,9 +64,13 @@ SPECS = (
     Param('future_tolerance_s', 0.2, 'Markers stamped further ahead of the node clock are '
           'refused', min_value=0.0, max_value=10.0, unit='s'),
     Param('skew_compensation', True, 'Fuse each set at its newest stamp with the plate\'s '
-          'motion between the cameras\' stamps removed (constant-velocity model)'),
-    Param('velocity_window_s', 1.0, 'The twist is fitted to the last five estimates within '
-          'this span before the set', min_value=0.01, max_value=10.0, unit='s'),
+          'motion between the cameras\' stamps removed (joint fit of pose, velocity and '
+          'acceleration to the corners of the last motion_window_sets sets at their stamps)'),
+    Param('motion_window_sets', 6, 'Frame sets in the joint fit of the pose and the plate\'s '
+          'motion (it gives the twist; skewed sets publish from three sets on)', min_value=3,
+          max_value=30),
+    Param('velocity_window_s', 1.0, 'Sets older than this before the newest leave the motion '
+          'window (a longer gap starts it again)', min_value=0.01, max_value=10.0, unit='s'),
     Param('extrinsics_file', '', 'Camera poses YAML (calibrate_extrinsics); empty: use the '
           '<camera>/camera_pose topics'),
     Param('paper_calibration_file', '', 'paper: gains and zero points YAML; empty: calibrate '
@@ -156,6 +162,7 @@ class PoseEstimatorNode(Node):
                            'corner_noise_px': self.p['corner_noise_px']}
             self.estimator = make_estimator(self.p['method'], self.platform, models, **options)
             self.fusion = SkewCompensatedFusion(self.estimator, self.p['skew_compensation'],
+                                                window_sets=self.p['motion_window_sets'],
                                                 horizon_s=self.p['velocity_window_s'])
             self._estimator_key = key
         return True
