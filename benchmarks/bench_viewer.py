@@ -5,7 +5,9 @@ and a Foxglove WebSocket client subscribed to every channel (scene, images, seri
 
 Frame sets are rendered once by the MuJoCo scene (bench_latency.render_frames) and replayed at
 --rate Hz to the real detector, estimator and IK nodes, each on its own executor thread as in
-the pipeline; the viewer runs on its own thread too, as ``pipeline --foxglove`` runs it. The
+the pipeline, the frames handed over in-process as the pipeline's cameras hand them (so the
+viewer's image subscription, too, gets them without a message being built); the viewer runs
+on its own thread too, as ``pipeline --foxglove`` runs it. The
 client is a ``websockets`` client on 127.0.0.1 in a thread of its own. DDS stays on loopback.
 """
 
@@ -76,8 +78,9 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import CameraInfo, Image, JointState
     from std_msgs.msg import Header
-    from stewart_vision.ros.conversions import (camera_info_msg, image_to_msg, ns_to_stamp,
-                                                pose_to_msg, stamp_to_ns)
+    from stewart_vision.ros import intra_process
+    from stewart_vision.ros.conversions import (camera_info_msg, ns_to_stamp, pose_to_msg,
+                                                stamp_to_ns)
     from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
     from stewart_vision.ros.marker_detector import MarkerDetectorNode
     from stewart_vision.ros.pose_estimator import PoseEstimatorNode
@@ -94,7 +97,9 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
             Parameter('foxglove_port', value=0)])
         nodes.append(viewer)
     pub = rclpy.create_node('frame_player', namespace='/stewart', context=ctx)
-    img_pubs = {c: pub.create_publisher(Image, f'{c}/image_raw', SENSOR_QOS) for c in names}
+    # The frames go in-process, as the pipeline's cameras hand them to the detector.
+    img_pubs = {c: intra_process.publisher(pub, pub.create_publisher(
+        Image, f'{c}/image_raw', SENSOR_QOS)) for c in names}
     info_pubs = {c: pub.create_publisher(CameraInfo, f'{c}/camera_info', SENSOR_QOS)
                  for c in names}
     pose_pubs = {c: pub.create_publisher(PoseStamped, f'{c}/camera_pose', LATCHED_QOS)
@@ -129,9 +134,9 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
             for c in names:
                 header.frame_id = f'{c}_optical_frame'
                 info_pubs[c].publish(camera_info_msg(cameras[c], header))
-            msgs = {c: image_to_msg(frame_set[c],
-                                    Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'))
-                    for c in names}
+            msgs = {c: intra_process.LocalImage(
+                Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'),
+                intra_process.readonly(frame_set[c])) for c in names}
             if i >= warmup:
                 published[stamp_ns] = time.perf_counter()
             for c in names:

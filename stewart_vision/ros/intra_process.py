@@ -204,6 +204,15 @@ def subscribe(node, subscription):
     return subscription
 
 
+def unsubscribe(node, subscription) -> None:
+    """Forget one subscription :func:`subscribe` registered (call before destroying it)."""
+    subs = node.__dict__.get('_intra_process_subscribers', [])
+    for sub in [s for s in subs if s.subscription is subscription]:
+        subs.remove(sub)
+        _forget(sub)
+        node.destroy_guard_condition(sub.guard)
+
+
 def unsubscribe_node(node) -> None:
     """Forget ``node``'s registrations (call before destroying it)."""
     subs = node.__dict__.pop('_intra_process_subscribers', [])

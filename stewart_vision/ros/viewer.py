@@ -2,13 +2,16 @@
 
 Subscribes ``pose``, ``leg_lengths``, ``ground_truth/pose`` and ``ground_truth/leg_lengths``
 (when a simulator publishes them), and per camera ``camera_info``, ``camera_pose``,
-``marker`` and, only while a Foxglove client watches that camera, ``image_raw``.
+``marker`` and, only while a Foxglove client watches that camera, ``image_raw``. Pose,
+markers and images are taken in-process (stewart_vision.ros.intra_process) where the graph
+shares the process, so the publishers build no message for the view.
 
 Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
 ``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene,
 while subscribed),
 ``transforms/plate`` (geometry_msgs/TransformStamped base_link -> plate) and
-``transforms/<camera>`` (base_link -> <camera>_optical_frame); where tf2_msgs is installed also
+``transforms/<camera>`` (base_link -> <camera>_optical_frame), both while subscribed; where
+tf2_msgs is installed also
 ``/tf`` (the plate) and ``/tf_static`` (the cameras).
 
 With ``foxglove`` (the default) it serves a Foxglove WebSocket on 127.0.0.1:``foxglove_port``
@@ -39,9 +42,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.monitoring.live_status import LiveStatus
-from stewart_vision.ros.conversions import (camera_from_info, msg_to_image, msg_to_pose,
-                                            ns_to_stamp, stamp_to_ns)
+from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_image,
+                                            msg_to_pose, ns_to_stamp, stamp_to_ns)
 from stewart_vision.monitoring.diagnostics import OK, WARN, Status
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.parameter_spec import Param
@@ -181,7 +185,10 @@ class ViewerNode(Node):
         if TFMessage is not None:
             self.tf_pub = self.create_publisher(TFMessage, '/tf', 10)
             self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS)
-        self.create_subscription(PoseStamped, 'pose', self._on_pose, RESULT_QOS)
+        # Pose, markers and images come in-process where the graph shares the process (the
+        # publishers then build no message for the view), through DDS otherwise.
+        intra_process.subscribe(self, self.create_subscription(PoseStamped, 'pose',
+                                                               self._on_pose, RESULT_QOS))
         self.create_subscription(PoseStamped, 'ground_truth/pose', lambda m: self._keep(
             self.truth_poses, stamp_to_ns(m.header.stamp), _pose_or_none(m)), RESULT_QOS)
         self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
@@ -192,10 +199,9 @@ class ViewerNode(Node):
                                      lambda m, c=cam: self._on_info(c, m), SENSOR_QOS)
             self.create_subscription(PoseStamped, f'{cam}/camera_pose',
                                      lambda m, c=cam: self._keep_camera_pose(c, m), LATCHED_QOS)
-            self.create_subscription(PolygonStamped, f'{cam}/marker',
-                                     lambda m, c=cam: self._keep(
-                                         self.markers[c], stamp_to_ns(m.header.stamp),
-                                         [(p.x, p.y) for p in m.polygon.points]), RESULT_QOS)
+            intra_process.subscribe(self, self.create_subscription(
+                PolygonStamped, f'{cam}/marker', lambda m, c=cam: self._on_marker(c, m),
+                RESULT_QOS))
         self._image_subs = {}
         self.server = self.fox = None
         if self.p['foxglove']:
@@ -264,11 +270,13 @@ class ViewerNode(Node):
         for cam, channel in self.fox['images'].items():
             want = channel.has_sinks()
             if want and cam not in self._image_subs:
-                self._image_subs[cam] = self.create_subscription(
+                self._image_subs[cam] = intra_process.subscribe(self, self.create_subscription(
                     Image, f'{cam}/image_raw', lambda m, c=cam: self._keep_image(c, m),
-                    SENSOR_QOS)
+                    SENSOR_QOS))
             elif not want and cam in self._image_subs:
-                self.destroy_subscription(self._image_subs.pop(cam))
+                sub = self._image_subs.pop(cam)
+                intra_process.unsubscribe(self, sub)
+                self.destroy_subscription(sub)
                 with self._lock:
                     self.images.pop(cam, None)
 
@@ -278,6 +286,11 @@ class ViewerNode(Node):
             return
         with self._lock:
             _remember(store, key, value)
+
+    def _on_marker(self, cam, msg) -> None:
+        corners = marker_corners(msg)
+        self._keep(self.markers[cam], stamp_to_ns(msg.header.stamp),
+                   [] if corners is None else corners)
 
     def _keep_image(self, cam, msg) -> None:
         with self._lock:
@@ -382,10 +395,11 @@ class ViewerNode(Node):
         entities = self.scene.entities(pose, cameras, legs, truth) if rviz or fox else []
         if rviz:
             self.marker_pub.publish(marker_array(entities, stamp))
-        self.plate_tf_pub.publish(transform_msg('plate', pose, stamp))
+        if self.plate_tf_pub.get_subscription_count() > 0:
+            self.plate_tf_pub.publish(transform_msg('plate', pose, stamp))
         for cam, pub in self.camera_tf_pubs.items():
             key = f'{cam}_optical_frame'
-            if key in frame_poses:
+            if key in frame_poses and pub.get_subscription_count() > 0:
                 pub.publish(transform_msg(key, frame_poses[key], stamp))
         if self.tf_pub is not None:
             self._publish_tf(frame_poses, stamp)
