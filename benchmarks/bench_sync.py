@@ -12,7 +12,9 @@ picks the phases). The ground truth is the physics interpolated at each publishe
 Rows: (a) triggered, synchronised cameras (one stamp per set); (b) free-running, random
 phases, skew compensation on; (c) the same images with ``skew_compensation: false``.
 Columns: leg error RMS and max, position and rotation RMS, linear and angular velocity RMS
-against the sim's, % of frame sets (capture periods) that gave a leg length.
+against the sim's, % of frame sets (capture periods) that gave a leg length, and the median
+time of one ``fuse`` call (the estimator's core per set: synchronised sets are one plain fit
+plus the motion fit for the twist, skewed ones the motion fit).
 
     python3 benchmarks/bench_sync.py                                   # 640x480 and 1280x960
     python3 benchmarks/bench_sync.py --width 320 --height 240 --duration 3   # CI size
@@ -25,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -91,13 +94,15 @@ def run_row(platform, cameras, events, truth, twists, compensate: bool, periods:
     names = platform.cameras.names
     sync = FrameSetSynchronizer(names, 500 * MS)
     fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), compensate)
-    legs, pos, rot, lin, ang, skews = [], [], [], [], [], []
+    legs, pos, rot, lin, ang, skews, fuse_s = [], [], [], [], [], [], []
     for t, cam, meas in events:
         frame_set = sync.add(cam, t, meas, t + LATENCY_NS)
         if frame_set is None:
             continue
         skews.append(frame_set.skew_ns)
+        t0 = time.perf_counter()
         result, twist = fusion.fuse(frame_set.items, frame_set.stamps, frame_set.stamp_ns)
+        fuse_s.append(time.perf_counter() - t0)
         if not result.valid:
             continue
         ref = truth.at(frame_set.stamp_ns)
@@ -118,7 +123,8 @@ def run_row(platform, cameras, events, truth, twists, compensate: bool, periods:
             if len(legs) else float('nan'), 'pos_rms_mm': rms(pos) * 1e3,
             'rot_rms_deg': np.degrees(rms(rot)), 'vel_rms_mm_s': rms(lin) * 1e3,
             'ang_rms_mrad_s': rms(ang) * 1e3, 'sets_pct': 100.0 * len(legs) / periods,
-            'skew_max_ms': max(skews) / MS if skews else float('nan')}
+            'skew_max_ms': max(skews) / MS if skews else float('nan'),
+            'fuse_ms': float(np.median(fuse_s)) * 1e3 if fuse_s else float('nan')}
 
 
 def bench(width: int, height: int, duration: float, rate: float, seed: int) -> dict:
@@ -158,20 +164,22 @@ def main(argv=None) -> int:
     print(f'{len(sizes)} size(s), {args.duration:g} s of the demo trajectory, three cameras at '
           f'{args.rate:g} Hz\n')
     print('| size | row | legs RMS (mm) | legs max (mm) | position RMS (mm) | rotation RMS (deg) '
-          '| velocity RMS (mm/s) | angular RMS (mrad/s) | sets with legs (%) | max skew (ms) |')
-    print('|---|---|---|---|---|---|---|---|---|---|')
+          '| velocity RMS (mm/s) | angular RMS (mrad/s) | sets with legs (%) | max skew (ms) '
+          '| fuse median (ms) |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
     ok = True
     for w, h in sizes:
         out = bench(w, h, args.duration, args.rate, args.seed)
         for name, r in out['rows'].items():
             print(f'| {w}x{h} | {name} | {r["legs_rms_mm"]:.4f} | {r["legs_max_mm"]:.4f} | '
                   f'{r["pos_rms_mm"]:.4f} | {r["rot_rms_deg"]:.5f} | {r["vel_rms_mm_s"]:.2f} | '
-                  f'{r["ang_rms_mrad_s"]:.2f} | {r["sets_pct"]:.1f} | {r["skew_max_ms"]:.1f} |')
+                  f'{r["ang_rms_mrad_s"]:.2f} | {r["sets_pct"]:.1f} | {r["skew_max_ms"]:.1f} | '
+                  f'{r["fuse_ms"]:.2f} |')
         a, b = out['rows']['(a) triggered, synchronised'], \
             out['rows']['(b) free-running, compensated']
         ok &= b['legs_rms_mm'] <= 1.5 * a['legs_rms_mm'] and b['sets_pct'] >= 95.0
         phases = ', '.join(f'{c} {p:.1f}' for c, p in out['phases_ms'].items())
-        print(f'|  | phases (ms): {phases} | | | | | | | | |')
+        print(f'|  | phases (ms): {phases} | | | | | | | | | |')
     print(f'\ntargets ((b) legs RMS <= 1.5 x (a), >= 95 % of sets): '
           f'{"met" if ok else "MISSED"}')
     return 0 if ok or not args.check else 1
