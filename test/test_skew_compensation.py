@@ -162,7 +162,7 @@ def test_a_jolt_restarts_the_window_and_is_never_published(platform, cameras):
                      False, False, True, True, True, True], valid
 
 
-def test_project_moving_jacobian_matches_finite_differences(platform, cameras):
+def test_moving_plate_jacobian_matches_finite_differences(platform, cameras):
     est = MultiviewEstimator(platform, cameras)
     st = est._stack(tuple(platform.cameras.names) * 2)
     n = len(st['model'])
@@ -173,8 +173,8 @@ def test_project_moving_jacobian_matches_finite_differences(platform, cameras):
 
     def pixels(rot, t, m):
         px, jac = np.empty((n, 2)), np.empty((2 * n, 18))
-        kernels.project_moving(st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'],
-                               st['distorted'], dts, rot, t, centre, m, px, jac, True)
+        kernels.project(st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'],
+                        st['distorted'], dts, rot, t, centre, m, px, jac, True)
         return px.ravel(), jac
 
     p0, jac = pixels(home.rotation, home.position, motion)
@@ -187,3 +187,15 @@ def test_project_moving_jacobian_matches_finite_differences(platform, cameras):
         # exact at th = 0, within |th| ~ 5e-3 here.
         np.testing.assert_allclose(jac[:, k], (p1 - p0) / 1e-7, rtol=0,
                                    atol=1e-2 * np.abs(jac[:, k]).max() + 1e-6)
+
+
+def test_no_kernel_compiles_at_run_time(platform, cameras):
+    """After warm_up, fusing triggered and skewed sets (start poses from Pose, whose rotation
+    is a read-only array) compiles nothing: a new numba signature inside a callback stalls it
+    for tens of seconds."""
+    kernels.warm_up()
+    names = ('project', 'levenberg_marquardt', 'best_orderings')
+    before = {n: len(getattr(kernels, n).signatures) for n in names}
+    run(platform, cameras, True, noise_px=0.02, sets=6)
+    run(platform, cameras, True, noise_px=0.02, skew=False, sets=4)
+    assert {n: len(getattr(kernels, n).signatures) for n in names} == before

@@ -35,6 +35,16 @@ from stewart_vision.geometry.polygon import SQUARE_CORNER_ORDERINGS, polygon_are
 from stewart_vision.geometry.pose import Pose
 
 _NO_JAC = np.empty((0, 6))
+_AT_REST = np.zeros(0)          # no motion: every corner seen at the reference time
+
+
+def _writable(a) -> np.ndarray:
+    """A writable C-contiguous float64 copy: the one layout the kernels are compiled for. A
+    read-only array (Pose.rotation is one) is another numba type, which would compile anew
+    inside the first callback (tens of seconds)."""
+    return np.array(a, dtype=float, order='C')
+
+
 _ORDERINGS = np.ascontiguousarray(SQUARE_CORNER_ORDERINGS, dtype=np.int64)
 
 
@@ -142,7 +152,8 @@ class MultiviewEstimator:
                 kk=rep(lambda n: self.cameras[n].k[:2, :2]),
                 cc=rep(lambda n: self.cameras[n].k[:2, 2]),
                 d=rep(lambda n: np.asarray(self.cameras[n].d, dtype=float).reshape(5)),
-                distorted=bool(any(self.cameras[n].has_distortion for n in names)))
+                distorted=bool(any(self.cameras[n].has_distortion for n in names)),
+                at_rest=np.zeros(4 * len(names)))
             cached = {k: np.ascontiguousarray(v, dtype=float) if isinstance(v, np.ndarray)
                       else v for k, v in cached.items()}
             self._stacks[names] = cached
@@ -155,9 +166,10 @@ class MultiviewEstimator:
         n = len(st['model'])
         px = np.empty((n, 2))
         j = np.empty((2 * n, 6)) if jac else _NO_JAC
+        t = _writable(t)
         kernels.project(st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'],
-                        st['distorted'], np.ascontiguousarray(rot, dtype=float),
-                        np.ascontiguousarray(t, dtype=float), px, j, jac)
+                        st['distorted'], st['at_rest'], _writable(rot), t, t, _AT_REST, px, j,
+                        jac)
         return px, (j if jac else None)
 
     def _match(self, observed: dict[str, np.ndarray], rot: np.ndarray,
@@ -180,10 +192,10 @@ class MultiviewEstimator:
         names = tuple(observed)
         st = self._stack(names)
         obs = np.concatenate([observed[n] for n in names])
-        rot, t, r, j, it, converged = kernels.levenberg_marquardt(
+        t0 = _writable(t)
+        rot, t, _, r, j, it, converged = kernels.levenberg_marquardt(
             st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],
-            obs, np.ascontiguousarray(rot, dtype=float), np.ascontiguousarray(t, dtype=float),
-            self.config.max_iterations)
+            st['at_rest'], obs, _writable(rot), t0, t0, _AT_REST, self.config.max_iterations)
         u, _, vt = np.linalg.svd(rot)            # re-orthonormalise
         rot = u @ vt
         if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(t))):
@@ -253,7 +265,7 @@ class MultiviewEstimator:
     def fit_motion(self, observations: list[tuple[str, float, np.ndarray]], rot: np.ndarray,
                    t: np.ndarray, start_motion: np.ndarray) -> MotionFit:
         """The pose at the reference time and the plate's motion about it, fitted jointly to
-        corners seen at other times (multiview_kernels.project_moving).
+        corners seen at other times (multiview_kernels.project with a motion).
 
         ``observations``: (camera, dt_s, corners (4, 2) px in the model order, as
         :meth:`matched_corners` gives them) with ``dt_s`` the capture time minus the reference
@@ -267,11 +279,11 @@ class MultiviewEstimator:
         dts = np.repeat(np.array([dt for _, dt, _ in observations], dtype=float), 4)
         obs = np.ascontiguousarray(np.concatenate([c for _, _, c in observations]),
                                    dtype=float)
-        centre = np.ascontiguousarray(t, dtype=float)
-        rot, t, motion, r, j, it, conv = kernels.levenberg_marquardt_moving(
+        centre = _writable(t)
+        rot, t, motion, r, j, it, conv = kernels.levenberg_marquardt(
             st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],
-            dts, obs, np.ascontiguousarray(rot, dtype=float), centre.copy(), centre,
-            np.ascontiguousarray(start_motion, dtype=float), self.config.max_iterations)
+            dts, obs, _writable(rot), centre.copy(), centre, _writable(start_motion),
+            self.config.max_iterations)
         u, _, vt = np.linalg.svd(rot)
         rot = u @ vt
         finite = bool(np.all(np.isfinite(rot)) and np.all(np.isfinite(t))

@@ -57,43 +57,24 @@ def _pixel(r, tcb, k, cc, d, distorted, b0, b1, b2, px, i, q, want_grad):
 
 
 @njit(cache=True, nogil=True)
-def project(model, rcb, tcb, kk, cc, d, distorted, rot, t, px, jac, want_jac):
-    """Pixels ``px`` (N, 2) of the plate-frame corners ``model`` (N, 3) at plate pose (rot, t)
-    and, when ``want_jac``, ``jac`` (2N, 6): d px / d [dt, w] for the base-axis perturbation
-    R <- exp([w]x) R, t <- t + dt. Per corner: rcb (3, 3), tcb (3,) base->optical, kk (2, 2),
-    cc (2,) intrinsics, d (5,) plumb_bob."""
-    q = np.empty((2, 3))
-    for i in range(model.shape[0]):
-        m0, m1, m2 = model[i, 0], model[i, 1], model[i, 2]
-        a0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
-        a1 = rot[1, 0] * m0 + rot[1, 1] * m1 + rot[1, 2] * m2
-        a2 = rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2
-        _pixel(rcb[i], tcb[i], kk[i], cc[i], d[i], distorted, a0 + t[0], a1 + t[1], a2 + t[2],
-               px, i, q, want_jac)
-        if not want_jac:
-            continue
-        for row in range(2):
-            q0, qa, qb = q[row, 0], q[row, 1], q[row, 2]
-            o = 2 * i + row
-            jac[o, 0], jac[o, 1], jac[o, 2] = q0, qa, qb
-            jac[o, 3] = a1 * qb - a2 * qa
-            jac[o, 4] = a2 * q0 - a0 * qb
-            jac[o, 5] = a0 * qa - a1 * q0
+def project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px, jac,
+            want_jac):
+    """Pixels ``px`` (N, 2) of the plate-frame corners ``model`` (N, 3) and, when
+    ``want_jac``, ``jac`` (2N, 6 + len(motion)): d px / d [dt, w, motion]. Per corner: rcb
+    (3, 3), tcb (3,) base->optical, kk (2, 2), cc (2,) intrinsics, d (5,) plumb_bob.
 
-
-@njit(cache=True, nogil=True)
-def project_moving(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px,
-                   jac, want_jac):
-    """:func:`project` of a moving plate: corner ``i`` is seen ``dts[i]`` s after the
-    reference time at which the plate is at (rot, t). ``motion`` = [v, w] (constant velocity)
-    or [v, w, a, alpha] (constant acceleration), base axes, about the fixed point ``centre``:
-    x -> exp([th]x) (x - c) + c + s with th = w dt + alpha dt^2 / 2, s = v dt + a dt^2 / 2.
-    ``jac`` (2N, 6 + len(motion)): d px / d [dt, w_pose, motion] (the pose perturbation of
-    :func:`project`; the motion's angles perturbed on the left, exp([d th]x) exp([th]x))."""
+    The plate is at (rot, t) at the reference time; corner ``i`` is seen ``dts[i]`` s after
+    it, the plate moved by ``motion`` about the fixed point ``centre``:
+    x -> exp([th]x) (x - c) + c + s with th = w dt + alpha dt^2 / 2, s = v dt + a dt^2 / 2;
+    ``motion`` = [] (a plate at rest: every corner at (rot, t)), [v, w] (constant velocity)
+    or [v, w, a, alpha] (constant acceleration), base axes. The pose perturbation is about
+    the base axes, R <- exp([w]x) R, t <- t + dt; the motion's angles are perturbed on the
+    left, exp([d th]x) exp([th]x)."""
     q = np.empty((2, 3))
     rd = np.empty((3, 3))
     th = np.empty(3)
     s = np.empty(3)
+    moving = motion.shape[0] >= 6
     accel = motion.shape[0] == 12
     last_dt = np.nan
     h = 0.0
@@ -103,8 +84,10 @@ def project_moving(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, m
             last_dt = dt
             h = 0.5 * dt * dt if accel else 0.0
             for c in range(3):
-                th[c] = motion[3 + c] * dt + (motion[9 + c] * h if accel else 0.0)
-                s[c] = motion[c] * dt + (motion[6 + c] * h if accel else 0.0)
+                th[c] = motion[3 + c] * dt + (motion[9 + c] * h if accel else 0.0) \
+                    if moving else 0.0
+                s[c] = motion[c] * dt + (motion[6 + c] * h if accel else 0.0) \
+                    if moving else 0.0
             _rodrigues(th, rd)
         m0, m1, m2 = model[i, 0], model[i, 1], model[i, 2]
         a0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
@@ -128,6 +111,8 @@ def project_moving(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, m
             jac[o, 3] = a1 * g2 - a2 * g1
             jac[o, 4] = a2 * g0 - a0 * g2
             jac[o, 5] = a0 * g1 - a1 * g0
+            if not moving:
+                continue
             e0 = y1 * qb - y2 * qa                              # d px / d th: y x q
             e1 = y2 * q0 - y0 * qb
             e2 = y0 * qa - y1 * q0
@@ -209,80 +194,12 @@ def _rodrigues_times(w, rot, out):
 
 
 @njit(cache=True, nogil=True)
-def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, obs, rot0, t0, max_iterations):
-    """Levenberg-Marquardt from (rot0, t0) over the corners ``obs`` (N, 2) px.
-
-    Returns (rot, t, residual (2N,), jacobian (2N, 6), iterations, converged)."""
-    n = model.shape[0]
-    rot, t = rot0.copy(), t0.copy()
-    px = np.empty((n, 2))
-    jac = np.empty((2 * n, 6))
-    jac_n = np.empty((2 * n, 6))
-    r = np.empty(2 * n)
-    r_n = np.empty(2 * n)
-    project(model, rcb, tcb, kk, cc, d, distorted, rot, t, px, jac, True)
-    for i in range(n):
-        r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
-    cost = r @ r
-    lam = 1e-4
-    converged = False
-    it = 0
-    step = np.empty(6)
-    gn = np.empty(6)
-    rot_n = np.empty((3, 3))
-    t_n = np.empty(3)
-    for it in range(1, max_iterations + 1):
-        if not np.isfinite(cost):
-            break
-        jtj = jac.T @ jac
-        g = jac.T @ r
-        predicted = g @ gn if _solve(jtj, g, gn) else np.inf
-        if predicted <= 1e-13 * cost + 1e-26:
-            converged = True
-            break
-        accepted = False
-        cost_n = np.inf
-        for _ in range(14):
-            a = jtj.copy()
-            for q in range(6):
-                a[q, q] += lam * jtj[q, q]
-            if not _solve(a, g, step):
-                lam *= 10
-                continue
-            step *= -1.0
-            _rodrigues_times(step[3:], rot, rot_n)
-            t_n[:] = t + step[:3]
-            project(model, rcb, tcb, kk, cc, d, distorted, rot_n, t_n, px, jac_n, False)
-            for i in range(n):
-                r_n[2 * i], r_n[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
-            cost_n = r_n @ r_n
-            if np.isfinite(cost_n) and cost_n <= cost:
-                accepted = True
-                break
-            lam *= 10
-        if not accepted:
-            # Rounding noise: no step lowers the cost although GN predicts a (small) gain.
-            converged = predicted <= 1e-8 * cost + 1e-20
-            break
-        rot[:, :] = rot_n
-        t[:] = t_n
-        project(model, rcb, tcb, kk, cc, d, distorted, rot, t, px, jac, True)
-        for i in range(n):
-            r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
-        cost = r @ r
-        lam = max(lam / 10, 1e-9)
-        if np.max(np.abs(step)) < 1e-12:
-            converged = True
-            break
-    return rot, t, r, jac, it, converged
-
-
-@njit(cache=True, nogil=True)
-def levenberg_marquardt_moving(model, rcb, tcb, kk, cc, d, distorted, dts, obs, rot0, t0,
-                               centre, motion0, max_iterations):
-    """:func:`levenberg_marquardt` over the pose at the reference time and the motion
-    (:func:`project_moving`) jointly. The cost has a ridge ``rho |motion|^2`` with rho 1e-12
-    of the mean pose curvature (part of the cost, so the steps stay consistent with it): a
+def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, dts, obs, rot0, t0, centre,
+                        motion0, max_iterations):
+    """Levenberg-Marquardt from (rot0, t0) and ``motion0`` over the corners ``obs`` (N, 2) px
+    (:func:`project`; an empty ``motion0`` fits the pose alone). The cost has a ridge
+    ``rho |motion|^2`` with rho 1e-12 of the mean pose curvature (part of the cost, so the
+    steps stay consistent with it): a
     window whose stamps cannot tell the motion parameters apart still solves.
 
     Returns (rot, t, motion, residual (2N,), jacobian (2N, 6 + len(motion)), iterations,
@@ -295,8 +212,7 @@ def levenberg_marquardt_moving(model, rcb, tcb, kk, cc, d, distorted, dts, obs, 
     jac_n = np.empty((2 * n, npar))
     r = np.empty(2 * n)
     r_n = np.empty(2 * n)
-    project_moving(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px,
-                   jac, True)
+    project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px, jac, True)
     for i in range(n):
         r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
     rho = 0.0
@@ -338,8 +254,8 @@ def levenberg_marquardt_moving(model, rcb, tcb, kk, cc, d, distorted, dts, obs, 
             _rodrigues_times(step[3:6], rot, rot_n)
             t_n[:] = t + step[:3]
             motion_n[:] = motion + step[6:]
-            project_moving(model, rcb, tcb, kk, cc, d, distorted, dts, rot_n, t_n, centre,
-                           motion_n, px, jac_n, False)
+            project(model, rcb, tcb, kk, cc, d, distorted, dts, rot_n, t_n, centre, motion_n,
+                    px, jac_n, False)
             for i in range(n):
                 r_n[2 * i], r_n[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
             cost_n = r_n @ r_n + rho * (motion_n @ motion_n)
@@ -353,8 +269,8 @@ def levenberg_marquardt_moving(model, rcb, tcb, kk, cc, d, distorted, dts, obs, 
         rot[:, :] = rot_n
         t[:] = t_n
         motion[:] = motion_n
-        project_moving(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px,
-                       jac, True)
+        project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px, jac,
+                True)
         for i in range(n):
             r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
         cost = r @ r + rho * (motion @ motion)
@@ -406,9 +322,9 @@ def warm_up() -> None:
     obs = np.zeros((n, 2))
     best_orderings(obs, obs, np.zeros((1, 4), dtype=np.int64))
     for distorted in (False, True):
-        levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, obs, np.eye(3),
-                            np.zeros(3), 2)
-        for n_motion in (6, 12):
-            levenberg_marquardt_moving(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n),
-                                       obs, np.eye(3), np.zeros(3), np.zeros(3),
-                                       np.zeros(n_motion), 2)
+        px, jac = np.empty((n, 2)), np.empty((2 * n, 6))
+        project(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), np.eye(3), np.zeros(3),
+                np.zeros(3), np.zeros(0), px, jac, True)       # called from Python (matching)
+        for n_motion in (0, 6, 12):
+            levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), obs,
+                                np.eye(3), np.zeros(3), np.zeros(3), np.zeros(n_motion), 2)

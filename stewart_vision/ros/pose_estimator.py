@@ -45,6 +45,7 @@ from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.estimation.methods import METHODS, make_estimator
+from stewart_vision.estimation import multiview_kernels
 from stewart_vision.estimation.multiview import MultiviewConfig
 from stewart_vision.estimation.types import measurement_from_corners
 from stewart_vision.ros.shared_params import PLATFORM_FILE, cameras_param, check_camera_names
@@ -106,6 +107,8 @@ class PoseEstimatorNode(Node):
             self.cameras, int(self.p['max_age_s'] * 1e9),
             int(window * 1e9) if window > 0 else None, int(self.p['future_tolerance_s'] * 1e9))
         self.fusion = None
+        if self.p['method'] == 'multiview':
+            multiview_kernels.warm_up()   # compile now, not inside the first set's callback
         self.published = self.rejected = self.errors = 0
         self.compensated = 0
         self.last_reason = 'no marker set yet'
