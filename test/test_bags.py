@@ -31,7 +31,14 @@ CAMERAS = load_platform().cameras.names
 # interpolated at each published stamp.
 FREE_RUNNING = True
 SIM_CAMERA_PARAMS = ['-p', 'trigger:=free_running'] if FREE_RUNNING else []
-SESSION_S = 15.0          # wall seconds of simulated session (after the pipeline is built)
+# Each camera at its own phase (10 Hz), as three webcams run (the issue's player: 0, 11 and
+# 23 ms): the sets are skewed, so the replay goes through the skew compensation, not only the
+# zero-skew case.
+PHASES_S = {'camera_a': 0.0, 'camera_b': 0.011, 'camera_c': 0.023}
+# Wall seconds of simulated session (after the pipeline is built): long enough that the sets a
+# start costs (the synchroniser measuring the periods, the motion window filling: 3-4 sets)
+# stay under 5 % of the session.
+SESSION_S = 25.0
 SMALL = ['-p', 'width:=320', '-p', 'height:=240']
 
 
@@ -67,10 +74,14 @@ def session(tmp_path_factory):
     """A simulated session (sim, three cameras, detector, estimator, IK, ground truth) recorded
     by ``record`` in another process, stopped with Ctrl-C (SIGINT)."""
     bag = tmp_path_factory.mktemp('bags') / 'session'
+    phases = bag.parent / 'phases.yaml'
+    phases.write_text(yaml.safe_dump({f'/**/{c}': {'ros__parameters': {'phase_s': p}}
+                                      for c, p in PHASES_S.items()}))
+    phase_args = ['--params-file', str(phases)] if FREE_RUNNING else []
     rec = start(module('record', '--output', str(bag)))
     try:
         pipe = subprocess.run(module('pipeline', '--duration', str(SESSION_S), '--quiet',
-                                     '--ros-args', *SMALL, *SIM_CAMERA_PARAMS),
+                                     '--ros-args', *SMALL, *SIM_CAMERA_PARAMS, *phase_args),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
     finally:
@@ -189,10 +200,15 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
         pytest.fail(f'{len(legs)} leg lengths for {sets} frame sets (markers {markers}, '
                     f'poses {poses}); estimator: {pipe.stderr[-1500:]}')
     if FREE_RUNNING:
+        # The truth between its recorded samples; a leg length stamped before the first one
+        # the recorder caught (it subscribes as topics appear) or after the last is not judged
+        # (np.interp would hold the end value there).
         keys = np.array(sorted(truth))
         table = np.array([truth[k] for k in keys])
+        judged = [(s, lg) for s, lg in legs if keys[0] <= s <= keys[-1]]
+        assert len(judged) >= 0.8 * len(legs), f'truth spans {len(judged)} of {len(legs)}'
         errors = [lg - np.array([np.interp(s, keys, table[:, i]) for i in range(6)])
-                  for s, lg in legs]
+                  for s, lg in judged]
     else:
         # (a truth message the recorder lost under load leaves its set unjudged)
         errors = [lg - truth[s] for s, lg in legs if s in truth]
@@ -203,11 +219,13 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     same = [np.abs(lg - live[s]).max() for s, lg in legs if s in live]
     # Bit-identical images give the live session's leg lengths again (up to the detector's
     # tracking state, which differs where the live run dropped a frame, and, with free-running
-    # cameras, the skew compensation's velocity model, which the replay starts afresh: a few
-    # nanometres).
+    # cameras, the skew compensation's motion window, which the replay starts afresh: its
+    # first sets are fitted over three sets where the live run had six, tens of micrometres
+    # apart, then a few nanometres).
     agree_m = 1e-7 if FREE_RUNNING else 1e-9
     assert len(same) >= 0.5 * len(legs) and np.median(same) <= agree_m, same
-    assert max(same) <= 5e-5, same
+    settled = same[6:] if FREE_RUNNING else same
+    assert max(same) <= 2e-4 and max(settled) <= 5e-5, same
     assert rms_mm <= 0.05, f'{rms_mm:.4f} mm RMS against the recorded ground truth'
 
 
