@@ -46,10 +46,10 @@ class Graph:
     def __init__(self, ctx, nodes, cameras=('camera_a',)):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PolygonStamped, PoseStamped
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from sensor_msgs.msg import CameraInfo, Image, JointState
         from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
+        from stewart_vision.ros.spinning import NodeThreads
         self.probe = probe = Node('bench_fault_probe', context=ctx)
         self.image_pub = {c: probe.create_publisher(Image, f'/stewart/{c}/image_raw',
                                                     SENSOR_QOS) for c in cameras}
@@ -68,15 +68,7 @@ class Graph:
         self.diag = []
         probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diag.extend(
             (time.monotonic(), s.name, s.level[0], s.message) for s in m.status), 50)
-        self.nodes = list(nodes) + [probe]
-        self.executors, self.threads = [], []
-        for n in self.nodes:
-            ex = SingleThreadedExecutor(context=ctx)
-            ex.add_node(n)
-            self.executors.append(ex)
-            t = threading.Thread(target=ex.spin, daemon=True)
-            t.start()
-            self.threads.append(t)
+        self.spin = NodeThreads(list(nodes) + [probe], ctx)
 
     def first(self, name: str, level: int, since: float, timeout_s: float = 5.0):
         """Seconds from ``since`` to the first status of ``name`` at ``level`` (nan if none
@@ -91,12 +83,7 @@ class Graph:
             time.sleep(0.01)
 
     def close(self):
-        for ex in self.executors:
-            ex.shutdown(timeout_sec=2.0)
-        for t in self.threads:
-            t.join(timeout=2.0)
-        for n in self.nodes:
-            n.destroy_node()
+        self.spin.stop()
 
 
 def _ns(stamp) -> int:

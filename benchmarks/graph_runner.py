@@ -21,7 +21,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 import numpy as np
@@ -155,9 +154,9 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
     if mode == 'processes':
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = shm_profile_file(w * h * 3)
     from stewart_vision.ros import intra_process
+    from stewart_vision.ros.spinning import NodeThreads
     intra_process.set_enabled(mode == 'inprocess')
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import CameraInfo, Image, JointState
     from std_msgs.msg import Header
@@ -206,13 +205,7 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
             msg.header.frame_id = 'base_link'
             msg.pose = pose_to_msg(cameras[c].pose)
             rec['pose'][c].publish(msg)
-    executors, threads = [], []
-    for node in nodes:
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        executors.append(ex)
-        threads.append(threading.Thread(target=ex.spin, daemon=True))
-        threads[-1].start()
+    spin = NodeThreads(nodes)
     frozen = [{c: intra_process.readonly(s[c]) for c in names} for s in sets]
 
     def publish_set(i, measured):
@@ -253,12 +246,7 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
                                                  for p in children)
         time.sleep(1.0)
     finally:
-        for ex in executors:
-            ex.shutdown(timeout_sec=2.0)
-        for t in threads:
-            t.join(timeout=2.0)
-        for node in nodes:
-            node.destroy_node()
+        spin.stop()
         for p in children:
             p.terminate()
         for p in children:

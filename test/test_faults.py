@@ -477,18 +477,15 @@ def test_a_node_that_dies_inside_pipeline_makes_it_exit_with_an_error(ros_contex
     """Before: a node whose callback raised (the detector, on a bad parameter) died on its
     executor thread and pipeline then exited with status 0. Its thread now records the error,
     which makes pipeline's exit code 1."""
-    from rclpy.executors import SingleThreadedExecutor
-    from stewart_vision.ros.pipeline import _spin
+    from stewart_vision.ros.spinning import NodeThreads     # what pipeline spins its nodes on
     node = Node('dies', context=ros_context)
     node.create_timer(0.05, lambda: 1 / 0)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(node)
-    errors = []
+    spin = NodeThreads([node], ros_context)
     try:
-        _spin(ex, 'dies', errors)          # returns once the callback's exception ends spin
+        assert spin.wait_for(lambda: not spin.alive(), 5.0)   # the exception ended its spin
     finally:
-        ex.shutdown(timeout_sec=2.0)
-        node.destroy_node()
+        spin.stop()
+    errors = spin.errors
     assert len(errors) == 1 and 'ZeroDivisionError' in errors[0]
 
 

@@ -15,12 +15,11 @@ a node thread that dies with an error stops it with exit code 1.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import threading
 import time
 
 from stewart_vision.ros.entry import start, stopping
+from stewart_vision.ros.spinning import NodeThreads    # imports rclpy only when used
 
 USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet]
                 [--foxglove [--foxglove-port N]] [--ros-args ...]
@@ -99,23 +98,6 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     return nodes
 
 
-def _spin(executor, name: str, errors: list) -> None:
-    """One node's executor thread: a shutdown (signal, end of run) ends it quietly; an error
-    while running is kept for main's exit code and printed once."""
-    from rclpy.executors import ExternalShutdownException
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # noqa: BLE001 - reported, and the pipeline stops
-        if executor.context.ok():
-            import traceback
-            errors.append(f'{name}: {exc!r}')
-            print(f'[ERROR] node {name} stopped: {exc!r}', file=sys.stderr, flush=True)
-            if os.environ.get('STEWART_VISION_DEBUG'):
-                traceback.print_exc()
-
-
 def main(args=None) -> int:
     try:
         return _main(args)
@@ -137,43 +119,26 @@ def _main(args=None) -> int:
     if start(argv) is None:
         return 2
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    executors, threads, errors, nodes = [], [], [], []
+    spin = None
     try:
-        nodes = build_nodes(opts, printer=lambda line: print(line, flush=True))
-        for node in nodes:
-            ex = SingleThreadedExecutor()
-            ex.add_node(node)
-            executors.append(ex)
-            threads.append(threading.Thread(target=_spin, args=(ex, node.get_name(), errors),
-                                            name=node.get_name(), daemon=True))
-        for t in threads:
-            t.start()
+        spin = NodeThreads(build_nodes(opts, printer=lambda line: print(line, flush=True)))
         end = time.monotonic() + opts.duration if opts.duration > 0 else float('inf')
-        while time.monotonic() < end and rclpy.ok() and all(t.is_alive() for t in threads):
+        while time.monotonic() < end and rclpy.ok() and spin.alive():
             time.sleep(0.05)
     except KeyboardInterrupt:
         pass
     except ValueError as exc:
         if not stopping():
             print(f'[ERROR] {exc}', file=sys.stderr)
-            errors.append(str(exc))
             return 2
     except Exception:  # noqa: BLE001 - what rclpy raises while a signal shuts it down
         if not stopping():
             raise
     finally:
-        for ex in executors:
-            ex.shutdown(timeout_sec=2.0)
-        for t in threads:
-            t.join(timeout=2.0)
-        for node in nodes:
-            try:
-                node.destroy_node()
-            except Exception:  # noqa: BLE001 - the context may already be gone
-                pass
+        if spin is not None:
+            spin.stop()
         rclpy.try_shutdown()
-    return 1 if errors else 0
+    return 1 if spin is not None and spin.errors else 0
 
 
 if __name__ == '__main__':
