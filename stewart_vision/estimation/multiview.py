@@ -65,13 +65,11 @@ class MotionFit:
     ``estimate``: the pose at the reference time (rejected when the fit failed, did not
     converge, or any observation's RMS corner residual is above ``max_rms_residual_px``; its
     covariance is the pose block with the motion marginalised out); ``motion``:
-    [v, w(, a, alpha)] about ``centre`` (base axes, m/s, rad/s, m/s^2, rad/s^2); ``rms_px``:
-    each observation's RMS corner residual (px, in the order given)."""
+    [v, w(, a, alpha)] about ``centre`` (base axes, m/s, rad/s, m/s^2, rad/s^2)."""
 
     estimate: PoseEstimate
     motion: np.ndarray
     centre: np.ndarray
-    rms_px: np.ndarray
 
     def velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """(linear velocity of the plate origin, angular velocity) at the reference time."""
@@ -289,8 +287,7 @@ class MultiviewEstimator:
         finite = bool(np.all(np.isfinite(rot)) and np.all(np.isfinite(t))
                       and np.all(np.isfinite(motion)) and np.all(np.isfinite(r)))
         if not finite:
-            return MotionFit(rejected('no finite solution', iterations=it), motion, centre,
-                             np.full(len(observations), np.inf))
+            return MotionFit(rejected('no finite solution', iterations=it), motion, centre)
         per_obs = np.sqrt(np.mean(r.reshape(-1, 8) ** 2, axis=1) * 2)
         worst = float(per_obs.max())
         limit = self.config.max_rms_residual_px
@@ -302,7 +299,7 @@ class MultiviewEstimator:
                                 f'({cam} at {dt * 1e3:+.1f} ms)', worst, it)
         else:
             estimate = self._result(rot, t, r, j, float(np.sqrt(r @ r * 2 / len(r))), it)
-        return MotionFit(estimate, motion, centre, per_obs)
+        return MotionFit(estimate, motion, centre)
 
     def _fit(self, observed, start: Pose):
         if start is self._last and self._last_rt is not None:
