@@ -84,10 +84,11 @@ def project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, 
             last_dt = dt
             h = 0.5 * dt * dt if accel else 0.0
             for c in range(3):
-                th[c] = motion[3 + c] * dt + (motion[9 + c] * h if accel else 0.0) \
-                    if moving else 0.0
-                s[c] = motion[c] * dt + (motion[6 + c] * h if accel else 0.0) \
-                    if moving else 0.0
+                th[c] = motion[3 + c] * dt if moving else 0.0
+                s[c] = motion[c] * dt if moving else 0.0
+                if accel:
+                    th[c] += motion[9 + c] * h
+                    s[c] += motion[6 + c] * h
             _rodrigues(th, rd)
         m0, m1, m2 = model[i, 0], model[i, 1], model[i, 2]
         a0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
