@@ -386,26 +386,33 @@ class ViewerNode(Node):
             legs = self.legs.get(stamp_ns)
         if pose is None:
             return
+        # Built and sent only for whoever looks: RViz / a ROS tool, a Foxglove client.
+        rviz = self.marker_pub.get_subscription_count() > 0
+        plate_tf = self.plate_tf_pub.get_subscription_count() > 0
+        camera_tfs = [c for c, pub in self.camera_tf_pubs.items()
+                      if pub.get_subscription_count() > 0]
+        fox_tf = self.fox is not None and self.fox['tf'].has_sinks()
+        fox = self.fox is not None and self.fox['scene'].has_sinks()
+        if not (rviz or plate_tf or camera_tfs or fox_tf or fox or self.tf_pub is not None):
+            return
         cameras = self.camera_models()
         frame_poses = frames(pose, cameras)
         stamp = ns_to_stamp(stamp_ns)
-        # The scene is built and sent only while someone looks (RViz or a Foxglove client).
-        rviz = self.marker_pub.get_subscription_count() > 0
-        fox = self.fox is not None and self.fox['scene'].has_sinks()
         entities = self.scene.entities(pose, cameras, legs, truth) if rviz or fox else []
         if rviz:
             self.marker_pub.publish(marker_array(entities, stamp))
-        if self.plate_tf_pub.get_subscription_count() > 0:
+        if plate_tf:
             self.plate_tf_pub.publish(transform_msg('plate', pose, stamp))
-        for cam, pub in self.camera_tf_pubs.items():
+        for cam in camera_tfs:
             key = f'{cam}_optical_frame'
-            if key in frame_poses and pub.get_subscription_count() > 0:
-                pub.publish(transform_msg(key, frame_poses[key], stamp))
+            if key in frame_poses:
+                self.camera_tf_pubs[cam].publish(transform_msg(key, frame_poses[key], stamp))
         if self.tf_pub is not None:
             self._publish_tf(frame_poses, stamp)
-        if self.fox is not None:
+        if fox_tf or fox:
             from stewart_vision.viz.foxglove_scene import frame_transforms, scene_update
-            self.fox['tf'].log(frame_transforms(frame_poses, stamp_ns), log_time=stamp_ns)
+            if fox_tf:
+                self.fox['tf'].log(frame_transforms(frame_poses, stamp_ns), log_time=stamp_ns)
             if fox:
                 self.fox['scene'].log(scene_update(entities, stamp_ns), log_time=stamp_ns)
         self.scenes_sent += bool(entities)
@@ -428,18 +435,23 @@ class ViewerNode(Node):
             fps = {c: self.status.fps(c, now) for c in self.cameras}
         if self.fox is None:
             return
+        want_legs, want_latency = (self.fox[k].has_sinks() for k in ('legs', 'latency'))
         lo, hi = self.platform.stroke_m
         for stamp, latency_s, legs, truth in rows:
             if legs is None:
                 continue
-            self.fox['legs'].log({
-                'stamp': stamp * 1e-9, 'extension_mm': [float(v) * 1e3 for v in legs],
-                'stroke_use': [float((v - lo) / (hi - lo)) for v in legs],
-                'error_mm': None if truth is None else [float(v) * 1e3 for v in legs - truth]},
-                log_time=stamp)
-            self.fox['latency'].log({
-                'stamp': stamp * 1e-9, 'fps': fps,
-                'latency_ms': None if latency_s is None else latency_s * 1e3}, log_time=stamp)
+            if want_legs:
+                self.fox['legs'].log({
+                    'stamp': stamp * 1e-9, 'extension_mm': [float(v) * 1e3 for v in legs],
+                    'stroke_use': [float((v - lo) / (hi - lo)) for v in legs],
+                    'error_mm': None if truth is None else [float(v) * 1e3
+                                                            for v in legs - truth]},
+                    log_time=stamp)
+            if want_latency:
+                self.fox['latency'].log({
+                    'stamp': stamp * 1e-9, 'fps': fps,
+                    'latency_ms': None if latency_s is None else latency_s * 1e3},
+                    log_time=stamp)
 
     def _send_images(self) -> None:
         from stewart_vision.viz.foxglove_scene import compressed_image
