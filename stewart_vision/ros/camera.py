@@ -22,10 +22,10 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
-from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import load_camera_info, load_extrinsics
 from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
                                            check_camera_matches)
@@ -85,7 +85,7 @@ SUMMARY = ('camera: publishes one camera\'s images and camera_info (mujoco, v4l2
            'bag).')
 
 
-class CameraNode(Node):
+class CameraNode(BaseNode):
     def __init__(self, **kwargs):
         namespace = kwargs.pop('namespace', '/stewart')
         probe = kwargs.pop('camera_name', None)

@@ -5,7 +5,9 @@ A node makes one :class:`Updater`, adds named tasks (functions of the monotonic 
 return a :class:`~stewart_vision.monitoring.diagnostics.Status`, e.g. a FrequencyStatus of
 each stream it publishes), and the updater publishes them all as one DiagnosticArray every
 ``period_s`` of *wall* time, named ``<node>: <task>``, hardware_id = the node's namespace. The
-timer runs on the steady clock, so diagnostics keep coming when sim time stops.
+timer runs on the steady clock, so diagnostics keep coming when sim time stops. A
+:class:`~stewart_vision.ros.base_node.BaseNode` also gets the task ``qos``: a WARN naming any
+endpoint in the graph whose QoS or type cannot match one of the node's.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ class Updater:
         self.pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.timer = node.create_timer(period_s, self.update,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if hasattr(node, 'qos_status'):     # a BaseNode: its endpoints' QoS against the graph
+            self.add('qos', node.qos_status)
 
     def add(self, name: str, task) -> None:
         """``task(now_monotonic_s) -> Status``."""

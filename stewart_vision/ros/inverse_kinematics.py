@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
@@ -67,7 +67,7 @@ def pose_msg_problem(msg: PoseStamped, base_frame: str) -> str | None:
 SUMMARY = 'inverse_kinematics: leg extensions (m) from the plate pose, for a leg controller.'
 
 
-class InverseKinematicsNode(Node):
+class InverseKinematicsNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('inverse_kinematics', namespace=kwargs.pop('namespace', '/stewart'),
                          **kwargs)

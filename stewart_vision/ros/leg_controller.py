@@ -11,10 +11,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.control.leg_controller import VisionLegController
 from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.monitoring.diagnostics import WARN, FrequencyStatus, Status, worst
@@ -43,7 +43,7 @@ SPECS = (
 SUMMARY = 'leg_controller: holds a target pose with the vision leg lengths as feedback.'
 
 
-class LegControllerNode(Node):
+class LegControllerNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('leg_controller', namespace=kwargs.pop('namespace', '/stewart'),
                          **kwargs)

@@ -20,9 +20,9 @@ import math
 import time
 
 from geometry_msgs.msg import PointStamped, PolygonStamped
-from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem
 from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, detect_marker,
                                                draw_overlay, warm_up)
@@ -84,7 +84,7 @@ class _CameraState:
         self.errors = 0
 
 
-class MarkerDetectorNode(Node):
+class MarkerDetectorNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('marker_detector', namespace=kwargs.pop('namespace', '/stewart'),
                          **kwargs)

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import time
 
-from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.monitoring.live_status import LiveStatus
 from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.ros.entry import run_node
@@ -26,7 +26,7 @@ SPECS = (
 SUMMARY = 'monitor: live status line of a running stewart_vision pipeline.'
 
 
-class MonitorNode(Node):
+class MonitorNode(BaseNode):
     def __init__(self, printer=print, **kwargs):
         super().__init__('monitor', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
         self.p = declare_parameters(self, SPECS)

@@ -27,10 +27,10 @@ import time
 import numpy as np
 from geometry_msgs.msg import (PolygonStamped, PoseStamped, PoseWithCovarianceStamped,
                                TwistStamped)
-from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
 from stewart_vision.estimation.motion import SkewCompensatedFusion
@@ -87,7 +87,7 @@ SPECS = (
 SUMMARY = 'pose_estimator: 6-DOF plate pose from the three markers (multiview or paper).'
 
 
-class PoseEstimatorNode(Node):
+class PoseEstimatorNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('pose_estimator', namespace=kwargs.pop('namespace', '/stewart'),
                          **kwargs)

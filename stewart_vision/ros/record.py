@@ -19,9 +19,9 @@ import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.recording.bag_writer import BagWriter, OfferedQos, repair_bag
 
@@ -98,7 +98,7 @@ def message_class(msgtype: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-class RecordNode(Node):
+class RecordNode(BaseNode):
     """Subscribes the wanted topics as their publishers appear and writes them to ``writer``."""
 
     def __init__(self, writer: BagWriter, topics: list[str], printer=print, **kwargs):

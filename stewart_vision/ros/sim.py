@@ -19,12 +19,12 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
 from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
@@ -58,7 +58,7 @@ SPECS = (
 SUMMARY = 'sim: MuJoCo simulation of the Stewart platform (publishes /clock and ground truth).'
 
 
-class SimNode(Node):
+class SimNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('sim', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
         from stewart_vision.sim.simulation import PlatformSimulation, demo_pose

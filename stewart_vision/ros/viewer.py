@@ -35,10 +35,10 @@ from collections import OrderedDict
 import numpy as np
 from geometry_msgs.msg import PolygonStamped, PoseStamped, TransformStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
+from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.monitoring.live_status import LiveStatus
@@ -155,7 +155,7 @@ def overlay_image(image: np.ndarray, corners) -> np.ndarray:
     return draw_overlay(image, det)
 
 
-class ViewerNode(Node):
+class ViewerNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('viewer', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
         self.p = declare_parameters(self, SPECS)

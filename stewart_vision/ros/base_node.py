@@ -1,0 +1,130 @@
+"""The base of every stewart_vision node: rclpy's Node without a QoS event handler per
+endpoint, and the incompatibilities those handlers would have logged as a diagnostic instead.
+
+Why: rclpy gives every publisher and subscription two QoS event handlers by default
+(incompatible QoS, incompatible type), each a waitable that the executor puts into its wait set
+again on every wake. For the marker detector (6 subscriptions, 10 publishers) that is 34
+waitables, and they made one executor wake cost 1.2 ms instead of 0.4 ms on this project's
+machine (``benchmarks/bench_executor.py``), several times per frame set. :class:`BaseNode`
+creates its endpoints without them, keeps a list of its endpoints, and
+:meth:`BaseNode.qos_status` checks them against the ROS graph at most once a second
+(``rclpy.qos.qos_check_compatible`` on each matched endpoint, and the message type): what the
+default handlers would have logged once (a publisher "offering incompatible QoS", a
+subscriber requesting what is not offered, another type on the topic) is a WARN status on
+``/diagnostics`` for as long as it lasts, named after the topic, the other node and the policy.
+A handler passed explicitly (``event_callbacks=``) is kept;
+``STEWART_VISION_EVENT_HANDLERS=1`` gives every endpoint rclpy's default handlers back (the
+benchmark's comparison).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import QoSCompatibility, qos_check_compatible
+
+from stewart_vision.monitoring.diagnostics import OK, WARN, Status
+
+# How often the graph is queried (s): the check costs a few graph lookups per endpoint.
+CHECK_PERIOD_S = 1.0
+
+
+def _stock_handlers() -> bool:
+    return os.environ.get('STEWART_VISION_EVENT_HANDLERS', '0') == '1'
+
+
+def type_name(msg_type) -> str:
+    """'sensor_msgs/msg/Image' for sensor_msgs.msg.Image (the graph's spelling)."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
+class BaseNode(Node):
+    """rclpy Node whose publishers and subscriptions have no default QoS event handlers; their
+    incompatibilities are reported by :meth:`qos_status` (the Updater adds it as a task)."""
+
+    def __init__(self, *args, **kwargs):
+        self._endpoints: list[tuple[str, object]] = []     # ('publisher'|'subscription', entity)
+        self._qos_checked_s = -1e9
+        self._qos_status = Status(OK, 'no incompatible endpoints')
+        super().__init__(*args, **kwargs)
+
+    def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
+        if not _stock_handlers():
+            kwargs.setdefault('event_callbacks',
+                              PublisherEventCallbacks(use_default_callbacks=False))
+        pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        self._endpoints.append(('publisher', pub))
+        return pub
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        if not _stock_handlers():
+            kwargs.setdefault('event_callbacks',
+                              SubscriptionEventCallbacks(use_default_callbacks=False))
+        sub = super().create_subscription(msg_type, topic, callback, qos_profile, **kwargs)
+        self._endpoints.append(('subscription', sub))
+        return sub
+
+    def destroy_publisher(self, publisher) -> bool:
+        self._forget(publisher)
+        return super().destroy_publisher(publisher)
+
+    def destroy_subscription(self, subscription) -> bool:
+        self._forget(subscription)
+        return super().destroy_subscription(subscription)
+
+    def _forget(self, entity) -> None:
+        self._endpoints = [(k, e) for k, e in self._endpoints if e is not entity]
+
+    def qos_problems(self) -> list[str]:
+        """Every endpoint in the graph that cannot talk to one of ours, in words. Both
+        profiles are the graph's (what the middleware reports for each endpoint), so defaults
+        such as an unset liveliness lease compare like for like."""
+        me = (self.get_name(), self.get_namespace())
+        problems = []
+        for kind, entity in list(self._endpoints):
+            try:
+                topic = entity.topic_name
+                pubs = self.get_publishers_info_by_topic(topic)
+                subs = self.get_subscriptions_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - an entity destroyed meanwhile
+                continue
+            same, others = (pubs, subs) if kind == 'publisher' else (subs, pubs)
+            mine = [i for i in same if (i.node_name, i.node_namespace) == me]
+            ours = type_name(entity.msg_type)
+            for info in others:
+                who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                if info.topic_type != ours:
+                    problems.append(f'{topic}: {who} uses {info.topic_type}, this node {ours}')
+                    continue
+                for own in mine[:1]:
+                    pub_qos, sub_qos = ((own.qos_profile, info.qos_profile)
+                                        if kind == 'publisher'
+                                        else (info.qos_profile, own.qos_profile))
+                    compatible, reason = qos_check_compatible(pub_qos, sub_qos)
+                    if compatible == QoSCompatibility.ERROR:
+                        side = 'requests' if kind == 'publisher' else 'offers'
+                        problems.append(f'{topic}: {who} {side} incompatible QoS '
+                                        f'({_reasons(reason)}); no messages pass between them')
+        return list(dict.fromkeys(problems))
+
+    def qos_status(self, now_s: float | None = None) -> Status:
+        """WARN naming each incompatible endpoint, else OK; the graph is queried at most every
+        CHECK_PERIOD_S."""
+        now_s = time.monotonic() if now_s is None else now_s
+        if now_s - self._qos_checked_s >= CHECK_PERIOD_S:
+            self._qos_checked_s = now_s
+            problems = self.qos_problems()
+            self._qos_status = (Status(WARN, '; '.join(problems),
+                                       {'incompatible endpoints': len(problems)})
+                                if problems else Status(OK, 'no incompatible endpoints'))
+        return self._qos_status
+
+
+def _reasons(text: str) -> str:
+    """rclpy's 'ERROR: a;ERROR: b;' as 'a, b'."""
+    parts = [p.strip() for p in text.split(';') if p.strip()]
+    return ', '.join(p.split(':', 1)[1].strip() if p.startswith(('ERROR:', 'WARNING:')) else p
+                     for p in parts)
