@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from stewart_vision.estimation.frame_sync import DropCounter, FrameSetSynchronizer
+from stewart_vision.estimation.frame_sync import (DropCounter, FrameSetSynchronizer,
+                                                  StreamPeriod)
 
 CAMS = ('camera_a', 'camera_b', 'camera_c')
 MS = 1_000_000
@@ -174,3 +175,22 @@ def test_a_triggered_rig_never_mixes_stamps_while_it_starts():
     sets = feed(sync, events)
     assert len(sets) >= 8
     assert all(s.skew_ns == 0 for s in sets), [s.skew_ns for s in sets]
+
+
+def test_stream_period_is_numpys_median_of_the_last_gaps():
+    """The cached median equals int(np.median) of the last ``history`` positive gaps, after
+    every stamp, odd and even counts, a reset and a stamp going back."""
+    rng = np.random.default_rng(3)
+    period = StreamPeriod(history=15)
+    stamps = np.cumsum(rng.integers(-2_000_000, 40_000_000, size=200))
+    gaps = []
+    for i, stamp in enumerate(stamps):
+        if i == 120:
+            period.reset()
+            gaps = []
+        last = period.last_ns
+        period.add(int(stamp))
+        if last is not None and stamp - last > 0:
+            gaps.append(int(stamp - last))
+        want = int(np.median(gaps[-15:])) if gaps else None
+        assert period.period_ns == want, i

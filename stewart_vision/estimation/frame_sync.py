@@ -50,34 +50,41 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-import numpy as np
-
 
 class StreamPeriod:
-    """The median gap (ns) between the last ``history`` stamps of one stream."""
+    """The median gap (ns) between the last ``history`` stamps of one stream (computed once
+    per new gap: every image asks for it, and np.median of 15 numbers costs about as much as
+    the rest of the synchroniser)."""
 
     def __init__(self, history: int = 15):
         self._gaps: deque = deque(maxlen=history)
+        self._median: int | None = None
         self.last_ns: int | None = None
 
     def add(self, stamp_ns: int) -> int | None:
         """Record a stamp; return its gap to the previous one (None for the first)."""
         gap = None if self.last_ns is None else stamp_ns - self.last_ns
         if gap is not None and gap > 0:
-            self._gaps.append(gap)
+            self.add_gap(gap)
         self.last_ns = stamp_ns
         return gap
 
     def add_gap(self, gap_ns: int) -> None:
         if gap_ns > 0:
-            self._gaps.append(gap_ns)
+            self._gaps.append(int(gap_ns))
+            self._median = None
 
     @property
     def period_ns(self) -> int | None:
-        return int(np.median(self._gaps)) if self._gaps else None
+        if self._median is None and self._gaps:
+            g = sorted(self._gaps)
+            n = len(g)
+            self._median = g[n // 2] if n % 2 else (g[n // 2 - 1] + g[n // 2]) // 2
+        return self._median
 
     def reset(self) -> None:
         self._gaps.clear()
+        self._median = None
         self.last_ns = None
 
 
