@@ -174,3 +174,14 @@ def test_disabled_everything_goes_through_dds(ros_context):
         intra_process.set_enabled(True)
     assert seen and all(isinstance(m, Image) for _, m in seen)
     assert pub.local == 0 and pub.dds >= 1
+
+
+def test_a_destroyed_node_leaves_the_registry(ros_context):
+    """A node's registrations go with it: a publisher afterwards finds no in-process
+    subscriber and goes to DDS (before, the registry kept the destroyed detector, and every
+    later frame was offered to it first)."""
+    cam, pub, detector, seen = _camera_and_detector(ros_context)
+    assert len(pub.local_subscribers()) == 1
+    detector.destroy_node()
+    assert pub.local_subscribers() == []
+    cam.destroy_node()

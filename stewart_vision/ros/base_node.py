@@ -12,7 +12,8 @@ creates its endpoints without them, keeps a list of its endpoints, and
 default handlers would have logged once (a publisher "offering incompatible QoS", a
 subscriber requesting what is not offered, another type on the topic) is a WARN status on
 ``/diagnostics`` for as long as it lasts, named after the topic, the other node and the policy.
-A handler passed explicitly (``event_callbacks=``) is kept;
+A handler passed explicitly (``event_callbacks=``) is kept; a destroyed node also leaves the
+intra-process registry;
 ``STEWART_VISION_EVENT_HANDLERS=1`` gives every endpoint rclpy's default handlers back (the
 benchmark's comparison).
 """
@@ -74,6 +75,11 @@ class BaseNode(Node):
     def destroy_subscription(self, subscription) -> bool:
         self._forget(subscription)
         return super().destroy_subscription(subscription)
+
+    def destroy_node(self):
+        from stewart_vision.ros import intra_process
+        intra_process.unsubscribe_node(self)      # its in-process registrations go with it
+        return super().destroy_node()
 
     def _forget(self, entity) -> None:
         self._endpoints = [(k, e) for k, e in self._endpoints if e is not entity]
