@@ -13,6 +13,7 @@ echo "== benchmarks (small size)"
 python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames 20
 python benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
 python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
+python benchmarks/bench_executor.py --wakes 100
 python benchmarks/bench_latency.py --frames 20 --width 320 --height 240 --render-sets 5
 python benchmarks/bench_throughput.py --duration 2 --width 320 --height 240 --render-sets 4 \
     --platforms 1 2
