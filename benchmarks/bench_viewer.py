@@ -100,8 +100,8 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
     # The frames go in-process, as the pipeline's cameras hand them to the detector.
     img_pubs = {c: intra_process.publisher(pub, pub.create_publisher(
         Image, f'{c}/image_raw', SENSOR_QOS)) for c in names}
-    info_pubs = {c: pub.create_publisher(CameraInfo, f'{c}/camera_info', SENSOR_QOS)
-                 for c in names}
+    info_pubs = {c: intra_process.publisher(pub, pub.create_publisher(
+        CameraInfo, f'{c}/camera_info', SENSOR_QOS)) for c in names}   # as the cameras do
     pose_pubs = {c: pub.create_publisher(PoseStamped, f'{c}/camera_pose', LATCHED_QOS)
                  for c in names}
     legs = {}

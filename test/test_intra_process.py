@@ -185,3 +185,34 @@ def test_a_destroyed_node_leaves_the_registry(ros_context):
     detector.destroy_node()
     assert pub.local_subscribers() == []
     cam.destroy_node()
+
+
+def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
+    """A polled subscriber: the publisher only queues (no DDS message when it is the only
+    subscriber), the newest ``depth`` wait, poll() delivers them on the calling thread with
+    the hand-over time."""
+    import threading
+    # a namespace of its own: no DDS subscriber left from another test can match
+    cam = Node('camera_a', namespace='/polled_test', context=ros_context)
+    pub = intra_process.publisher(cam, cam.create_publisher(
+        PolygonStamped, 'camera_a/marker', RESULT_QOS))
+    viewer = Node('viewer', namespace='/polled_test', context=ros_context)
+    assert intra_process.has_local_publisher(viewer, 'camera_a/marker')
+    assert not intra_process.has_local_publisher(viewer, 'camera_b/marker')
+    got = []
+    handle = intra_process.subscribe_polled(
+        viewer, 'camera_a/marker', RESULT_QOS,
+        lambda obj, t: got.append((obj, t, threading.current_thread().name)), depth=3)
+    t0 = time.monotonic()
+    for i in range(5):
+        pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(i + 1)), None))
+    assert got == [] and pub.dds == 0 and handle.dropped == 2
+    assert intra_process.poll(viewer) == 3
+    assert [stamp_to_ns(o.header.stamp) for o, _, _ in got] == [3, 4, 5]
+    assert all(t0 <= t <= time.monotonic() for _, t, _ in got)
+    assert {name for _, _, name in got} == {threading.current_thread().name}
+    intra_process.unsubscribe(viewer, handle)
+    pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(9)), None))
+    assert intra_process.poll(viewer) == 0 and pub.dds == 1    # nobody in-process: DDS
+    viewer.destroy_node()
+    cam.destroy_node()

@@ -346,3 +346,23 @@ def test_the_viewer_reports_on_diagnostics(live):
     assert status.level == 0 and status.values['scenes_sent'] > 0, status
     later = dict(live.viewer.diagnostics.statuses(now + 5.0))['view']
     assert later.level == 1 and 'no new pose' in later.message
+
+
+def test_in_process_the_viewer_polls_markers_and_camera_info(live):
+    """In the pipeline's process the viewer takes the six per-set messages (markers,
+    camera_info) without an executor wake: no DDS subscription of its own on those topics,
+    and yet every camera's markers, camera_info and frame rate reach it."""
+    viewer = live.viewer
+    topics = {s.topic_name for s in viewer.subscriptions}
+    for cam in viewer.cameras:
+        assert f'/stewart/{cam}/marker' not in topics
+        assert f'/stewart/{cam}/camera_info' not in topics
+    polled = [s for s in viewer.__dict__['_intra_process_subscribers'] if not s.has_dds]
+    assert len(polled) == 2 * len(viewer.cameras)
+    assert live.spin.wait_for(lambda: all(s.delivered > 0 for s in polled), 10.0)
+    assert set(viewer.infos) == set(viewer.cameras)
+    now = time.monotonic()
+    assert all(viewer.status.fps(c, now) > 0 for c in viewer.cameras)
+    assert all(any(len(v) == 4 for v in viewer.markers[c].values()) for c in viewer.cameras)
+    # the hand-over time travels with each camera_info (what the latency series counts from)
+    assert viewer.frame_wall and all(0 < t <= time.monotonic() for t in viewer.frame_wall.values())

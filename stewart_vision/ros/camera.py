@@ -97,7 +97,8 @@ class CameraNode(BaseNode):
         qos = image_qos(self.p['qos'])
         self.image_pub = intra_process.publisher(   # in-process: the array, no serialising
             self, self.create_publisher(Image, f'{self.name}/image_raw', qos))
-        self.info_pub = self.create_publisher(CameraInfo, f'{self.name}/camera_info', qos)
+        self.info_pub = intra_process.publisher(   # in-process too (the viewer polls it)
+            self, self.create_publisher(CameraInfo, f'{self.name}/camera_info', qos))
         self.pose_pub = self.create_publisher(PoseStamped, f'{self.name}/camera_pose',
                                               LATCHED_QOS)
         self.frames = 0

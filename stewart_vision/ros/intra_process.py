@@ -27,6 +27,14 @@ Design (small on purpose; the nodes call it from a few lines each):
 * Topic names, stamps and headers are unchanged. The objects are read-only views; a
   publisher must not write into an array it has published.
 
+* A *polled* subscriber (:func:`subscribe_polled`, for a consumer that wants the newest
+  values at its own pace, such as the viewer) has no DDS side and no guard condition: a
+  publisher only queues ``(obj, monotonic time of the hand-over)`` for it, and the node drains
+  the queue with :func:`poll` on whatever thread it likes. Nothing wakes its executor, which
+  on the graph's hot topics (markers, camera_info) is what made the in-process view cost the
+  loop time. Use it only where an in-process publisher exists (:func:`has_local_publisher`);
+  the caller keeps a DDS subscription otherwise.
+
 ``set_enabled(False)`` (or ``STEWART_VISION_INTRA_PROCESS=0`` in the environment) turns it
 off for publishers and subscribers created afterwards: everything goes through DDS, as it did
 before this module.
@@ -37,6 +45,7 @@ from __future__ import annotations
 import collections
 import os
 import threading
+import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -137,6 +146,8 @@ class _LocalSubscriber:
     """One registered subscription: a queue bounded by its QoS depth, drained on its node's
     executor (guard condition), delivering to the subscription's own callback."""
 
+    has_dds = True
+
     def __init__(self, node, subscription):
         self.node = node
         self.subscription = subscription
@@ -184,7 +195,39 @@ class _LocalSubscriber:
         self._deliver(msg)
 
 
-def _forget(sub: _LocalSubscriber) -> None:
+class _PolledSubscriber:
+    """A polled registration (see the module doc): no DDS side, no wake; ``callback(obj,
+    handed_over_monotonic_s)`` runs in :func:`poll`."""
+
+    has_dds = False
+
+    def __init__(self, node, topic_name: str, qos, callback, depth: int):
+        self.node = node
+        self.key = _key(node, topic_name)
+        self.topic_name = topic_name
+        self.qos = qos
+        self.callback = callback
+        self.queue: collections.deque = collections.deque(maxlen=max(1, int(depth)))
+        self.delivered = self.dropped = 0
+
+    def offer(self, obj) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.dropped += 1
+        self.queue.append((obj, time.monotonic()))
+
+    def drain(self) -> int:
+        n = 0
+        while True:
+            try:
+                obj, t = self.queue.popleft()
+            except IndexError:
+                return n
+            self.delivered += 1
+            n += 1
+            self.callback(obj, t)
+
+
+def _forget(sub) -> None:
     with _LOCK:
         lst = _SUBSCRIBERS.get(sub.key, [])
         if sub in lst:
@@ -205,12 +248,38 @@ def subscribe(node, subscription):
 
 
 def unsubscribe(node, subscription) -> None:
-    """Forget one subscription :func:`subscribe` registered (call before destroying it)."""
+    """Forget one subscription :func:`subscribe` registered (call before destroying it), or
+    a handle :func:`subscribe_polled` returned."""
     subs = node.__dict__.get('_intra_process_subscribers', [])
-    for sub in [s for s in subs if s.subscription is subscription]:
+    for sub in [s for s in subs if s is subscription or getattr(s, 'subscription', None)
+                is subscription]:
         subs.remove(sub)
         _forget(sub)
-        node.destroy_guard_condition(sub.guard)
+        if sub.has_dds:
+            node.destroy_guard_condition(sub.guard)
+
+
+def has_local_publisher(node, topic: str) -> bool:
+    """An in-process publisher of ``topic`` (resolved for ``node``) is registered."""
+    return _ENABLED and bool(_PUBLISHERS.get(_key(node, node.resolve_topic_name(topic))))
+
+
+def subscribe_polled(node, topic: str, qos, callback, depth: int = 8) -> _PolledSubscriber:
+    """Register a polled subscriber of ``topic`` for ``node`` (see the module doc): the
+    newest ``depth`` hand-overs wait for :func:`poll`, which calls ``callback(obj,
+    handed_over_monotonic_s)``. Returns the handle for :func:`unsubscribe`."""
+    sub = _PolledSubscriber(node, node.resolve_topic_name(topic), qos, callback, depth)
+    with _LOCK:
+        _SUBSCRIBERS.setdefault(sub.key, []).append(sub)
+    node.__dict__.setdefault('_intra_process_subscribers', []).append(sub)
+    return sub
+
+
+def poll(node) -> int:
+    """Deliver what waits for ``node``'s polled subscribers, on the calling thread; returns
+    how many objects were delivered."""
+    return sum(s.drain() for s in list(node.__dict__.get('_intra_process_subscribers', []))
+               if not s.has_dds)
 
 
 def unsubscribe_node(node) -> None:
@@ -259,7 +328,9 @@ class IntraProcessPublisher:
         for sub in subs:
             sub.offer(obj)
         self.local += len(subs)
-        if not subs or self.publisher.get_subscription_count() > len(subs):
+        # DDS too when someone besides the in-process subscribers that have a DDS side
+        # (a polled one has none) subscribes, or when nobody in-process does.
+        if not subs or self.publisher.get_subscription_count() > sum(s.has_dds for s in subs):
             if to_msg is not None:
                 msg = to_msg(obj)
             else:

@@ -4,7 +4,11 @@ Subscribes ``pose``, ``leg_lengths``, ``ground_truth/pose`` and ``ground_truth/l
 (when a simulator publishes them), and per camera ``camera_info``, ``camera_pose``,
 ``marker`` and, only while a Foxglove client watches that camera, ``image_raw``. Pose,
 markers and images are taken in-process (stewart_vision.ros.intra_process) where the graph
-shares the process, so the publishers build no message for the view.
+shares the process, so the publishers build no message for the view. Markers and camera_info,
+six messages per frame set, are *polled* there (no executor wake; the worker drains them):
+woken for each of them the view cost the loop about 7 ms per set (bench_viewer). Each 0.25 s
+the node checks whether an in-process publisher exists for them and switches between the
+polled hand-over and a DDS subscription.
 
 Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
 ``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene,
@@ -195,20 +199,24 @@ class ViewerNode(BaseNode):
         self.create_subscription(JointState, 'ground_truth/leg_lengths', self._on_truth_legs,
                                  RESULT_QOS)
         for cam in self.cameras:
-            self.create_subscription(CameraInfo, f'{cam}/camera_info',
-                                     lambda m, c=cam: self._on_info(c, m), SENSOR_QOS)
             self.create_subscription(PoseStamped, f'{cam}/camera_pose',
                                      lambda m, c=cam: self._keep_camera_pose(c, m), LATCHED_QOS)
-            intra_process.subscribe(self, self.create_subscription(
-                PolygonStamped, f'{cam}/marker', lambda m, c=cam: self._on_marker(c, m),
-                RESULT_QOS))
+        # Per camera, marker and camera_info: polled in-process or a DDS subscription.
+        self._hot = {}
+        for cam in self.cameras:
+            self._hot[f'{cam}/marker'] = (PolygonStamped, RESULT_QOS, (
+                lambda m, now=None, c=cam: self._on_marker(c, m)))
+            self._hot[f'{cam}/camera_info'] = (CameraInfo, SENSOR_QOS, (
+                lambda m, now=None, c=cam: self._on_info(c, m, now)))
+        self._hot_subs = {}             # topic -> ('polled' | 'dds', handle)
+        self._update_hot_subscriptions()
         self._image_subs = {}
         self.server = self.fox = None
         if self.p['foxglove']:
             self._start_foxglove()
-            # Steady clock: the check runs while sim time stands still too.
-            self.create_timer(0.25, self._update_image_subscriptions,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # Steady clock: the checks run while sim time stands still too.
+        self.create_timer(0.25, self._update_subscriptions,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._last_pose_wall = None
         self.diagnostics = Updater(self)
         self.diagnostics.add('view', self._view_status)
@@ -264,6 +272,30 @@ class ViewerNode(BaseNode):
     def foxglove_port(self) -> int | None:
         return None if self.server is None else int(self.server.port)
 
+    def _update_subscriptions(self) -> None:
+        self._update_hot_subscriptions()
+        if self.fox is not None:
+            self._update_image_subscriptions()
+
+    def _update_hot_subscriptions(self) -> None:
+        """Markers and camera_info: polled while an in-process publisher exists, else a DDS
+        subscription (runs on the node's executor, between callbacks)."""
+        for topic, (msg_type, qos, callback) in self._hot.items():
+            want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
+            have = self._hot_subs.get(topic)
+            if have is not None and have[0] == want:
+                continue
+            if want == 'polled':
+                handle = intra_process.subscribe_polled(self, topic, qos, callback)
+            else:
+                handle = self.create_subscription(msg_type, topic, callback, qos)
+            self._hot_subs[topic] = (want, handle)
+            if have is not None:
+                if have[0] == 'polled':
+                    intra_process.unsubscribe(self, have[1])
+                else:
+                    self.destroy_subscription(have[1])
+
     def _update_image_subscriptions(self) -> None:
         """Subscribe a camera's images only while a Foxglove client watches them (runs on the
         node's executor, so subscriptions change between callbacks)."""
@@ -302,15 +334,18 @@ class ViewerNode(BaseNode):
             with self._lock:
                 self.camera_poses[cam] = pose
 
-    def _on_info(self, cam, msg) -> None:
+    def _on_info(self, cam, msg, now=None) -> None:
+        """``now``: when the camera handed it over (polled), else its arrival."""
         with self._lock:
-            stamp, now = stamp_to_ns(msg.header.stamp), time.monotonic()
+            stamp = stamp_to_ns(msg.header.stamp)
+            now = time.monotonic() if now is None else now
             self.status.on_frame(cam, stamp, now)
             _remember(self.frame_wall, stamp, max(self.frame_wall.get(stamp, 0.0), now))
             if cam not in self.infos:
                 self.infos[cam] = msg
 
     def _on_pose(self, msg) -> None:
+        intra_process.poll(self)          # the markers and camera_info of this set
         stamp, pose = stamp_to_ns(msg.header.stamp), _pose_or_none(msg)
         if pose is None:
             return
@@ -321,8 +356,9 @@ class ViewerNode(BaseNode):
         self._wake.set()
 
     def _on_legs(self, msg) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
         now = time.monotonic()
+        intra_process.poll(self)          # the camera_info that times this set
+        stamp = stamp_to_ns(msg.header.stamp)
         with self._lock:
             _remember(self.legs, stamp, np.array(msg.position, dtype=float))
             # Latency: the last camera of the set published (its camera_info) -> leg lengths.
@@ -365,6 +401,7 @@ class ViewerNode(BaseNode):
             self._wake.clear()
             now = time.monotonic()
             try:
+                intra_process.poll(self)
                 self._send_series()
                 with self._lock:
                     stamp = self._latest_pose_stamp
