@@ -167,15 +167,28 @@ def main(argv=None) -> int:
     parser.add_argument('--height', type=int, default=960)
     parser.add_argument('--rate', type=float, default=10.0, help='frame sets per second')
     parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--abba', action='store_true',
+                        help='run the modes forward then backward (each twice, --frames '
+                             'each time) and pool them, so drift over the run, such as a '
+                             'later mode running in an older process, affects every mode alike')
     args = parser.parse_args(argv)
     from bench_latency import render_frames
     platform, cameras, sets = render_frames(min(args.frames, 20), args.width, args.height,
                                             args.seed)
     names = platform.cameras.names
-    results = {mode: run_mode(mode, sets, cameras, names, args) for mode in MODES}
+    order = list(MODES) + (list(MODES[::-1]) if args.abba else [])
+    results = {}
+    for mode in order:
+        r = run_mode(mode, sets, cameras, names, args)
+        if mode in results:
+            a = results[mode]
+            r = {k: (np.concatenate([a[k], r[k]]) if k == 'e2e_ms' else
+                     a[k] or r[k] if k == 'client_error' else a[k] + r[k]) for k in r}
+        results[mode] = r
     from machine_info import cpu_model
     print(f'\nEnd-to-end latency with and without the viewer, {args.width}x{args.height} '
-          f'frames, {args.rate:g} sets/s, {args.frames} sets per mode; {cpu_model()}, '
+          f'frames, {args.rate:g} sets/s, {args.frames * (2 if args.abba else 1)} sets per mode'
+          f'{" (modes run forward, then backward)" if args.abba else ""}; {cpu_model()}, '
           f'{os.cpu_count()} cores\n')
     print('| mode | sets reaching leg_lengths | median ms | p99 ms | scenes sent | images sent '
           '| client messages |\n|---|---|---|---|---|---|---|')

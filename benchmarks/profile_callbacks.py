@@ -31,8 +31,8 @@ class _Sink:
     def __init__(self, out, key=None):
         self.out, self.key = out, key
 
-    def publish(self, msg):
-        self.out.append((self.key, msg))
+    def publish(self, msg, to_msg=None):
+        self.out.append((self.key, msg if to_msg is None else to_msg(msg)))
 
     def get_subscription_count(self):
         return 0

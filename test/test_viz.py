@@ -348,17 +348,19 @@ def test_the_viewer_reports_on_diagnostics(live):
     assert later.level == 1 and 'no new pose' in later.message
 
 
-def test_in_process_the_viewer_polls_markers_and_camera_info(live):
-    """In the pipeline's process the viewer takes the six per-set messages (markers,
-    camera_info) without an executor wake: no DDS subscription of its own on those topics,
-    and yet every camera's markers, camera_info and frame rate reach it."""
+def test_in_process_the_viewer_polls_markers_camera_info_pose_and_legs(live):
+    """In the pipeline's process the viewer takes the eight per-set messages (markers,
+    camera_info, pose, leg lengths) without an executor wake: no DDS subscription of its own
+    on those topics, and yet every camera's markers, camera_info and frame rate, the poses
+    and the leg lengths with their latency reach it."""
     viewer = live.viewer
     topics = {s.topic_name for s in viewer.subscriptions}
     for cam in viewer.cameras:
         assert f'/stewart/{cam}/marker' not in topics
         assert f'/stewart/{cam}/camera_info' not in topics
+    assert '/stewart/pose' not in topics and '/stewart/leg_lengths' not in topics
     polled = [s for s in viewer.__dict__['_intra_process_subscribers'] if not s.has_dds]
-    assert len(polled) == 2 * len(viewer.cameras)
+    assert len(polled) == 2 * len(viewer.cameras) + 2
     assert live.spin.wait_for(lambda: all(s.delivered > 0 for s in polled), 10.0)
     assert set(viewer.infos) == set(viewer.cameras)
     now = time.monotonic()
@@ -366,3 +368,9 @@ def test_in_process_the_viewer_polls_markers_and_camera_info(live):
     assert all(any(len(v) == 4 for v in viewer.markers[c].values()) for c in viewer.cameras)
     # the hand-over time travels with each camera_info (what the latency series counts from)
     assert viewer.frame_wall and all(0 < t <= time.monotonic() for t in viewer.frame_wall.values())
+    assert viewer.poses and viewer.legs
+    # the leg lengths the viewer holds are the ones published on DDS for that stamp
+    common = set(viewer.legs) & set(live.got.legs)
+    assert common
+    for stamp in common:
+        np.testing.assert_array_equal(viewer.legs[stamp], live.got.legs[stamp])

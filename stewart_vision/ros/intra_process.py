@@ -2,8 +2,9 @@
 
 Nodes in one process (the ``pipeline`` executable, a benchmark) hand the core object itself to
 each other, without serialising it and without DDS: the camera's numpy frame with its header
-(:class:`LocalImage`), the detector's corners (:class:`LocalMarker`) and the estimator's pose
-with the leg solution it already computed (:class:`LocalPose`).
+(:class:`LocalImage`), the detector's corners (:class:`LocalMarker`), the estimator's pose
+with the leg solution it already computed (:class:`LocalPose`) and the IK's leg lengths
+(:class:`LocalLegs`).
 
 Design (small on purpose; the nodes call it from a few lines each):
 
@@ -110,6 +111,26 @@ class LocalPose:
         msg = PoseStamped()
         msg.header = self.header
         msg.pose = pose_to_msg(self.pose)
+        return msg
+
+
+@dataclass(frozen=True)
+class LocalLegs:
+    """``leg_lengths`` in-process: the six lengths (a tuple, m) in ``names`` order and the
+    pose's header; ``fill`` writes them into a reused JointState."""
+
+    header: Any
+    name: tuple
+    position: tuple
+
+    def to_msg(self):
+        from sensor_msgs.msg import JointState
+        return self.fill(JointState())
+
+    def fill(self, msg):
+        msg.header = self.header
+        msg.name = list(self.name)
+        msg.position = list(self.position)
         return msg
 
 

@@ -73,7 +73,8 @@ class InverseKinematicsNode(BaseNode):
                          **kwargs)
         self.p = declare_parameters(self, SPECS)
         self.platform = load_platform(self.p['platform_file'] or None)
-        self.legs_pub = self.create_publisher(JointState, 'leg_lengths', RESULT_QOS)
+        self.legs_pub = intra_process.publisher(   # in-process too (the viewer polls it)
+            self, self.create_publisher(JointState, 'leg_lengths', RESULT_QOS))
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
         intra_process.subscribe(self, self.create_subscription(
@@ -116,9 +117,11 @@ class InverseKinematicsNode(BaseNode):
                                       f' {np.round(ext, 5).tolist()}')
         self.last_problem = ''
         out, arr = self._out, self._arr    # reused: publish() serialises at once
-        out.header = msg.header
-        out.position = arr.data = ext.tolist()
-        self.legs_pub.publish(out)
+        position = ext.tolist()
+        arr.data = position
+        # In-process subscribers get an immutable copy; DDS the reused message.
+        self.legs_pub.publish(intra_process.LocalLegs(msg.header, LEG_NAMES, tuple(position)),
+                              to_msg=lambda legs: legs.fill(out))
         self.array_pub.publish(arr)
         self.published += 1
         self.rate.tick(time.monotonic())

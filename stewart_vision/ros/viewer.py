@@ -4,11 +4,12 @@ Subscribes ``pose``, ``leg_lengths``, ``ground_truth/pose`` and ``ground_truth/l
 (when a simulator publishes them), and per camera ``camera_info``, ``camera_pose``,
 ``marker`` and, only while a Foxglove client watches that camera, ``image_raw``. Pose,
 markers and images are taken in-process (stewart_vision.ros.intra_process) where the graph
-shares the process, so the publishers build no message for the view. Markers and camera_info,
-six messages per frame set, are *polled* there (no executor wake; the worker drains them):
-woken for each of them the view cost the loop about 7 ms per set (bench_viewer). Each 0.25 s
-the node checks whether an in-process publisher exists for them and switches between the
-polled hand-over and a DDS subscription.
+shares the process, so the publishers build no message for the view. Markers, camera_info,
+pose and leg lengths, eight messages per frame set, are *polled* there (no executor wake; the
+worker drains them, at least every 50 ms): woken for each of them the view cost the loop
+about 8 ms per set (bench_viewer). Each 0.25 s the node checks whether an in-process
+publisher exists for each of these topics and switches between the polled hand-over and a
+DDS subscription.
 
 Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
 ``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene,
@@ -191,11 +192,8 @@ class ViewerNode(BaseNode):
             self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS)
         # Pose, markers and images come in-process where the graph shares the process (the
         # publishers then build no message for the view), through DDS otherwise.
-        intra_process.subscribe(self, self.create_subscription(PoseStamped, 'pose',
-                                                               self._on_pose, RESULT_QOS))
         self.create_subscription(PoseStamped, 'ground_truth/pose', lambda m: self._keep(
             self.truth_poses, stamp_to_ns(m.header.stamp), _pose_or_none(m)), RESULT_QOS)
-        self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
         self.create_subscription(JointState, 'ground_truth/leg_lengths', self._on_truth_legs,
                                  RESULT_QOS)
         for cam in self.cameras:
@@ -208,6 +206,11 @@ class ViewerNode(BaseNode):
                 lambda m, now=None, c=cam: self._on_marker(c, m)))
             self._hot[f'{cam}/camera_info'] = (CameraInfo, SENSOR_QOS, (
                 lambda m, now=None, c=cam: self._on_info(c, m, now)))
+        # ... then the set's pose and leg lengths (one poll drains in this order).
+        self._hot['pose'] = (PoseStamped, RESULT_QOS,
+                             lambda m, now=None: self._on_pose(m))
+        self._hot['leg_lengths'] = (JointState, RESULT_QOS,
+                                    lambda m, now=None: self._on_legs(m, now))
         self._hot_subs = {}             # topic -> ('polled' | 'dds', handle)
         self._update_hot_subscriptions()
         self._image_subs = {}
@@ -345,7 +348,6 @@ class ViewerNode(BaseNode):
                 self.infos[cam] = msg
 
     def _on_pose(self, msg) -> None:
-        intra_process.poll(self)          # the markers and camera_info of this set
         stamp, pose = stamp_to_ns(msg.header.stamp), _pose_or_none(msg)
         if pose is None:
             return
@@ -355,9 +357,9 @@ class ViewerNode(BaseNode):
             self._latest_pose_stamp = stamp
         self._wake.set()
 
-    def _on_legs(self, msg) -> None:
-        now = time.monotonic()
-        intra_process.poll(self)          # the camera_info that times this set
+    def _on_legs(self, msg, now=None) -> None:
+        """``now``: when the IK handed them over (polled), else their arrival."""
+        now = time.monotonic() if now is None else now
         stamp = stamp_to_ns(msg.header.stamp)
         with self._lock:
             _remember(self.legs, stamp, np.array(msg.position, dtype=float))
