@@ -131,9 +131,9 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
             frame_set = sets[i % len(sets)]
             stamp_ns = pub.get_clock().now().nanoseconds
             header = Header(stamp=ns_to_stamp(stamp_ns))
-            for c in names:
-                header.frame_id = f'{c}_optical_frame'
-                info_pubs[c].publish(camera_info_msg(cameras[c], header))
+            for c in names:     # a header each: a published object is never changed
+                info_pubs[c].publish(camera_info_msg(cameras[c], Header(
+                    stamp=header.stamp, frame_id=f'{c}_optical_frame')))
             msgs = {c: intra_process.LocalImage(
                 Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'),
                 intra_process.readonly(frame_set[c])) for c in names}

@@ -374,3 +374,51 @@ def test_in_process_the_viewer_polls_markers_camera_info_pose_and_legs(live):
     assert common
     for stamp in common:
         np.testing.assert_array_equal(viewer.legs[stamp], live.got.legs[stamp])
+
+
+def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context, cameras):
+    """The leg lengths' in-process publisher appears before camera_info's (so their polled
+    hand-overs register in that order): a set's camera_info is still taken before its leg
+    lengths, and the latency is the time between the two hand-overs."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import CameraInfo, JointState
+    from std_msgs.msg import Header
+    from stewart_vision.ros import intra_process
+    from stewart_vision.ros.conversions import camera_info_msg, ns_to_stamp
+    from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
+    from stewart_vision.ros.viewer import ViewerNode
+    ns = '/order_test'
+    viewer = ViewerNode(context=ros_context, namespace=ns,
+                        parameter_overrides=[Parameter('foxglove', value=False)])
+    ik = Node('ik', namespace=ns, context=ros_context)
+    cam = Node('cam', namespace=ns, context=ros_context)
+    viewer._stop.set()      # its worker would hand the timed rows to Foxglove: poll here
+    viewer._wake.set()
+    viewer._worker.join(timeout=2.0)
+    try:
+        legs_pub = intra_process.publisher(ik, ik.create_publisher(
+            JointState, 'leg_lengths', RESULT_QOS))
+        viewer._update_hot_subscriptions()
+        info_pub = intra_process.publisher(cam, cam.create_publisher(
+            CameraInfo, 'camera_a/camera_info', SENSOR_QOS))
+        viewer._update_hot_subscriptions()
+        stamp = ns_to_stamp(5_000_000_000)
+        t0 = time.monotonic()
+        info_pub.publish(camera_info_msg(cameras['camera_a'], Header(
+            stamp=stamp, frame_id='camera_a_optical_frame')))
+        time.sleep(0.02)
+        legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
+                                                 tuple(f'leg_{i}' for i in range(1, 7)),
+                                                 (0.1,) * 6))
+        t1 = time.monotonic()
+        viewer._poll()
+        with viewer._lock:
+            pending = list(viewer._legs_pending)
+        assert pending, 'the leg lengths never reached the viewer'
+        assert pending[0][1] is not None, 'the latency was not timed'
+        assert 0.02 <= pending[0][1] <= t1 - t0
+    finally:
+        viewer.destroy_node()
+        ik.destroy_node()
+        cam.destroy_node()

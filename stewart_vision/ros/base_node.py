@@ -53,17 +53,15 @@ class BaseNode(Node):
         super().__init__(*args, **kwargs)
 
     def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
-        if not _stock_handlers():
-            kwargs.setdefault('event_callbacks',
-                              PublisherEventCallbacks(use_default_callbacks=False))
+        if not _stock_handlers() and kwargs.get('event_callbacks') is None:
+            kwargs['event_callbacks'] = PublisherEventCallbacks(use_default_callbacks=False)
         pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
         self._endpoints.append(('publisher', pub))
         return pub
 
     def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
-        if not _stock_handlers():
-            kwargs.setdefault('event_callbacks',
-                              SubscriptionEventCallbacks(use_default_callbacks=False))
+        if not _stock_handlers() and kwargs.get('event_callbacks') is None:
+            kwargs['event_callbacks'] = SubscriptionEventCallbacks(use_default_callbacks=False)
         sub = super().create_subscription(msg_type, topic, callback, qos_profile, **kwargs)
         self._endpoints.append(('subscription', sub))
         return sub
@@ -109,7 +107,10 @@ class BaseNode(Node):
                     pub_qos, sub_qos = ((own.qos_profile, info.qos_profile)
                                         if kind == 'publisher'
                                         else (info.qos_profile, own.qos_profile))
-                    compatible, reason = qos_check_compatible(pub_qos, sub_qos)
+                    try:
+                        compatible, reason = qos_check_compatible(pub_qos, sub_qos)
+                    except Exception:  # noqa: BLE001 - a profile rclpy cannot judge
+                        continue
                     if compatible == QoSCompatibility.ERROR:
                         side = 'requests' if kind == 'publisher' else 'offers'
                         problems.append(f'{topic}: {who} {side} incompatible QoS '

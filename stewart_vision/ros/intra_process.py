@@ -248,11 +248,18 @@ class _PolledSubscriber:
             self.callback(obj, t)
 
 
+def _register(sub) -> None:
+    # Copy on write: publishers iterate the list without the lock, so it is replaced, never
+    # changed in place (a removal while a publisher iterates would skip a subscriber).
+    with _LOCK:
+        _SUBSCRIBERS[sub.key] = [*_SUBSCRIBERS.get(sub.key, []), sub]
+
+
 def _forget(sub) -> None:
     with _LOCK:
         lst = _SUBSCRIBERS.get(sub.key, [])
         if sub in lst:
-            lst.remove(sub)
+            _SUBSCRIBERS[sub.key] = [s for s in lst if s is not sub]
 
 
 def subscribe(node, subscription):
@@ -262,8 +269,7 @@ def subscribe(node, subscription):
     if not _ENABLED:
         return subscription
     sub = _LocalSubscriber(node, subscription)
-    with _LOCK:
-        _SUBSCRIBERS.setdefault(sub.key, []).append(sub)
+    _register(sub)
     node.__dict__.setdefault('_intra_process_subscribers', []).append(sub)
     return subscription
 
@@ -290,8 +296,7 @@ def subscribe_polled(node, topic: str, qos, callback, depth: int = 8) -> _Polled
     newest ``depth`` hand-overs wait for :func:`poll`, which calls ``callback(obj,
     handed_over_monotonic_s)``. Returns the handle for :func:`unsubscribe`."""
     sub = _PolledSubscriber(node, node.resolve_topic_name(topic), qos, callback, depth)
-    with _LOCK:
-        _SUBSCRIBERS.setdefault(sub.key, []).append(sub)
+    _register(sub)
     node.__dict__.setdefault('_intra_process_subscribers', []).append(sub)
     return sub
 

@@ -9,7 +9,8 @@ pose and leg lengths, eight messages per frame set, are *polled* there (no execu
 worker drains them, at least every 50 ms): woken for each of them the view cost the loop
 about 8 ms per set (bench_viewer). Each 0.25 s the node checks whether an in-process
 publisher exists for each of these topics and switches between the polled hand-over and a
-DDS subscription.
+DDS subscription (while polled, a second publisher of the topic in another process does not
+reach the view).
 
 Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
 ``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene,
@@ -275,6 +276,15 @@ class ViewerNode(BaseNode):
     def foxglove_port(self) -> int | None:
         return None if self.server is None else int(self.server.port)
 
+    def _poll(self) -> None:
+        """Drain the polled hand-overs in ``_hot`` order (camera_info before the leg lengths
+        it times), whatever order the switches registered them in."""
+        subs = dict(self._hot_subs)
+        for topic in self._hot:
+            kind, handle = subs.get(topic, (None, None))
+            if kind == 'polled':
+                handle.drain()
+
     def _update_subscriptions(self) -> None:
         self._update_hot_subscriptions()
         if self.fox is not None:
@@ -296,6 +306,7 @@ class ViewerNode(BaseNode):
             if have is not None:
                 if have[0] == 'polled':
                     intra_process.unsubscribe(self, have[1])
+                    have[1].drain()           # what was handed over before the switch
                 else:
                     self.destroy_subscription(have[1])
 
@@ -403,7 +414,7 @@ class ViewerNode(BaseNode):
             self._wake.clear()
             now = time.monotonic()
             try:
-                intra_process.poll(self)
+                self._poll()
                 self._send_series()
                 with self._lock:
                     stamp = self._latest_pose_stamp
