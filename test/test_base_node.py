@@ -9,13 +9,18 @@ import pytest
 from ros_helpers import Spinner
 
 
-def _wait(pred, timeout_s=5.0):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return pred()
+def _warned(spin, node, timeout_s=5.0):
+    """The node's qos status once it is a WARN (the graph re-checked each poll), else the
+    last status seen."""
+    from stewart_vision.monitoring.diagnostics import WARN
+    seen = []
+
+    def warned():
+        # a clock 1000 s further each call: every call is a fresh check of the graph
+        seen.append(node.qos_status(now_s=time.monotonic() + 1e3 * (len(seen) + 1)))
+        return seen[-1].level == WARN
+    spin.wait_for(warned, timeout_s)
+    return seen[-1]
 
 
 def _detector(ros_context):
@@ -57,20 +62,15 @@ def test_incompatible_qos_is_a_warn_naming_topic_node_and_policy(ros_context):
     other = Node('user_tool', context=ros_context, namespace='/qos_test')
     spin = Spinner(ros_context, [det, other])
     try:
-        assert _wait(lambda: det.qos_status(now_s=time.monotonic() + 10).level == OK)
+        assert spin.wait_for(
+            lambda: det.qos_status(now_s=time.monotonic() + 10).level == OK, 5.0)
         # A subscriber requesting RELIABLE from the detector's best-effort overlay stream
-        # (the classic image viewer mistake), and a publisher offering a best-effort,
-        # volatile camera_info: nothing passes between either pair.
+        # (the classic image viewer mistake): nothing passes between them.
         reliable = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
         other.create_subscription(Image, '/qos_test/camera_a/marker_overlay', lambda m: None,
                                   reliable)
-        status = None
-
-        def warned():
-            nonlocal status
-            status = det.qos_status(now_s=time.monotonic() + 100)
-            return status.level == WARN
-        assert _wait(warned), status
+        status = _warned(spin, det)
+        assert status.level == WARN, status
         assert '/qos_test/camera_a/marker_overlay' in status.message
         assert '/qos_test/user_tool' in status.message
         assert 'requests incompatible QoS' in status.message
@@ -88,12 +88,8 @@ def test_incompatible_qos_is_a_warn_naming_topic_node_and_policy(ros_context):
         volatile = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
         other.create_publisher(PoseStamped, '/qos_test/camera_b/camera_pose', volatile)
-
-        def est_warned():
-            nonlocal status
-            status = est.qos_status(now_s=time.monotonic() + 100)
-            return status.level == WARN
-        assert _wait(est_warned), status
+        status = _warned(spin, est)
+        assert status.level == WARN, status
         assert '/qos_test/camera_b/camera_pose' in status.message
         assert 'offers incompatible QoS' in status.message
         assert 'volatile publisher and transient local subscription' in status.message.lower()
@@ -125,7 +121,7 @@ def test_other_type_on_a_topic_is_a_warn_and_diagnostics_carry_it(ros_context):
                     if s.name == 'marker_detector: qos' and s.level == bytes([WARN]):
                         return s
             return None
-        assert _wait(lambda: found() is not None, 8.0)
+        assert spin.wait_for(lambda: found() is not None, 8.0)
         s = found()
         assert '/qos_test/camera_c/image_raw' in s.message
         assert 'std_msgs/msg/String' in s.message and 'sensor_msgs/msg/Image' in s.message

@@ -189,7 +189,7 @@ def test_a_destroyed_node_leaves_the_registry(ros_context):
 
 def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
     """A polled subscriber: the publisher only queues (no DDS message when it is the only
-    subscriber), the newest ``depth`` wait, poll() delivers them on the calling thread with
+    subscriber), the newest ``depth`` wait, drain() delivers them on the calling thread with
     the hand-over time."""
     import threading
     # a namespace of its own: no DDS subscriber left from another test can match
@@ -207,12 +207,12 @@ def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
     for i in range(5):
         pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(i + 1)), None))
     assert got == [] and pub.dds == 0 and handle.dropped == 2
-    assert intra_process.poll(viewer) == 3
+    assert handle.drain() == 3
     assert [stamp_to_ns(o.header.stamp) for o, _, _ in got] == [3, 4, 5]
     assert all(t0 <= t <= time.monotonic() for _, t, _ in got)
     assert {name for _, _, name in got} == {threading.current_thread().name}
     intra_process.unsubscribe(viewer, handle)
     pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(9)), None))
-    assert intra_process.poll(viewer) == 0 and pub.dds == 1    # nobody in-process: DDS
+    assert handle.drain() == 0 and pub.dds == 1    # nobody in-process: DDS
     viewer.destroy_node()
     cam.destroy_node()

@@ -4,8 +4,8 @@ endpoint, and the incompatibilities those handlers would have logged as a diagno
 Why: rclpy gives every publisher and subscription two QoS event handlers by default
 (incompatible QoS, incompatible type), each a waitable that the executor puts into its wait set
 again on every wake. For the marker detector (6 subscriptions, 10 publishers) that is 34
-waitables, and they made one executor wake cost 1.2 ms instead of 0.4 ms on this project's
-machine (``benchmarks/bench_executor.py``), several times per frame set. :class:`BaseNode`
+waitables, and they made one executor wake cost about 3x more CPU
+(``benchmarks/bench_executor.py``), several times per frame set. :class:`BaseNode`
 creates its endpoints without them, keeps a list of its endpoints, and
 :meth:`BaseNode.qos_status` checks them against the ROS graph at most once a second
 (``rclpy.qos.qos_check_compatible`` on each matched endpoint, and the message type): what the

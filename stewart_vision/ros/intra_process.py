@@ -31,7 +31,8 @@ Design (small on purpose; the nodes call it from a few lines each):
 * A *polled* subscriber (:func:`subscribe_polled`, for a consumer that wants the newest
   values at its own pace, such as the viewer) has no DDS side and no guard condition: a
   publisher only queues ``(obj, monotonic time of the hand-over)`` for it, and the node drains
-  the queue with :func:`poll` on whatever thread it likes. Nothing wakes its executor, which
+  the queue with the handle's ``drain()`` on whatever thread it likes, in the order it
+  chooses. Nothing wakes its executor, which
   on the graph's hot topics (markers, camera_info) is what made the in-process view cost the
   loop time. Use it only where an in-process publisher exists (:func:`has_local_publisher`);
   the caller keeps a DDS subscription otherwise.
@@ -218,7 +219,7 @@ class _LocalSubscriber:
 
 class _PolledSubscriber:
     """A polled registration (see the module doc): no DDS side, no wake; ``callback(obj,
-    handed_over_monotonic_s)`` runs in :func:`poll`."""
+    handed_over_monotonic_s)`` runs in :meth:`drain`."""
 
     has_dds = False
 
@@ -293,19 +294,12 @@ def has_local_publisher(node, topic: str) -> bool:
 
 def subscribe_polled(node, topic: str, qos, callback, depth: int = 8) -> _PolledSubscriber:
     """Register a polled subscriber of ``topic`` for ``node`` (see the module doc): the
-    newest ``depth`` hand-overs wait for :func:`poll`, which calls ``callback(obj,
+    newest ``depth`` hand-overs wait for the handle's ``drain()``, which calls ``callback(obj,
     handed_over_monotonic_s)``. Returns the handle for :func:`unsubscribe`."""
     sub = _PolledSubscriber(node, node.resolve_topic_name(topic), qos, callback, depth)
     _register(sub)
     node.__dict__.setdefault('_intra_process_subscribers', []).append(sub)
     return sub
-
-
-def poll(node) -> int:
-    """Deliver what waits for ``node``'s polled subscribers, on the calling thread; returns
-    how many objects were delivered."""
-    return sum(s.drain() for s in list(node.__dict__.get('_intra_process_subscribers', []))
-               if not s.has_dds)
 
 
 def unsubscribe_node(node) -> None:

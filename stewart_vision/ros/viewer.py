@@ -191,8 +191,9 @@ class ViewerNode(BaseNode):
         if TFMessage is not None:
             self.tf_pub = self.create_publisher(TFMessage, '/tf', 10)
             self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS)
-        # Pose, markers and images come in-process where the graph shares the process (the
-        # publishers then build no message for the view), through DDS otherwise.
+        # Markers, camera_info, pose, leg lengths and images come in-process where the graph
+        # shares the process (the publishers then build no message for the view), through DDS
+        # otherwise (see _update_hot_subscriptions and _update_image_subscriptions).
         self.create_subscription(PoseStamped, 'ground_truth/pose', lambda m: self._keep(
             self.truth_poses, stamp_to_ns(m.header.stamp), _pose_or_none(m)), RESULT_QOS)
         self.create_subscription(JointState, 'ground_truth/leg_lengths', self._on_truth_legs,
@@ -200,7 +201,7 @@ class ViewerNode(BaseNode):
         for cam in self.cameras:
             self.create_subscription(PoseStamped, f'{cam}/camera_pose',
                                      lambda m, c=cam: self._keep_camera_pose(c, m), LATCHED_QOS)
-        # Per camera, marker and camera_info: polled in-process or a DDS subscription.
+        # Polled in-process or a DDS subscription: per camera, marker and camera_info ...
         self._hot = {}
         for cam in self.cameras:
             self._hot[f'{cam}/marker'] = (PolygonStamped, RESULT_QOS, (
@@ -291,7 +292,7 @@ class ViewerNode(BaseNode):
             self._update_image_subscriptions()
 
     def _update_hot_subscriptions(self) -> None:
-        """Markers and camera_info: polled while an in-process publisher exists, else a DDS
+        """The ``_hot`` topics: polled while an in-process publisher exists, else a DDS
         subscription (runs on the node's executor, between callbacks)."""
         for topic, (msg_type, qos, callback) in self._hot.items():
             want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
