@@ -149,3 +149,37 @@ def test_destroyed_endpoints_are_forgotten(ros_context, kind):
         assert len(node._endpoints) == n0
     finally:
         node.destroy_node()
+
+
+def test_the_warn_ends_with_the_endpoint_and_an_unchanged_graph_reads_no_profiles(
+        ros_context):
+    """Counting a topic's endpoints is cheaper than reading their profiles: a check of an
+    unchanged graph counts and reads nothing more, a new or gone endpoint is read at once."""
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
+    from stewart_vision.monitoring.diagnostics import OK, WARN
+    det = _detector(ros_context)
+    other = Node('user_tool2', context=ros_context, namespace='/qos_test')
+    spin = Spinner(ros_context, [det, other])
+    reads = []
+    real = det.get_subscriptions_info_by_topic
+    det.get_subscriptions_info_by_topic = lambda t: (reads.append(t), real(t))[1]
+    try:
+        assert spin.wait_for(lambda: not det.qos_problems(), 5.0)
+        reads.clear()
+        assert det.qos_problems() == [] and reads == []          # nothing changed
+        reliable = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+        sub = other.create_subscription(Image, '/qos_test/camera_a/marker_overlay',
+                                        lambda m: None, reliable)
+        status = _warned(spin, det)
+        assert status.level == WARN and 'marker_overlay' in status.message
+        assert '/qos_test/camera_a/marker_overlay' in reads      # the changed topic was read
+        reads.clear()
+        assert det.qos_problems() and reads == []                # and kept while unchanged
+        other.destroy_subscription(sub)
+        assert spin.wait_for(lambda: det.qos_status(
+            now_s=time.monotonic() + 1e4).level == OK, 5.0)
+    finally:
+        spin.stop()
+        det.destroy_node()

@@ -8,7 +8,8 @@ waitables, and they made one executor wake cost about 3x more CPU
 (``benchmarks/bench_executor.py``), several times per frame set. :class:`BaseNode`
 creates its endpoints without them, keeps a list of its endpoints, and
 :meth:`BaseNode.qos_status` checks them against the ROS graph at most once a second
-(``rclpy.qos.qos_check_compatible`` on each matched endpoint, and the message type): what the
+(``rclpy.qos.qos_check_compatible`` on each matched endpoint, and the message type; a topic
+whose endpoint counts did not change keeps its findings, for up to 10 s): what the
 default handlers would have logged once (a publisher "offering incompatible QoS", a
 subscriber requesting what is not offered, another type on the topic) is a WARN status on
 ``/diagnostics`` for as long as it lasts, named after the topic, the other node and the policy.
@@ -29,8 +30,10 @@ from rclpy.qos import QoSCompatibility, qos_check_compatible
 
 from stewart_vision.monitoring.diagnostics import OK, WARN, Status
 
-# How often the graph is queried (s): the check costs a few graph lookups per endpoint.
+# How often the graph is queried (s): the check counts each topic's endpoints and reads the
+# profiles of those whose counts changed; every FULL_CHECK_PERIOD_S it reads them all.
 CHECK_PERIOD_S = 1.0
+FULL_CHECK_PERIOD_S = 10.0
 
 
 def _stock_handlers() -> bool:
@@ -48,7 +51,8 @@ class BaseNode(Node):
 
     def __init__(self, *args, **kwargs):
         self._endpoints: list[tuple[str, object]] = []     # ('publisher'|'subscription', entity)
-        self._qos_checked_s = -1e9
+        self._qos_checked_s = self._qos_full_s = -1e9
+        self._qos_by_endpoint: dict = {}      # (kind, id) -> ((publishers, subscribers), found)
         self._qos_status = Status(OK, 'no incompatible endpoints')
         super().__init__(*args, **kwargs)
 
@@ -85,37 +89,60 @@ class BaseNode(Node):
     def qos_problems(self) -> list[str]:
         """Every endpoint in the graph that cannot talk to one of ours, in words. Both
         profiles are the graph's (what the middleware reports for each endpoint), so defaults
-        such as an unset liveliness lease compare like for like."""
-        me = (self.get_name(), self.get_namespace())
-        problems = []
+        such as an unset liveliness lease compare like for like. A topic whose publisher and
+        subscriber counts are those of the last look keeps that look's findings (counting is
+        a few times cheaper than reading every endpoint's profile), except every
+        FULL_CHECK_PERIOD_S, when every topic is read again."""
+        now_s = time.monotonic()
+        full = now_s - self._qos_full_s >= FULL_CHECK_PERIOD_S
+        if full:
+            self._qos_full_s = now_s
+        problems, seen = [], {}
         for kind, entity in list(self._endpoints):
             try:
                 topic = entity.topic_name
-                pubs = self.get_publishers_info_by_topic(topic)
-                subs = self.get_subscriptions_info_by_topic(topic)
+                counts = (self.count_publishers(topic), self.count_subscribers(topic))
             except Exception:  # noqa: BLE001 - an entity destroyed meanwhile
                 continue
-            same, others = (pubs, subs) if kind == 'publisher' else (subs, pubs)
-            mine = [i for i in same if (i.node_name, i.node_namespace) == me]
-            ours = type_name(entity.msg_type)
-            for info in others:
-                who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-                if info.topic_type != ours:
-                    problems.append(f'{topic}: {who} uses {info.topic_type}, this node {ours}')
+            key = (kind, id(entity))
+            last = self._qos_by_endpoint.get(key)
+            if full or last is None or last[0] != counts:
+                try:
+                    found = self._endpoint_problems(kind, entity, topic)
+                except Exception:  # noqa: BLE001 - an entity destroyed meanwhile
                     continue
-                for own in mine[:1]:
-                    pub_qos, sub_qos = ((own.qos_profile, info.qos_profile)
-                                        if kind == 'publisher'
-                                        else (info.qos_profile, own.qos_profile))
-                    try:
-                        compatible, reason = qos_check_compatible(pub_qos, sub_qos)
-                    except Exception:  # noqa: BLE001 - a profile rclpy cannot judge
-                        continue
-                    if compatible == QoSCompatibility.ERROR:
-                        side = 'requests' if kind == 'publisher' else 'offers'
-                        problems.append(f'{topic}: {who} {side} incompatible QoS '
-                                        f'({_reasons(reason)}); no messages pass between them')
+                last = (counts, found)
+            seen[key] = last
+            problems += last[1]
+        self._qos_by_endpoint = seen
         return list(dict.fromkeys(problems))
+
+    def _endpoint_problems(self, kind: str, entity, topic: str) -> list[str]:
+        me = (self.get_name(), self.get_namespace())
+        pubs = self.get_publishers_info_by_topic(topic)
+        subs = self.get_subscriptions_info_by_topic(topic)
+        same, others = (pubs, subs) if kind == 'publisher' else (subs, pubs)
+        mine = [i for i in same if (i.node_name, i.node_namespace) == me]
+        ours = type_name(entity.msg_type)
+        problems = []
+        for info in others:
+            who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            if info.topic_type != ours:
+                problems.append(f'{topic}: {who} uses {info.topic_type}, this node {ours}')
+                continue
+            for own in mine[:1]:
+                pub_qos, sub_qos = ((own.qos_profile, info.qos_profile)
+                                    if kind == 'publisher'
+                                    else (info.qos_profile, own.qos_profile))
+                try:
+                    compatible, reason = qos_check_compatible(pub_qos, sub_qos)
+                except Exception:  # noqa: BLE001 - a profile rclpy cannot judge
+                    continue
+                if compatible == QoSCompatibility.ERROR:
+                    side = 'requests' if kind == 'publisher' else 'offers'
+                    problems.append(f'{topic}: {who} {side} incompatible QoS '
+                                    f'({_reasons(reason)}); no messages pass between them')
+        return problems
 
     def qos_status(self, now_s: float | None = None) -> Status:
         """WARN naming each incompatible endpoint, else OK; the graph is queried at most every
