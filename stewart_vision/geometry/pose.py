@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import functools
+import math
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -92,12 +93,12 @@ class Pose:
         p = np.asarray(self.position, dtype=float).reshape(3)
         q = (np.array([0.0, 0.0, 0.0, 1.0]) if self.quaternion is None
              else np.asarray(self.quaternion, dtype=float).reshape(4))
-        norm = np.linalg.norm(q)
-        if not (np.all(np.isfinite(p)) and np.isfinite(norm) and norm > 0):
+        norm2 = float(q @ q)            # a few times quicker than np.linalg.norm on 4 values
+        if not (np.isfinite(p).all() and math.isfinite(norm2) and norm2 > 0):
             raise ValueError(f'Pose needs a finite position and a non-zero quaternion, got '
                              f'{p}, {q}')
         object.__setattr__(self, 'position', p)
-        object.__setattr__(self, 'quaternion', q / norm)
+        object.__setattr__(self, 'quaternion', q / math.sqrt(norm2))
 
     @staticmethod
     def from_matrix(rotation: np.ndarray, position) -> 'Pose':
