@@ -125,4 +125,5 @@
     foxglove_port: 8765
     scene_rate_hz: 10.0
     image_rate_hz: 5.0
+    image_max_width: 640
     jpeg_quality: 80

@@ -214,5 +214,19 @@ def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
     intra_process.unsubscribe(viewer, handle)
     pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(9)), None))
     assert handle.drain() == 0 and pub.dds == 1    # nobody in-process: DDS
+    # notify: on the publisher's thread after each hand-over, once the DDS publish is done
+    # (a DDS subscriber is not kept waiting for the one polled).
+    dds_sub = cam.create_subscription(PolygonStamped, 'camera_a/marker', lambda m: None,
+                                      RESULT_QOS)
+    end = time.monotonic() + 5.0
+    while pub.get_subscription_count() < 1 and time.monotonic() < end:
+        time.sleep(0.01)
+    heard = []
+    notified = intra_process.subscribe_polled(
+        viewer, 'camera_a/marker', RESULT_QOS, lambda obj, t: None,
+        notify=lambda: heard.append((pub.dds, len(notified.queue))))
+    pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(10)), None))
+    assert heard == [(2, 1)]                       # after the DDS publish, queued already
+    cam.destroy_subscription(dds_sub)
     viewer.destroy_node()
     cam.destroy_node()

@@ -112,8 +112,9 @@ def live():
     rclpy.init(context=ctx)
     opts = SimpleNamespace(no_sim=False, closed_loop=False, quiet=True, foxglove=True,
                            foxglove_port=0)
-    nodes = build_nodes(opts, context=ctx, overrides=[Parameter('width', value=320),
-                                                      Parameter('height', value=240)])
+    nodes = build_nodes(opts, context=ctx, overrides=[
+        Parameter('width', value=320), Parameter('height', value=240),
+        Parameter('image_max_width', value=200)])      # the view's images scaled down
     viewer = next(n for n in nodes if n.get_name() == 'viewer')
     heard = Node('independent_listener', context=ctx)
     got = SimpleNamespace(poses={}, legs={}, truth={}, truth_poses={}, markers=[], plate_tf=[],
@@ -232,7 +233,7 @@ def test_a_foxglove_client_sees_the_plate_at_the_estimated_pose_and_the_images(l
         msg = Image.FromString(payload)
         assert msg.format == 'jpeg' and msg.frame_id == 'camera_a_optical_frame'
         img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
-        assert img.shape == (240, 320, 3) and img.std() > 10
+        assert img.shape == (150, 200, 3) and img.std() > 10       # image_max_width
 
     for log_time, payload in got['/legs']:
         row = json.loads(payload)
@@ -422,3 +423,39 @@ def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context,
         viewer.destroy_node()
         ik.destroy_node()
         cam.destroy_node()
+
+
+def test_cameras_take_turns_each_at_most_the_image_rate_and_evenly_spaced():
+    from stewart_vision.viz.image_turns import ImageTurns
+    turns = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
+    everything = {'a', 'b', 'c'}
+    taken = []
+    for k in range(3000):                                   # 3 s in 1 ms steps, all ready
+        t = k * 1e-3
+        cam = turns.take(t, everything)
+        if cam is not None:
+            taken.append((t, cam))
+    cams = [c for _, c in taken]
+    assert cams[:6] == ['a', 'b', 'c', 'a', 'b', 'c']
+    assert 44 <= len(taken) <= 46                           # 3 s x 5 Hz x 3 cameras
+    gaps = np.diff([t for t, _ in taken])
+    assert gaps.min() >= 1 / 15 - 1e-9                      # spread, never a burst
+    # One camera watched alone: still at most 5 Hz, not the three cameras' 15.
+    alone = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
+    times = [k * 1e-3 for k in range(3000) if alone.take(k * 1e-3, {'a'}) == 'a']
+    assert len(times) in (15, 16) and np.diff(times).min() >= 0.2 - 1e-9
+    assert alone.take(10.0, set()) is None                  # nothing ready, nothing taken
+
+
+def test_the_overlay_scales_wide_images_down_and_marks_the_corners_there():
+    from stewart_vision.ros.viewer import overlay_image
+    image = np.full((480, 640, 3), 60, np.uint8)
+    corners = np.array([(200.0, 160.0), (360.0, 180.0), (340.0, 340.0), (180.0, 320.0)])
+    out = overlay_image(image, corners, max_width=320)
+    assert out.shape == (240, 320, 3)
+    changed = np.any(out != 60, axis=2)
+    for x, y in (corners + 0.5) / 2 - 0.5:
+        assert changed[int(y) - 4:int(y) + 5, int(x) - 4:int(x) + 5].any()
+    assert not changed[200:, 250:].any()
+    assert overlay_image(image, corners, max_width=0).shape == image.shape
+    assert overlay_image(image, corners, max_width=1280).shape == image.shape

@@ -223,12 +223,13 @@ class _PolledSubscriber:
 
     has_dds = False
 
-    def __init__(self, node, topic_name: str, qos, callback, depth: int):
+    def __init__(self, node, topic_name: str, qos, callback, depth: int, notify=None):
         self.node = node
         self.key = _key(node, topic_name)
         self.topic_name = topic_name
         self.qos = qos
         self.callback = callback
+        self.notify = notify
         self.queue: collections.deque = collections.deque(maxlen=max(1, int(depth)))
         self.delivered = self.dropped = 0
 
@@ -292,11 +293,14 @@ def has_local_publisher(node, topic: str) -> bool:
     return _ENABLED and bool(_PUBLISHERS.get(_key(node, node.resolve_topic_name(topic))))
 
 
-def subscribe_polled(node, topic: str, qos, callback, depth: int = 8) -> _PolledSubscriber:
+def subscribe_polled(node, topic: str, qos, callback, depth: int = 8,
+                     notify=None) -> _PolledSubscriber:
     """Register a polled subscriber of ``topic`` for ``node`` (see the module doc): the
     newest ``depth`` hand-overs wait for the handle's ``drain()``, which calls ``callback(obj,
-    handed_over_monotonic_s)``. Returns the handle for :func:`unsubscribe`."""
-    sub = _PolledSubscriber(node, node.resolve_topic_name(topic), qos, callback, depth)
+    handed_over_monotonic_s)``; ``notify()``, if given, is called on the publisher's thread
+    after each hand-over, once the DDS publish is done (say, a threading.Event's set: it must
+    be that quick). Returns the handle for :func:`unsubscribe`."""
+    sub = _PolledSubscriber(node, node.resolve_topic_name(topic), qos, callback, depth, notify)
     _register(sub)
     node.__dict__.setdefault('_intra_process_subscribers', []).append(sub)
     return sub
@@ -357,6 +361,11 @@ class IntraProcessPublisher:
                 msg = obj.to_msg() if hasattr(obj, 'to_msg') else obj
             self.publisher.publish(msg)
             self.dds += 1
+        # Polled subscribers hear of it last: DDS subscribers are not kept waiting for them.
+        for sub in subs:
+            notify = getattr(sub, 'notify', None)
+            if notify is not None:
+                notify()
 
 
 def publisher(node, dds_publisher) -> IntraProcessPublisher:

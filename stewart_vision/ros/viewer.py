@@ -3,14 +3,15 @@
 Subscribes ``pose``, ``leg_lengths``, ``ground_truth/pose`` and ``ground_truth/leg_lengths``
 (when a simulator publishes them), and per camera ``camera_info``, ``camera_pose``,
 ``marker`` and, only while a Foxglove client watches that camera, ``image_raw``. Pose,
-markers and images are taken in-process (stewart_vision.ros.intra_process) where the graph
-shares the process, so the publishers build no message for the view. Markers, camera_info,
-pose and leg lengths, eight messages per frame set, are *polled* there (no executor wake; the
-worker drains them, at least every 50 ms): woken for each of them the view cost the loop
-about 8 ms per set (bench_viewer). Each 0.25 s the node checks whether an in-process
-publisher exists for each of these topics and switches between the polled hand-over and a
-DDS subscription (while polled, a second publisher of the topic in another process does not
-reach the view).
+markers, camera_info, leg lengths and images are taken in-process
+(stewart_vision.ros.intra_process) where the graph shares the process, so the publishers build
+no message for the view, and they are *polled* there (no executor wake; the worker drains
+them when a set's leg lengths arrive, that is in the loop's gap before the next set, and at
+least every 50 ms; of the images only the newest is kept): woken for each of them, the view
+cost the loop about 1 ms per message (bench_viewer). Each 0.25 s the node checks whether an
+in-process publisher exists for each of these topics and switches between the polled
+hand-over and a DDS subscription (while polled, a second publisher of the topic in another
+process does not reach the view).
 
 Publishes, stamped with the pose's stamp, at most ``scene_rate_hz``:
 ``platform_markers`` (visualization_msgs/MarkerArray: the scene of stewart_vision.viz.scene,
@@ -23,13 +24,16 @@ tf2_msgs is installed also
 With ``foxglove`` (the default) it serves a Foxglove WebSocket on 127.0.0.1:``foxglove_port``
 (never another interface): ``/scene`` (foxglove.SceneUpdate), ``/tf`` (foxglove.FrameTransforms),
 ``/<camera>/image`` (JPEG foxglove.CompressedImage with the detector's corners drawn, at most
-``image_rate_hz``), and the plottable JSON series ``/legs`` (extension_mm, stroke_use,
-error_mm against ground truth) and ``/latency`` (latency_ms, fps per camera).
+``image_rate_hz``, scaled down to ``image_max_width``; the cameras take turns, one encoding
+at a time, spread evenly over time), and the plottable JSON series ``/legs`` (extension_mm,
+stroke_use, error_mm against ground truth) and ``/latency`` (latency_ms, fps per camera).
 
 Diagnostics (``/diagnostics``, every 0.25 s): ``viewer: view`` WARN while no new pose arrives.
 
 The callbacks only keep the latest messages; a worker thread of its own builds and sends
 everything, so a slow client or a busy view drops updates and never delays the pipeline.
+(The worker keeps the process's CPU priority: at nice 19 it measured slower, for it can be
+kept off a core while it holds the interpreter lock the loop waits for.)
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.shared_params import PLATFORM_FILE, cameras_param, check_camera_names
+from stewart_vision.viz.image_turns import ImageTurns
 from stewart_vision.viz.scene import Entity, SceneBuilder, frames
 
 try:                                   # not installable from the registries here
@@ -76,11 +81,14 @@ SPECS = (
           'platform_markers, transforms)', min_value=0.1, max_value=100.0, unit='Hz'),
     Param('image_rate_hz', 5.0, 'Most images per camera per second sent to Foxglove',
           min_value=0.1, max_value=30.0, unit='Hz'),
+    Param('image_max_width', 640, 'Foxglove images wider than this are scaled down to it '
+          '(0: full size)', min_value=0, max_value=8192, unit='px'),
     Param('jpeg_quality', 80, 'JPEG quality of the Foxglove images', min_value=10,
           max_value=100),
 )
 SUMMARY = 'viewer: the platform in Foxglove (WebSocket on 127.0.0.1) and as RViz markers.'
 _RECENT = 50          # stamps kept to pair poses, legs, truth and markers
+AFTER_SET_S = 0.002   # the worker's pause after a set's leg lengths (see _run)
 
 
 def _remember(store: OrderedDict, key, value) -> None:
@@ -143,19 +151,29 @@ def transform_msg(child: str, pose, stamp, parent: str = 'base_link') -> Transfo
     return t
 
 
-def overlay_image(image: np.ndarray, corners) -> np.ndarray:
-    """The detector's overlay (draw_overlay) from the published corners alone."""
+def overlay_image(image: np.ndarray, corners, max_width: int = 0) -> np.ndarray:
+    """The detector's overlay (draw_overlay) from the published corners alone, on the image
+    scaled down to ``max_width`` pixels where it is wider (0: full size); the area it prints
+    is the full-size image's."""
+    import cv2
     from stewart_vision.detection.detector import (DetectionStatus, MarkerDetection,
                                                    draw_overlay)
     from stewart_vision.geometry.polygon import polygon_area_centroid
     image = np.ascontiguousarray(image)
+    scale = 1.0
+    if max_width and image.ndim >= 2 and image.shape[1] > max_width:
+        scale = max_width / image.shape[1]
+        size = (int(max_width), max(1, round(image.shape[0] * scale)))
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
     if corners is None or len(corners) != 4:
         det = MarkerDetection(DetectionStatus.NOT_FOUND, None, None, float('nan'), None,
                               np.zeros((0, 2)), (), 'no marker in this frame'
                               if corners is not None else 'no marker message for this frame')
     else:
         c = np.asarray(corners, dtype=float)
-        area, centroid = polygon_area_centroid(c)
+        area, _ = polygon_area_centroid(c)
+        c = (c + 0.5) * scale - 0.5                   # pixel centres at integers
+        _, centroid = polygon_area_centroid(c)
         det = MarkerDetection(DetectionStatus.FOUND, c, np.asarray(centroid), abs(float(area)),
                               None, np.zeros((0, 2)), (), '')
     return draw_overlay(image, det)
@@ -171,6 +189,7 @@ class ViewerNode(BaseNode):
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.status = LiveStatus(self.cameras)
+        self._image_turns = ImageTurns(self.cameras, self.p['image_rate_hz'])
         self.scene = SceneBuilder(self.platform)
         self._models_key, self._models = None, {}
         self.poses, self.truth_poses = OrderedDict(), OrderedDict()
@@ -279,10 +298,13 @@ class ViewerNode(BaseNode):
 
     def _poll(self) -> None:
         """Drain the polled hand-overs in ``_hot`` order (camera_info before the leg lengths
-        it times), whatever order the switches registered them in."""
+        it times), whatever order the switches registered them in, then the images."""
         subs = dict(self._hot_subs)
         for topic in self._hot:
             kind, handle = subs.get(topic, (None, None))
+            if kind == 'polled':
+                handle.drain()
+        for kind, handle in list(self._image_subs.values()):
             if kind == 'polled':
                 handle.drain()
 
@@ -300,7 +322,9 @@ class ViewerNode(BaseNode):
             if have is not None and have[0] == want:
                 continue
             if want == 'polled':
-                handle = intra_process.subscribe_polled(self, topic, qos, callback)
+                handle = intra_process.subscribe_polled(
+                    self, topic, qos, callback,
+                    notify=self._wake.set if topic == 'leg_lengths' else None)
             else:
                 handle = self.create_subscription(msg_type, topic, callback, qos)
             self._hot_subs[topic] = (want, handle)
@@ -312,18 +336,33 @@ class ViewerNode(BaseNode):
                     self.destroy_subscription(have[1])
 
     def _update_image_subscriptions(self) -> None:
-        """Subscribe a camera's images only while a Foxglove client watches them (runs on the
-        node's executor, so subscriptions change between callbacks)."""
+        """Subscribe a camera's images only while a Foxglove client watches them: polled
+        (the newest one, depth 1: no executor wake per image) where an in-process publisher
+        exists, else a DDS subscription (runs on the node's executor, so subscriptions change
+        between callbacks)."""
         for cam, channel in self.fox['images'].items():
-            want = channel.has_sinks()
-            if want and cam not in self._image_subs:
-                self._image_subs[cam] = intra_process.subscribe(self, self.create_subscription(
-                    Image, f'{cam}/image_raw', lambda m, c=cam: self._keep_image(c, m),
-                    SENSOR_QOS))
-            elif not want and cam in self._image_subs:
-                sub = self._image_subs.pop(cam)
-                intra_process.unsubscribe(self, sub)
-                self.destroy_subscription(sub)
+            topic = f'{cam}/image_raw'
+            want = None
+            if channel.has_sinks():
+                want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
+            have = self._image_subs.get(cam)
+            if (have and have[0]) == want:
+                continue
+            if want == 'polled':
+                self._image_subs[cam] = (want, intra_process.subscribe_polled(
+                    self, topic, SENSOR_QOS, lambda m, now=None, c=cam: self._keep_image(c, m),
+                    depth=1))
+            elif want == 'dds':
+                self._image_subs[cam] = (want, self.create_subscription(
+                    Image, topic, lambda m, c=cam: self._keep_image(c, m), SENSOR_QOS))
+            else:
+                del self._image_subs[cam]
+            if have is not None:
+                if have[0] == 'polled':
+                    intra_process.unsubscribe(self, have[1])
+                else:
+                    self.destroy_subscription(have[1])
+            if want is None:
                 with self._lock:
                     self.images.pop(cam, None)
 
@@ -408,10 +447,15 @@ class ViewerNode(BaseNode):
         return out
 
     def _run(self) -> None:
-        next_scene = next_image = 0.0
+        next_scene = 0.0
         sent_stamp = None
         while not self._stop.is_set():
-            self._wake.wait(timeout=0.05)
+            # Woken by each set's leg lengths, which the loop has just finished with: the
+            # view works in the gap before the next set, after a short pause that lets the
+            # leg lengths' subscribers in this process run first. Polls every 50 ms all the
+            # same (the images still show while no set completes).
+            if self._wake.wait(timeout=0.05):
+                self._stop.wait(AFTER_SET_S)
             self._wake.clear()
             now = time.monotonic()
             try:
@@ -423,9 +467,8 @@ class ViewerNode(BaseNode):
                     next_scene = now + 1.0 / self.p['scene_rate_hz']
                     sent_stamp = stamp
                     self.publish_scene(stamp)
-                if self.fox is not None and now >= next_image:
-                    next_image = now + 1.0 / self.p['image_rate_hz']
-                    self._send_images()
+                if self.fox is not None:
+                    self._send_next_image(now)
             except Exception as exc:  # noqa: BLE001 - the view must never stop the node
                 self.get_logger().error(f'viewer update failed: {exc!r}',
                                         throttle_duration_sec=5.0)
@@ -504,24 +547,27 @@ class ViewerNode(BaseNode):
                     'latency_ms': None if latency_s is None else latency_s * 1e3},
                     log_time=stamp)
 
-    def _send_images(self) -> None:
+    def _send_next_image(self, now: float) -> None:
+        """The newest image of the camera whose turn it is (ImageTurns: one camera at a
+        time, each at most image_rate_hz, spread evenly over time)."""
         from stewart_vision.viz.foxglove_scene import compressed_image
         with self._lock:
-            images, self.images = self.images, {}
-        for cam, msg in images.items():
-            stamp = stamp_to_ns(msg.header.stamp)
-            with self._lock:
-                corners = self.markers[cam].get(stamp)
-            try:
-                image = overlay_image(msg_to_image(msg), corners)
-            except ValueError as exc:
-                self.get_logger().warning(f'{cam}: cannot show image: {exc}',
-                                          throttle_duration_sec=5.0)
-                continue
-            self.fox['images'][cam].log(
-                compressed_image(image, stamp, msg.header.frame_id, self.p['jpeg_quality']),
-                log_time=stamp)
-            self.images_sent += 1
+            cam = self._image_turns.take(now, self.images)
+            if cam is None:
+                return
+            msg = self.images.pop(cam)
+            corners = self.markers[cam].get(stamp_to_ns(msg.header.stamp))
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            image = overlay_image(msg_to_image(msg), corners, self.p['image_max_width'])
+        except ValueError as exc:
+            self.get_logger().warning(f'{cam}: cannot show image: {exc}',
+                                      throttle_duration_sec=5.0)
+            return
+        self.fox['images'][cam].log(
+            compressed_image(image, stamp, msg.header.frame_id, self.p['jpeg_quality']),
+            log_time=stamp)
+        self.images_sent += 1
 
     def destroy_node(self):
         self._stop.set()
