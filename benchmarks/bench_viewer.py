@@ -7,8 +7,12 @@ Frame sets are rendered once by the MuJoCo scene (bench_latency.render_frames) a
 --rate Hz to the real detector, estimator and IK nodes, each on its own executor thread as in
 the pipeline, the frames handed over in-process as the pipeline's cameras hand them (so the
 viewer's image subscription, too, gets them without a message being built); the viewer runs
-on its own thread too, as ``pipeline --foxglove`` runs it. The
-client is a ``websockets`` client on 127.0.0.1 in a thread of its own. DDS stays on loopback.
+on its own thread too, as ``pipeline --foxglove`` runs it. The client is a ``websockets``
+client on 127.0.0.1 in a process of its own, as Foxglove's app is. In the client's runs it
+watches every channel for ``--block`` sets and nothing for the next block, in turn; the table
+shows the two apart, so the client's cost is measured within one run, where slow drift of the
+machine affects both alike (between runs, one mode's median moves by 1-2 ms on this machine).
+DDS stays on loopback.
 """
 
 from __future__ import annotations
@@ -30,44 +34,80 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 
 MODES = ('without viewer', 'viewer, no client', 'viewer + Foxglove client (all channels)')
+IDLE = '... the same runs, the client watching nothing'
 
 
-class Client(threading.Thread):
-    """Subscribes every channel the server advertises and counts what arrives."""
+def _client_session(port: int, ready, watch, stop, result) -> None:
+    """While ``watch`` is set, subscribes every channel the server advertises, and
+    unsubscribes them while it is clear (``ready`` once the first advertisement is answered);
+    counts what arrives until ``stop`` is set; puts (messages, bytes, error) on ``result``."""
+    import websockets
 
-    def __init__(self, port: int):
-        super().__init__(daemon=True)
-        self.port, self.received, self.bytes = port, 0, 0
-        self.stop_flag = threading.Event()
-        self.error = None
-
-    def run(self):
-        try:
-            asyncio.run(self._session())
-        except Exception as exc:  # noqa: BLE001 - reported in the table
-            self.error = repr(exc)
-
-    async def _session(self):
-        import websockets
-        async with websockets.connect(f'ws://127.0.0.1:{self.port}', max_size=None,
+    async def session():
+        async with websockets.connect(f'ws://127.0.0.1:{port}', max_size=None,
                                       subprotocols=['foxglove.sdk.v1',
                                                     'foxglove.websocket.v1']) as ws:
-            subscribed = set()
-            while not self.stop_flag.is_set():
-                try:
-                    msg = await asyncio.wait_for(ws.recv(), 0.2)
-                except asyncio.TimeoutError:
-                    continue
-                if isinstance(msg, bytes):
-                    self.received += 1
-                    self.bytes += len(msg)
-                    continue
-                data = json.loads(msg)
-                if data.get('op') == 'advertise':
-                    new = [c['id'] for c in data['channels'] if c['id'] not in subscribed]
+            channels, subscribed = set(), set()
+            while not stop.is_set():
+                if watch.is_set() and channels - subscribed:
+                    new = sorted(channels - subscribed)
                     await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
                         {'id': cid, 'channelId': cid} for cid in new]}))
                     subscribed.update(new)
+                elif not watch.is_set() and subscribed:
+                    await ws.send(json.dumps({'op': 'unsubscribe',
+                                              'subscriptionIds': sorted(subscribed)}))
+                    subscribed.clear()
+                try:
+                    msg = await asyncio.wait_for(ws.recv(), 0.05)
+                except asyncio.TimeoutError:
+                    continue
+                if isinstance(msg, bytes):
+                    counts[0] += 1
+                    counts[1] += len(msg)
+                    continue
+                data = json.loads(msg)
+                if data.get('op') == 'advertise':
+                    channels.update(c['id'] for c in data['channels'])
+                    ready.set()
+    counts, error = [0, 0], None
+    try:
+        asyncio.run(session())
+    except Exception as exc:  # noqa: BLE001 - reported in the table
+        error = repr(exc)
+    result.put((counts[0], counts[1], error))
+
+
+class Client:
+    """A Foxglove client in a process of its own, as Foxglove's app is: its decoding does not
+    share the pipeline's interpreter."""
+
+    def __init__(self, port: int):
+        import multiprocessing
+        mp = multiprocessing.get_context('spawn')
+        self._ready, self._stop, self._result = mp.Event(), mp.Event(), mp.Queue()
+        self.watch = mp.Event()
+        self.watch.set()
+        self._process = mp.Process(target=_client_session, daemon=True, args=(
+            port, self._ready, self.watch, self._stop, self._result))
+        self.received, self.bytes, self.error = 0, 0, None
+
+    def start(self, timeout_s: float = 30.0) -> None:
+        """Starts the process and waits until it has the server's channels."""
+        self._process.start()
+        if not self._ready.wait(timeout_s):
+            self.error = f'the client did not subscribe within {timeout_s:g} s'
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        import queue
+        self._stop.set()
+        try:
+            self.received, self.bytes, self.error = self._result.get(timeout=timeout_s)
+        except queue.Empty:
+            self.error = 'the client process did not report'
+        self._process.join(timeout=1.0)
+        if self._process.is_alive():
+            self._process.kill()
 
 
 def run_mode(mode: str, sets, cameras, names, args) -> dict:
@@ -124,10 +164,17 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
     if mode == MODES[2]:
         client = Client(viewer.foxglove_port)
         client.start()
-    published = {}
+        time.sleep(0.5)            # the viewer subscribes the images it now has to show
+    published, watching, settled = {}, {}, 0
     try:
         warmup = 5
         for i in range(args.frames + warmup):
+            if client is not None and i >= warmup and (i - warmup) % args.block == 0:
+                # Blocks of sets with the client watching everything and watching nothing,
+                # in turn: the two are compared within one run, drift alike.
+                client.watch.set() if (i - warmup) // args.block % 2 == 0 else \
+                    client.watch.clear()
+                settled = i + round(args.settle * args.rate)
             frame_set = sets[i % len(sets)]
             stamp_ns = pub.get_clock().now().nanoseconds
             header = Header(stamp=ns_to_stamp(stamp_ns))
@@ -137,23 +184,29 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
             msgs = {c: intra_process.LocalImage(
                 Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'),
                 intra_process.readonly(frame_set[c])) for c in names}
-            if i >= warmup:
+            if i >= warmup and i >= settled:
                 published[stamp_ns] = time.perf_counter()
+                watching[stamp_ns] = client is not None and client.watch.is_set()
             for c in names:
                 img_pubs[c].publish(msgs[c])
             time.sleep(1.0 / args.rate)
         time.sleep(1.0)
     finally:
         if client is not None:
-            client.stop_flag.set()
-            client.join(timeout=3.0)
+            client.stop()
         for ex in executors:
             ex.shutdown(timeout_sec=2.0)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     e2e = [legs[s] - t for s, t in published.items() if s in legs]
-    return {'e2e_ms': np.array(e2e) * 1e3, 'complete': len(e2e), 'published': len(published),
+    idle = [legs[s] - t for s, t in published.items() if s in legs and not watching[s]]
+    if client is not None:     # the watching blocks; the others are the next row
+        e2e = [legs[s] - t for s, t in published.items() if s in legs and watching[s]]
+    return {'e2e_ms': np.array(e2e) * 1e3, 'complete': len(e2e),
+            'published': sum(watching.values()) if client is not None else len(published),
+            'idle_ms': np.array(idle) * 1e3 if client is not None else None,
+            'idle_published': len(published) - sum(watching.values()),
             'scenes': viewer.scenes_sent if viewer else 0,
             'images': viewer.images_sent if viewer else 0,
             'client_msgs': client.received if client else 0,
@@ -171,35 +224,57 @@ def main(argv=None) -> int:
                         help='run the modes forward then backward (each twice, --frames '
                              'each time) and pool them, so drift over the run, such as a '
                              'later mode running in an older process, affects every mode alike')
+    parser.add_argument('--rounds', type=int, default=1,
+                        help='run the order (forward, or forward and backward) this many '
+                             'times; the table shows each run\'s median, so the spread of one '
+                             'mode between its runs is there to compare the modes against')
+    parser.add_argument('--block', type=int, default=20,
+                        help='with the client: sets per block; the client watches every '
+                             'channel in one block and nothing in the next')
+    parser.add_argument('--settle', type=float, default=0.5,
+                        help='seconds left out at the start of each block (the viewer '
+                             'subscribes and unsubscribes the images within 0.25 s)')
     args = parser.parse_args(argv)
     from bench_latency import render_frames
     platform, cameras, sets = render_frames(min(args.frames, 20), args.width, args.height,
                                             args.seed)
     names = platform.cameras.names
-    order = list(MODES) + (list(MODES[::-1]) if args.abba else [])
-    results = {}
+    order = (list(MODES) + (list(MODES[::-1]) if args.abba else [])) * max(1, args.rounds)
+    results, run_medians = {}, {m: [] for m in (*MODES, IDLE)}
     for mode in order:
         r = run_mode(mode, sets, cameras, names, args)
+        run_medians[mode].append(np.median(r['e2e_ms']) if r['e2e_ms'].size else np.nan)
+        if r['idle_ms'] is not None:
+            run_medians[IDLE].append(np.median(r['idle_ms']) if r['idle_ms'].size else np.nan)
         if mode in results:
             a = results[mode]
-            r = {k: (np.concatenate([a[k], r[k]]) if k == 'e2e_ms' else
-                     a[k] or r[k] if k == 'client_error' else a[k] + r[k]) for k in r}
+            r = {k: (None if a[k] is None else np.concatenate([a[k], r[k]]))
+                 if k.endswith('_ms') else a[k] or r[k] if k == 'client_error' else a[k] + r[k]
+                 for k in r}
         results[mode] = r
+    rows = []
+    for mode, r in results.items():
+        rows.append((mode, r['e2e_ms'], r['complete'], r['published'], r))
+        if r['idle_ms'] is not None:
+            rows.append((IDLE, r['idle_ms'], r['idle_ms'].size, r['idle_published'], None))
     from machine_info import cpu_model
     print(f'\nEnd-to-end latency with and without the viewer, {args.width}x{args.height} '
-          f'frames, {args.rate:g} sets/s, {args.frames * (2 if args.abba else 1)} sets per mode'
-          f'{" (modes run forward, then backward)" if args.abba else ""}; {cpu_model()}, '
-          f'{os.cpu_count()} cores\n')
-    print('| mode | sets reaching leg_lengths | median ms | p99 ms | scenes sent | images sent '
-          '| client messages |\n|---|---|---|---|---|---|---|')
+          f'frames, {args.rate:g} sets/s, {args.frames} sets per run, '
+          f'{order.count(MODES[0])} run(s) per mode'
+          f'{" (modes run forward, then backward)" if args.abba else ""}; with the client, '
+          f'blocks of {args.block} sets watching and watching nothing in turn, the first '
+          f'{args.settle:g} s of each block left out; {cpu_model()}, {os.cpu_count()} cores\n')
+    print('| mode | sets reaching leg_lengths | median ms | median of each run ms | p99 ms '
+          '| scenes sent | images sent | client messages |\n|---|---|---|---|---|---|---|---|')
     ok = True
-    for mode, r in results.items():
-        a = r['e2e_ms']
+    for mode, a, complete, published, r in rows:
         med, p99 = (np.median(a), np.percentile(a, 99)) if a.size else (np.nan, np.nan)
-        print(f'| {mode} | {r["complete"]}/{r["published"]} | {med:.2f} | {p99:.2f} | '
-              f'{r["scenes"]} | {r["images"]} | {r["client_msgs"]} |')
-        ok &= r['complete'] > 0          # a broken graph fails; the rate is the table's
-        if r['client_error']:
+        runs = ' / '.join(f'{m:.2f}' for m in run_medians[mode])
+        counts = ('| | |' if r is None else
+                  f'| {r["scenes"]} | {r["images"]} | {r["client_msgs"]} |')
+        print(f'| {mode} | {complete}/{published} | {med:.2f} | {runs} | {p99:.2f} {counts}')
+        ok &= complete > 0          # a broken graph fails; the rate is the table's
+        if r is not None and r['client_error']:
             print(f'\nclient error: {r["client_error"]}')
             ok = False
     return 0 if ok else 1
