@@ -6,7 +6,11 @@ for the graph's delivery modes (benchmarks/graph_runner.py):
   intra-process delivery);
 * ``inprocess``: the same with intra-process delivery (what ``pipeline`` runs);
 * ``processes``: each node its own process (stage rows need the nodes in the benchmark's
-  process: only the end to end to leg_lengths received is measured there).
+  process: only the end to end to leg_lengths received is measured there);
+
+and with ``--foxglove`` each one-process mode once more, ``<mode>+foxglove``: with the viewer
+beside the graph, as ``pipeline --foxglove`` runs it, and a Foxglove client in a process of
+its own watching every channel (scene, images, series).
 
 Frames are rendered once by the MuJoCo scene along a smooth trajectory (or replayed from
 --frames-dir saved by bench_accuracy.py --save-frames), then published at --rate Hz. Each mode
@@ -40,11 +44,14 @@ def child(args) -> int:
     else:
         platform, cameras, sets = render_frames(args.render_sets, args.width, args.height,
                                                 args.seed, args.rate)
-    res = run_graph(args.child, platform, cameras, sets, args.rate, args.frames)
+    mode, _, extra = args.child.partition('+')
+    res = run_graph(mode, platform, cameras, sets, args.rate, args.frames,
+                    foxglove=extra == 'foxglove')
     rec = next(iter(res['ns'].values()))
     rows = {k: stats_ms(v) for k, v in stage_rows(rec).items()}
     h, w = sets[0][platform.cameras.names[0]].shape[:2]
     finish_child({'rows': rows, 'published': len(rec['published']),
+                  'client_msgs': res['client_msgs'],
                   'received': len(rec['received']), 'size': f'{w}x{h}',
                   'cpu_pct': 100 * res['cpu_s'] / res['wall_s']})
     return 0
@@ -63,6 +70,10 @@ def main(argv=None) -> int:
     parser.add_argument('--render-sets', type=int, default=20,
                         help='frame sets to render when no --frames-dir (replayed in a loop)')
     parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--foxglove', action='store_true',
+                        help='also run each one-process mode with the viewer beside the '
+                             'graph (pipeline --foxglove) and a Foxglove client, in a process '
+                             'of its own, watching every channel')
     parser.add_argument('--child', default='', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -74,8 +85,13 @@ def main(argv=None) -> int:
                    '--render-sets', str(args.render_sets)]
     if args.frames_dir:
         passthrough += ['--frames-dir', args.frames_dir]
+    modes = []
+    for m in args.mode:
+        modes.append(m)
+        if args.foxglove and m != 'processes':
+            modes.append(f'{m}+foxglove')
     results = {m: run_child(os.path.abspath(__file__), ['--child', m, *passthrough])
-               for m in args.mode}
+               for m in modes}
     first = next(iter(results.values()))
     print(f'\nLatency, {first["size"]} frames x 3 cameras, {args.rate:g} sets/s, '
           f'{args.frames} sets per mode; {machine_line()}\n')
@@ -91,6 +107,10 @@ def main(argv=None) -> int:
         f'{r["received"]} / {r["published"]}' for r in results.values()) + ' |')
     print('| CPU (% of one core) | ' + ' | '.join(
         f'{r["cpu_pct"]:.0f}' for r in results.values()) + ' |')
+    if args.foxglove:
+        print('| Foxglove client messages | ' + ' | '.join(
+            str(r['client_msgs']) if '+foxglove' in m else '-' for m, r in results.items())
+            + ' |')
     # Exit 1 only when a mode delivers nothing (a broken graph); how many sets get through is
     # what the table reports, not a pass mark (speed is judged from the table, not CI's code).
     ok = all(r['received'] > 0 for r in results.values())

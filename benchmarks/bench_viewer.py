@@ -18,8 +18,6 @@ DDS stays on loopback.
 from __future__ import annotations
 
 import argparse
-import asyncio
-import json
 import os
 import sys
 import threading
@@ -33,81 +31,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
+from graph_runner import FoxgloveClient as Client  # noqa: E402
+
 MODES = ('without viewer', 'viewer, no client', 'viewer + Foxglove client (all channels)')
 IDLE = '... the same runs, the client watching nothing'
-
-
-def _client_session(port: int, ready, watch, stop, result) -> None:
-    """While ``watch`` is set, subscribes every channel the server advertises, and
-    unsubscribes them while it is clear (``ready`` once the first advertisement is answered);
-    counts what arrives until ``stop`` is set; puts (messages, bytes, error) on ``result``."""
-    import websockets
-
-    async def session():
-        async with websockets.connect(f'ws://127.0.0.1:{port}', max_size=None,
-                                      subprotocols=['foxglove.sdk.v1',
-                                                    'foxglove.websocket.v1']) as ws:
-            channels, subscribed = set(), set()
-            while not stop.is_set():
-                if watch.is_set() and channels - subscribed:
-                    new = sorted(channels - subscribed)
-                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
-                        {'id': cid, 'channelId': cid} for cid in new]}))
-                    subscribed.update(new)
-                elif not watch.is_set() and subscribed:
-                    await ws.send(json.dumps({'op': 'unsubscribe',
-                                              'subscriptionIds': sorted(subscribed)}))
-                    subscribed.clear()
-                try:
-                    msg = await asyncio.wait_for(ws.recv(), 0.05)
-                except asyncio.TimeoutError:
-                    continue
-                if isinstance(msg, bytes):
-                    counts[0] += 1
-                    counts[1] += len(msg)
-                    continue
-                data = json.loads(msg)
-                if data.get('op') == 'advertise':
-                    channels.update(c['id'] for c in data['channels'])
-                    ready.set()
-    counts, error = [0, 0], None
-    try:
-        asyncio.run(session())
-    except Exception as exc:  # noqa: BLE001 - reported in the table
-        error = repr(exc)
-    result.put((counts[0], counts[1], error))
-
-
-class Client:
-    """A Foxglove client in a process of its own, as Foxglove's app is: its decoding does not
-    share the pipeline's interpreter."""
-
-    def __init__(self, port: int):
-        import multiprocessing
-        mp = multiprocessing.get_context('spawn')
-        self._ready, self._stop, self._result = mp.Event(), mp.Event(), mp.Queue()
-        self.watch = mp.Event()
-        self.watch.set()
-        self._process = mp.Process(target=_client_session, daemon=True, args=(
-            port, self._ready, self.watch, self._stop, self._result))
-        self.received, self.bytes, self.error = 0, 0, None
-
-    def start(self, timeout_s: float = 30.0) -> None:
-        """Starts the process and waits until it has the server's channels."""
-        self._process.start()
-        if not self._ready.wait(timeout_s):
-            self.error = f'the client did not subscribe within {timeout_s:g} s'
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        import queue
-        self._stop.set()
-        try:
-            self.received, self.bytes, self.error = self._result.get(timeout=timeout_s)
-        except queue.Empty:
-            self.error = 'the client process did not report'
-        self._process.join(timeout=1.0)
-        if self._process.is_alive():
-            self._process.kill()
 
 
 def run_mode(mode: str, sets, cameras, names, args) -> dict:

@@ -9,14 +9,18 @@ throughput benchmarks, in one of three modes:
   through DDS with a Fast DDS profile whose shared-memory segment holds a whole frame.
 
 A player node stands in for the cameras: it publishes each frame set's three images and
-camera_info with one stamp at a fixed rate (absolute schedule), for one or more platforms
-(namespaces) side by side, and receives ``leg_lengths``. CPU is read from /proc (utime +
+camera_info with one stamp at a fixed rate (absolute schedule; both handed over in-process in
+the ``inprocess`` mode, as the pipeline's cameras do; until the viewer's round of
+2026-12-15 camera_info went through DDS here, in the README's earlier tables), for one or
+more platforms (namespaces) side by side, and receives ``leg_lengths``. CPU is read from /proc (utime +
 stime of this process and of the node processes). DDS stays on loopback.
 """
 
 from __future__ import annotations
 
+import asyncio
 import glob
+import json
 import os
 import subprocess
 import sys
@@ -140,14 +144,19 @@ def _timed(obj, name, log, key_fn):
 
 
 def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart',),
-              warmup=10):
+              warmup=10, foxglove=False):
     """Publish ``n_sets`` frame sets (after ``warmup``) at ``rate`` to each namespace's graph.
+    ``foxglove``: a viewer node beside each graph (as ``pipeline --foxglove`` runs it) and a
+    Foxglove client, in a process of its own, watching every channel of each.
 
     Returns {'ns': {namespace: {'published': {stamp: t}, 'received': {stamp: t},
-    'detect': [...], 'fuse': [...], 'ik': [...]}}, 'cpu_s', 'wall_s', 'mode'}.
+    'detect': [...], 'fuse': [...], 'ik': [...]}}, 'cpu_s', 'wall_s', 'mode',
+    'client_msgs'}.
     """
     if mode not in MODES:
         raise SystemExit(f'mode {mode!r} is not one of {MODES}')
+    if foxglove and mode == 'processes':
+        raise SystemExit('foxglove: the viewer runs beside the nodes in one process')
     names = platform.cameras.names
     h, w = sets[0][names[0]].shape[:2]
     children = []
@@ -189,10 +198,16 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
             _timed(est, '_fuse', rec['fuse'], lambda fs: fs.stamp_ns)
             _timed(ik, '_on_pose', rec['ik'], lambda m: stamp_to_ns(m.header.stamp))
             nodes += [det, est, ik]
+            if foxglove:
+                from rclpy.parameter import Parameter
+                from stewart_vision.ros.viewer import ViewerNode
+                nodes.append(ViewerNode(namespace=ns, parameter_overrides=[
+                    Parameter('foxglove_port', value=0)]))
         rec['img'] = {c: intra_process.publisher(player, player.create_publisher(
             Image, f'{ns}/{c}/image_raw', SENSOR_QOS)) for c in names}
-        rec['info'] = {c: player.create_publisher(CameraInfo, f'{ns}/{c}/camera_info',
-                                                  SENSOR_QOS) for c in names}
+        # camera_info in-process too, as the pipeline's cameras publish it
+        rec['info'] = {c: intra_process.publisher(player, player.create_publisher(
+            CameraInfo, f'{ns}/{c}/camera_info', SENSOR_QOS)) for c in names}
         rec['pose'] = {c: player.create_publisher(PoseStamped, f'{ns}/{c}/camera_pose',
                                                   LATCHED_QOS) for c in names}
         received = rec['received']
@@ -206,6 +221,11 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
             msg.pose = pose_to_msg(cameras[c].pose)
             rec['pose'][c].publish(msg)
     spin = NodeThreads(nodes)
+    clients = []
+    for node in nodes:
+        if getattr(node, 'foxglove_port', None):
+            clients.append(FoxgloveClient(node.foxglove_port))
+            clients[-1].start()
     frozen = [{c: intra_process.readonly(s[c]) for c in names} for s in sets]
 
     def publish_set(i, measured):
@@ -246,6 +266,8 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
                                                  for p in children)
         time.sleep(1.0)
     finally:
+        for client in clients:
+            client.stop()
         spin.stop()
         for p in children:
             p.terminate()
@@ -259,7 +281,11 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
         for k in ('img', 'info', 'pose'):
             rec.pop(k)
         rec['received'] = {s: t for s, t in rec['received'].items() if s in rec['published']}
-    return {'mode': mode, 'ns': per_ns, 'cpu_s': cpu, 'wall_s': wall}
+    errors = [c.error for c in clients if c.error]
+    if errors:
+        raise SystemExit(f'Foxglove client: {errors[0]}')
+    return {'mode': mode, 'ns': per_ns, 'cpu_s': cpu, 'wall_s': wall,
+            'client_msgs': sum(c.received for c in clients)}
 
 
 def stage_rows(rec) -> dict[str, list[float]]:
@@ -291,6 +317,79 @@ def stage_rows(rec) -> dict[str, list[float]]:
         rows['end to end (last image to leg lengths published)'].append(
             ikt[stamp][1] - t_pub)
     return rows
+
+
+def _client_session(port: int, ready, watch, stop, result) -> None:
+    """While ``watch`` is set, subscribes every channel the server advertises, and
+    unsubscribes them while it is clear (``ready`` once the first advertisement is answered);
+    counts what arrives until ``stop`` is set; puts (messages, bytes, error) on ``result``."""
+    import websockets
+
+    async def session():
+        async with websockets.connect(f'ws://127.0.0.1:{port}', max_size=None,
+                                      subprotocols=['foxglove.sdk.v1',
+                                                    'foxglove.websocket.v1']) as ws:
+            channels, subscribed = set(), set()
+            while not stop.is_set():
+                if watch.is_set() and channels - subscribed:
+                    new = sorted(channels - subscribed)
+                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                        {'id': cid, 'channelId': cid} for cid in new]}))
+                    subscribed.update(new)
+                elif not watch.is_set() and subscribed:
+                    await ws.send(json.dumps({'op': 'unsubscribe',
+                                              'subscriptionIds': sorted(subscribed)}))
+                    subscribed.clear()
+                try:
+                    msg = await asyncio.wait_for(ws.recv(), 0.05)
+                except asyncio.TimeoutError:
+                    continue
+                if isinstance(msg, bytes):
+                    counts[0] += 1
+                    counts[1] += len(msg)
+                    continue
+                data = json.loads(msg)
+                if data.get('op') == 'advertise':
+                    channels.update(c['id'] for c in data['channels'])
+                    ready.set()
+    counts, error = [0, 0], None
+    try:
+        asyncio.run(session())
+    except Exception as exc:  # noqa: BLE001 - reported in the table
+        error = repr(exc)
+    result.put((counts[0], counts[1], error))
+
+
+class FoxgloveClient:
+    """A Foxglove client in a process of its own, as Foxglove's app is: its decoding does not
+    share the pipeline's interpreter."""
+
+    def __init__(self, port: int):
+        import multiprocessing
+        mp = multiprocessing.get_context('spawn')
+        self._ready, self._stop, self._result = mp.Event(), mp.Event(), mp.Queue()
+        self.watch = mp.Event()
+        self.watch.set()
+        self._process = mp.Process(target=_client_session, daemon=True, args=(
+            port, self._ready, self.watch, self._stop, self._result))
+        self.received, self.bytes, self.error = 0, 0, None
+
+    def start(self, timeout_s: float = 30.0) -> None:
+        """Starts the process and waits until it has the server's channels."""
+        self._process.start()
+        if not self._ready.wait(timeout_s):
+            self.error = f'the client did not subscribe within {timeout_s:g} s'
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        import queue
+        self._stop.set()
+        try:
+            self.received, self.bytes, self.error = self._result.get(timeout=timeout_s)
+        except queue.Empty:
+            self.error = 'the client process did not report'
+        self._process.join(timeout=1.0)
+        if self._process.is_alive():
+            self._process.kill()
 
 
 def stats_ms(values_s):

@@ -20,7 +20,8 @@ step python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames
 step python benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
 step python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
 step python benchmarks/bench_executor.py --wakes 100
-step python benchmarks/bench_latency.py --frames 20 --width 320 --height 240 --render-sets 5
+step python benchmarks/bench_latency.py --frames 20 --width 320 --height 240 --render-sets 5 \
+    --foxglove
 step python benchmarks/bench_throughput.py --duration 2 --width 320 --height 240 --render-sets 4 \
     --platforms 1 2
 step python benchmarks/bench_demo.py --width 160 --height 120 --duration 8 --warmup 2 --renders 4
