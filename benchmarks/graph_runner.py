@@ -12,8 +12,8 @@ A player node stands in for the cameras: it publishes each frame set's three ima
 camera_info with one stamp at a fixed rate (absolute schedule; both handed over in-process in
 the ``inprocess`` mode, as the pipeline's cameras do; until the viewer's round of
 2026-12-15 camera_info went through DDS here, in the README's earlier tables), for one or
-more platforms (namespaces) side by side, and receives ``leg_lengths``. CPU is read from /proc (utime +
-stime of this process and of the node processes). DDS stays on loopback.
+more platforms (namespaces) side by side, and receives ``leg_lengths``. CPU is read from
+/proc (utime + stime of this process and of the node processes). DDS stays on loopback.
 """
 
 from __future__ import annotations
