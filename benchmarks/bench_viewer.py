@@ -162,6 +162,9 @@ def main(argv=None) -> int:
                         help='seconds left out at the start of each block (the viewer '
                              'subscribes and unsubscribes the images within 0.25 s)')
     args = parser.parse_args(argv)
+    if args.block <= round(args.settle * args.rate):
+        parser.error(f'--block {args.block} leaves no set after --settle {args.settle:g} s at '
+                     f'{args.rate:g} Hz ({round(args.settle * args.rate)} sets)')
     from bench_latency import render_frames
     platform, cameras, sets = render_frames(min(args.frames, 20), args.width, args.height,
                                             args.seed)

@@ -323,9 +323,8 @@ def _client_session(port: int, ready, watch, stop, result) -> None:
     """While ``watch`` is set, subscribes every channel the server advertises, and
     unsubscribes them while it is clear (``ready`` once the first advertisement is answered);
     counts what arrives until ``stop`` is set; puts (messages, bytes, error) on ``result``."""
-    import websockets
-
     async def session():
+        import websockets
         async with websockets.connect(f'ws://127.0.0.1:{port}', max_size=None,
                                       subprotocols=['foxglove.sdk.v1',
                                                     'foxglove.websocket.v1']) as ws:
@@ -378,15 +377,17 @@ class FoxgloveClient:
         """Starts the process and waits until it has the server's channels."""
         self._process.start()
         if not self._ready.wait(timeout_s):
-            self.error = f'the client did not subscribe within {timeout_s:g} s'
+            self.error = f'the client got no channels within {timeout_s:g} s'
 
     def stop(self, timeout_s: float = 5.0) -> None:
         import queue
         self._stop.set()
         try:
-            self.received, self.bytes, self.error = self._result.get(timeout=timeout_s)
+            received, size, error = self._result.get(timeout=timeout_s)
+            self.received, self.bytes = received, size
+            self.error = self.error or error          # the first error is the one to tell
         except queue.Empty:
-            self.error = 'the client process did not report'
+            self.error = self.error or 'the client process did not report'
         self._process.join(timeout=1.0)
         if self._process.is_alive():
             self._process.kill()

@@ -439,11 +439,11 @@ def test_cameras_take_turns_each_at_most_the_image_rate_and_evenly_spaced():
     assert cams[:6] == ['a', 'b', 'c', 'a', 'b', 'c']
     assert 44 <= len(taken) <= 46                           # 3 s x 5 Hz x 3 cameras
     gaps = np.diff([t for t, _ in taken])
-    assert gaps.min() >= 1 / 15 - 1e-9                      # spread, never a burst
+    assert gaps.min() >= 1 / 15 - 1e-3 - 1e-9               # spread on a 1 ms step, no burst
     # One camera watched alone: still at most 5 Hz, not the three cameras' 15.
     alone = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
     times = [k * 1e-3 for k in range(3000) if alone.take(k * 1e-3, {'a'}) == 'a']
-    assert len(times) in (15, 16) and np.diff(times).min() >= 0.2 - 1e-9
+    assert len(times) in (15, 16) and np.diff(times).min() >= 0.2 - 1e-3 - 1e-9
     assert alone.take(10.0, set()) is None                  # nothing ready, nothing taken
 
 
@@ -459,3 +459,66 @@ def test_the_overlay_scales_wide_images_down_and_marks_the_corners_there():
     assert not changed[200:, 250:].any()
     assert overlay_image(image, corners, max_width=0).shape == image.shape
     assert overlay_image(image, corners, max_width=1280).shape == image.shape
+
+
+def test_late_wakes_keep_the_image_rate():
+    """The worker wakes with each set (30 Hz, jittered): a turn taken late must not push the
+    next one later, or a 66.7 ms spacing on a 33 ms grid becomes 100 ms (10 images/s of 15)."""
+    from stewart_vision.viz.image_turns import ImageTurns
+    turns = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
+    rng = np.random.default_rng(1)
+    wakes = np.arange(0, 10, 1 / 30) + rng.uniform(0, 0.004, 300)
+    taken = [(t, turns.take(t, {'a', 'b', 'c'})) for t in wakes]
+    taken = [(t, c) for t, c in taken if c is not None]
+    assert 140 <= len(taken) <= 151                         # 10 s x 15 images/s
+    for cam in 'abc':
+        assert sum(c == cam for _, c in taken) <= 51        # each at most 5 Hz
+    # A long stall is not made up for by a burst.
+    stalled = ImageTurns(['a'], rate_hz=5.0)
+    assert stalled.take(0.0, {'a'}) == 'a' and stalled.take(5.0, {'a'}) == 'a'
+    assert stalled.take(5.01, {'a'}) is None and stalled.take(5.2, {'a'}) == 'a'
+
+
+def test_a_sets_leg_lengths_wake_the_worker_once(ros_context):
+    """The polled hand-over of a set's leg lengths wakes the worker (notify); draining them
+    must not wake it a second time (a second pass, pause and poll per set for nothing)."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+    from stewart_vision.ros import intra_process
+    from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
+    from stewart_vision.ros.qos import RESULT_QOS
+    from stewart_vision.ros.viewer import ViewerNode
+    ns = '/wake_test'
+    ik = Node('ik', namespace=ns, context=ros_context)
+    est = Node('est', namespace=ns, context=ros_context)
+    legs_pub = intra_process.publisher(ik, ik.create_publisher(
+        JointState, 'leg_lengths', RESULT_QOS))
+    pose_pub = intra_process.publisher(est, est.create_publisher(
+        PoseStamped, 'pose', RESULT_QOS))
+    viewer = ViewerNode(context=ros_context, namespace=ns,
+                        parameter_overrides=[Parameter('foxglove', value=False)])
+    passes = []
+    real = viewer._send_series
+    viewer._send_series = lambda: (passes.append(time.monotonic()), real())[1]
+    try:
+        assert viewer._hot_subs['leg_lengths'][0] == 'polled'
+        time.sleep(0.2)
+        for k in range(5):
+            stamp = ns_to_stamp(1_000_000_000 * (k + 1))
+            msg = PoseStamped(header=Header(stamp=stamp, frame_id='base_link'))
+            msg.pose = pose_to_msg(Pose([0, 0, 0.2]))
+            pose_pub.publish(msg)
+            t0 = time.monotonic()
+            legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
+                                                     tuple(LEG_NAMES), (0.1,) * 6))
+            time.sleep(0.03)              # within the 50 ms poll: only wakes count here
+            woken = [t for t in passes if t0 <= t <= t0 + 0.03]
+            assert len(woken) == 1, f'set {k}: {len(woken)} worker passes'
+            time.sleep(0.03)
+    finally:
+        viewer.destroy_node()
+        ik.destroy_node()
+        est.destroy_node()

@@ -52,7 +52,7 @@ class BaseNode(Node):
     def __init__(self, *args, **kwargs):
         self._endpoints: list[tuple[str, object]] = []     # ('publisher'|'subscription', entity)
         self._qos_checked_s = self._qos_full_s = -1e9
-        self._qos_by_endpoint: dict = {}      # (kind, id) -> ((publishers, subscribers), found)
+        self._qos_by_endpoint: dict = {}   # (kind, id, topic) -> ((pubs, subs), found)
         self._qos_status = Status(OK, 'no incompatible endpoints')
         super().__init__(*args, **kwargs)
 
@@ -104,7 +104,7 @@ class BaseNode(Node):
                 counts = (self.count_publishers(topic), self.count_subscribers(topic))
             except Exception:  # noqa: BLE001 - an entity destroyed meanwhile
                 continue
-            key = (kind, id(entity))
+            key = (kind, id(entity), topic)     # an id may be reused by a new endpoint
             last = self._qos_by_endpoint.get(key)
             if full or last is None or last[0] != counts:
                 try:

@@ -229,7 +229,7 @@ class ViewerNode(BaseNode):
                 lambda m, now=None, c=cam: self._on_info(c, m, now)))
         # ... then the set's pose and leg lengths (one poll drains in this order).
         self._hot['pose'] = (PoseStamped, RESULT_QOS,
-                             lambda m, now=None: self._on_pose(m))
+                             lambda m, now=None: self._on_pose(m, now))
         self._hot['leg_lengths'] = (JointState, RESULT_QOS,
                                     lambda m, now=None: self._on_legs(m, now))
         self._hot_subs = {}             # topic -> ('polled' | 'dds', handle)
@@ -398,7 +398,9 @@ class ViewerNode(BaseNode):
             if cam not in self.infos:
                 self.infos[cam] = msg
 
-    def _on_pose(self, msg) -> None:
+    def _on_pose(self, msg, now=None) -> None:
+        """``now``: when the estimator handed it over (polled: the worker drains it, and
+        the set's leg lengths wake it), else its arrival (a DDS message wakes the worker)."""
         stamp, pose = stamp_to_ns(msg.header.stamp), _pose_or_none(msg)
         if pose is None:
             return
@@ -406,10 +408,13 @@ class ViewerNode(BaseNode):
         with self._lock:
             _remember(self.poses, stamp, pose)
             self._latest_pose_stamp = stamp
-        self._wake.set()
+        if now is None:
+            self._wake.set()
 
     def _on_legs(self, msg, now=None) -> None:
-        """``now``: when the IK handed them over (polled), else their arrival."""
+        """``now``: when the IK handed them over (polled: their notify woke the worker, which
+        is draining them now), else their arrival (a DDS message wakes the worker)."""
+        woken_already = now is not None
         now = time.monotonic() if now is None else now
         stamp = stamp_to_ns(msg.header.stamp)
         with self._lock:
@@ -418,7 +423,8 @@ class ViewerNode(BaseNode):
             frame = self.frame_wall.get(stamp)
             if len(self._legs_pending) < _RECENT:
                 self._legs_pending.append((stamp, None if frame is None else now - frame))
-        self._wake.set()
+        if not woken_already:
+            self._wake.set()
 
     def _on_truth_legs(self, msg) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -552,7 +558,9 @@ class ViewerNode(BaseNode):
         time, each at most image_rate_hz, spread evenly over time)."""
         from stewart_vision.viz.foxglove_scene import compressed_image
         with self._lock:
-            cam = self._image_turns.take(now, self.images)
+            # only cameras still subscribed: a drain racing an unsubscribe may leave one
+            ready = {c for c in self.images if c in self._image_subs}
+            cam = self._image_turns.take(now, ready)
             if cam is None:
                 return
             msg = self.images.pop(cam)

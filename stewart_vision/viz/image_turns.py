@@ -1,6 +1,7 @@
 """Which camera's image the view encodes next: the cameras take turns, each at most
-``rate_hz``, and two encodings are at least ``1 / (rate_hz * cameras)`` apart, so that the
-work is spread evenly over time instead of coming in a burst of one image per camera."""
+``rate_hz`` on average, and the encodings are ``1 / (rate_hz * cameras)`` apart on average, so
+that the work is spread evenly over time instead of coming in a burst of one image per
+camera. Deadlines advance from the deadline, not from the (late) moment a turn was taken."""
 
 from __future__ import annotations
 
@@ -26,7 +27,14 @@ class ImageTurns:
         for cam in self.cameras[k:] + self.cameras[:k]:
             if cam in ready and now_s >= self._due[cam]:
                 self._last = cam
-                self._due[cam] = now_s + 1.0 / self.rate_hz
-                self._next = now_s + self.spacing_s
+                self._due[cam] = _after(self._due[cam], now_s, 1.0 / self.rate_hz)
+                self._next = _after(self._next, now_s, self.spacing_s)
                 return cam
         return None
+
+
+def _after(due_s: float, now_s: float, period_s: float) -> float:
+    """The next deadline after one met at ``now_s``: a period after the deadline itself while
+    the turn was less than a period late (a turn taken late does not push the next one later
+    too), else a period after ``now_s`` (after a stall, no burst to make up for it)."""
+    return due_s + period_s if now_s - due_s < period_s else now_s + period_s
