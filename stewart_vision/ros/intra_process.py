@@ -169,6 +169,7 @@ class _LocalSubscriber:
     executor (guard condition), delivering to the subscription's own callback."""
 
     has_dds = True
+    notify = None
 
     def __init__(self, node, subscription):
         self.node = node
@@ -363,9 +364,8 @@ class IntraProcessPublisher:
             self.dds += 1
         # Polled subscribers hear of it last: DDS subscribers are not kept waiting for them.
         for sub in subs:
-            notify = getattr(sub, 'notify', None)
-            if notify is not None:
-                notify()
+            if sub.notify is not None:
+                sub.notify()
 
 
 def publisher(node, dds_publisher) -> IntraProcessPublisher:

@@ -170,11 +170,11 @@ def overlay_image(image: np.ndarray, corners, max_width: int = 0) -> np.ndarray:
                               np.zeros((0, 2)), (), 'no marker in this frame'
                               if corners is not None else 'no marker message for this frame')
     else:
-        c = np.asarray(corners, dtype=float)
-        area, _ = polygon_area_centroid(c)
-        c = (c + 0.5) * scale - 0.5                   # pixel centres at integers
-        _, centroid = polygon_area_centroid(c)
-        det = MarkerDetection(DetectionStatus.FOUND, c, np.asarray(centroid), abs(float(area)),
+        area, centroid = polygon_area_centroid(corners)
+        # to the scaled image's pixels (pixel centres at integers)
+        c, centroid = ((np.asarray(v, dtype=float) + 0.5) * scale - 0.5
+                       for v in (corners, centroid))
+        det = MarkerDetection(DetectionStatus.FOUND, c, centroid, abs(float(area)),
                               None, np.zeros((0, 2)), (), '')
     return draw_overlay(image, det)
 
@@ -318,22 +318,8 @@ class ViewerNode(BaseNode):
         subscription (runs on the node's executor, between callbacks)."""
         for topic, (msg_type, qos, callback) in self._hot.items():
             want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
-            have = self._hot_subs.get(topic)
-            if have is not None and have[0] == want:
-                continue
-            if want == 'polled':
-                handle = intra_process.subscribe_polled(
-                    self, topic, qos, callback,
-                    notify=self._wake.set if topic == 'leg_lengths' else None)
-            else:
-                handle = self.create_subscription(msg_type, topic, callback, qos)
-            self._hot_subs[topic] = (want, handle)
-            if have is not None:
-                if have[0] == 'polled':
-                    intra_process.unsubscribe(self, have[1])
-                    have[1].drain()           # what was handed over before the switch
-                else:
-                    self.destroy_subscription(have[1])
+            self._switch(self._hot_subs, topic, want, msg_type, topic, qos, callback,
+                         notify=self._wake.set if topic == 'leg_lengths' else None)
 
     def _update_image_subscriptions(self) -> None:
         """Subscribe a camera's images only while a Foxglove client watches them: polled
@@ -345,26 +331,34 @@ class ViewerNode(BaseNode):
             want = None
             if channel.has_sinks():
                 want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
-            have = self._image_subs.get(cam)
-            if (have and have[0]) == want:
-                continue
-            if want == 'polled':
-                self._image_subs[cam] = (want, intra_process.subscribe_polled(
-                    self, topic, SENSOR_QOS, lambda m, now=None, c=cam: self._keep_image(c, m),
-                    depth=1))
-            elif want == 'dds':
-                self._image_subs[cam] = (want, self.create_subscription(
-                    Image, topic, lambda m, c=cam: self._keep_image(c, m), SENSOR_QOS))
-            else:
-                del self._image_subs[cam]
-            if have is not None:
-                if have[0] == 'polled':
-                    intra_process.unsubscribe(self, have[1])
-                else:
-                    self.destroy_subscription(have[1])
+            self._switch(self._image_subs, cam, want, Image, topic, SENSOR_QOS,
+                         lambda m, now=None, c=cam: self._keep_image(c, m), depth=1)
             if want is None:
                 with self._lock:
                     self.images.pop(cam, None)
+
+    def _switch(self, subs: dict, key, want, msg_type, topic, qos, callback,
+                **polled) -> None:
+        """Make ``subs[key]`` a ``want`` ('polled' with ``polled`` options, 'dds', or None:
+        none) subscription of ``topic``, then release the one it replaces (a polled one
+        drained first: what was handed over before the switch). ``callback(msg, now=None)``
+        serves both kinds."""
+        have = subs.get(key)
+        if (have and have[0]) == want:
+            return
+        if want == 'polled':
+            subs[key] = (want, intra_process.subscribe_polled(self, topic, qos, callback,
+                                                              **polled))
+        elif want == 'dds':
+            subs[key] = (want, self.create_subscription(msg_type, topic, callback, qos))
+        else:
+            del subs[key]
+        if have is not None:
+            if have[0] == 'polled':
+                intra_process.unsubscribe(self, have[1])
+                have[1].drain()
+            else:
+                self.destroy_subscription(have[1])
 
     # -- callbacks: keep the latest, nothing more --------------------------------------------
     def _keep(self, store, key, value) -> None:
