@@ -197,6 +197,11 @@ def main(args=None) -> int:
                 printer(node.progress())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - what rclpy raises while a signal shuts it down
+        # (a SIGTERM between rclpy.ok() and spin_once: "failed to create timer: the given
+        # context is not valid"), as entry.run_node does
+        if not entry.stopping():
+            raise
     finally:
         final = node.progress()
         writer.close()
