@@ -319,7 +319,7 @@ def rss_mb(pid: int) -> float:
 def soak(seconds: float, width: int, height: int) -> str:
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from stewart_vision.ros.spinning import NodeThreads
     from rclpy.node import Node
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import JointState
@@ -332,10 +332,7 @@ def soak(seconds: float, width: int, height: int) -> str:
                              lambda m: legs.append(time.monotonic()), RESULT_QOS)
     node.create_subscription(PoseStamped, '/stewart/ground_truth/pose',
                              lambda m: frames.append(time.monotonic()), RESULT_QOS)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
+    spin = NodeThreads([node], ctx)
     proc = subprocess.Popen([sys.executable, '-m', 'stewart_vision.ros.pipeline', '--quiet',
                              '--ros-args', '-p', f'width:={width}', '-p', f'height:={height}'],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -361,8 +358,7 @@ def soak(seconds: float, width: int, height: int) -> str:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.communicate()
-        ex.shutdown(timeout_sec=2.0)
-        node.destroy_node()
+        spin.stop()
         rclpy.try_shutdown(context=ctx)
     return '\n'.join([
         '| soak | duration (s) | RSS start (MB) | RSS end (MB) | leg lengths / frame sets | '

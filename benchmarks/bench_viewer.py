@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import threading
 import time
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
@@ -40,7 +39,7 @@ IDLE = '... the same runs, the client watching nothing'
 def run_mode(mode: str, sets, cameras, names, args) -> dict:
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from stewart_vision.ros.spinning import NodeThreads
     from rclpy.parameter import Parameter
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -80,13 +79,7 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
         msg.header.frame_id = 'base_link'
         msg.pose = pose_to_msg(cameras[c].pose)
         pose_pubs[c].publish(msg)
-    executors, threads = [], []
-    for node in (*nodes, pub):
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        executors.append(ex)
-        threads.append(threading.Thread(target=ex.spin, daemon=True))
-        threads[-1].start()
+    spin = NodeThreads([*nodes, pub], ctx)
     client = None
     if mode == MODES[2]:
         client = Client(viewer.foxglove_port)
@@ -121,10 +114,7 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
     finally:
         if client is not None:
             client.stop()
-        for ex in executors:
-            ex.shutdown(timeout_sec=2.0)
-        for node in nodes:
-            node.destroy_node()
+        spin.stop()
         rclpy.try_shutdown(context=ctx)
     e2e = [legs[s] - t for s, t in published.items() if s in legs]
     idle = [legs[s] - t for s, t in published.items() if s in legs and not watching[s]]

@@ -1,13 +1,11 @@
 """Free-running simulated cameras: the plate state at any instant, and the graph fusing
 unsynchronised cameras (small images, loopback, the test run's own domain)."""
 
-import threading
 import time
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, JointState
@@ -15,6 +13,7 @@ from sensor_msgs.msg import CameraInfo, JointState
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.ros.qos import SENSOR_QOS
+from stewart_vision.ros.spinning import NodeThreads
 from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
 
 MS = 1_000_000
@@ -125,49 +124,11 @@ def free_running_graph(context):
     return nodes
 
 
-class Graph:
-    """Each node on its own executor thread; one node can be stopped and started again."""
-
-    def __init__(self, context, nodes):
-        self.context, self.nodes = context, list(nodes)
-        self.executors = [None] * len(self.nodes)
-        self.threads = [None] * len(self.nodes)
-        for i in range(len(self.nodes)):
-            self.start(i)
-
-    def start(self, i):
-        ex = SingleThreadedExecutor(context=self.context)
-        ex.add_node(self.nodes[i])
-        self.executors[i] = ex
-        self.threads[i] = threading.Thread(target=ex.spin, daemon=True)
-        self.threads[i].start()
-
-    def stop_one(self, i):
-        self.executors[i].shutdown(timeout_sec=2.0)
-        self.threads[i].join(timeout=2.0)
-        self.executors[i] = None
-
-    def wait_for(self, predicate, timeout_s):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end and not predicate():
-            time.sleep(0.02)
-        return predicate()
-
-    def stop(self):
-        for ex in self.executors:
-            if ex is not None:
-                ex.shutdown(timeout_sec=2.0)
-        for t in self.threads:
-            t.join(timeout=2.0)
-        for n in self.nodes:
-            n.destroy_node()
-
-
 @pytest.fixture
 def graph(ros_context):
     platform = load_platform()
     listener = Listener(ros_context, platform)
-    g = Graph(ros_context, [*free_running_graph(ros_context), listener])
+    g = NodeThreads([*free_running_graph(ros_context), listener], ros_context)
     yield g, listener
     g.stop()
 
@@ -213,7 +174,7 @@ def test_a_stopped_camera_stops_the_legs_within_two_periods_and_its_return_resta
     g, listener = graph
     assert g.wait_for(lambda: len(listener.legs) >= 5, 60.0), 'no leg lengths'
     index = next(i for i, n in enumerate(g.nodes) if n.get_name() == 'camera_c')
-    g.stop_one(index)
+    g.stop_node(index)
     stopped = time.monotonic()
     g.wait_for(lambda: False, 0.5)
     last_c = max(s for _, s in listener.frames['camera_c'])
@@ -224,7 +185,7 @@ def test_a_stopped_camera_stops_the_legs_within_two_periods_and_its_return_resta
             if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec > last_c + 2 * period_ns]
     assert late == [], f'{len(late)} leg lengths without camera_c'
     restarted = time.monotonic()
-    g.start(index)
+    g.start_node(index)
     assert g.wait_for(lambda: len([1 for t, _ in listener.legs if t > restarted]) >= 5, 20.0), \
         'no leg lengths after camera_c came back'
 
@@ -262,7 +223,7 @@ def test_three_file_cameras_on_their_own_timers_give_leg_lengths(ros_context, tm
     nodes += [MarkerDetectorNode(context=ros_context), PoseEstimatorNode(context=ros_context),
               InverseKinematicsNode(context=ros_context)]
     listener = Listener(ros_context, platform)
-    g = Graph(ros_context, [*nodes, listener])
+    g = NodeThreads([*nodes, listener], ros_context)
     try:
         assert g.wait_for(lambda: len(listener.legs) >= 15, 60.0), \
             f'{len(listener.legs)} leg lengths from three free-running file cameras'

@@ -4,8 +4,16 @@
 SingleThreadedExecutor per node (so a slow callback of one node never delays another's), each
 spinning on a daemon thread named after its node. A shutdown (a signal, the end of a run) ends
 a thread quietly; any other error while the context is up is printed once and kept in
-``errors``, so the caller can stop and report it. :meth:`NodeThreads.stop` shuts the
-executors down, joins the threads and destroys the nodes, in that order.
+``errors``, so the caller can stop and report it.
+
+Stopping: rclpy's ``Executor.shutdown`` (Jazzy) does not wait for the callback in flight, as
+its docstring says: it destroys the executor's guard condition at once, and a handler already
+made then fails with ``InvalidHandle`` (CI saw ``pipeline`` exit 1 so). So no other thread
+calls it here. :meth:`NodeThreads.stop` sets each thread's stop flag and triggers a guard
+condition of the thread's node, which wakes its executor; the thread leaves its loop after
+the callback in flight and shuts its executor down itself. Then the nodes are destroyed, each
+only once its thread has ended: a callback still running at the deadline keeps its node (and
+stop says so), since destroying a node under a running callback fails that callback.
 """
 
 from __future__ import annotations
@@ -15,37 +23,54 @@ import sys
 import threading
 import time
 
+STOP_TIMEOUT_S = 5.0    # how long stop() waits for the callbacks in flight, all threads together
+
 
 class NodeThreads:
     """Spins ``nodes`` on executor threads of their own (see the module doc)."""
 
     def __init__(self, nodes, context=None):
-        from rclpy.executors import SingleThreadedExecutor
         self.nodes = list(nodes)
+        self.context = context
         self.errors: list[str] = []
-        self.executors, self.threads = [], []
-        for node in self.nodes:
-            ex = SingleThreadedExecutor(context=context)
-            ex.add_node(node)
-            self.executors.append(ex)
-            self.threads.append(threading.Thread(target=self._spin, args=(ex, node.get_name()),
-                                                 name=node.get_name(), daemon=True))
-        for t in self.threads:
-            t.start()
+        n = len(self.nodes)
+        self.executors: list = [None] * n
+        self.threads: list = [None] * n
+        self._stop_flags = [threading.Event() for _ in range(n)]
+        # The wake of each node's thread: a guard condition of the node, so it lives as long
+        # as the node (the executor's own guard is what shutdown destroys too early).
+        self._wakes = [node.create_guard_condition(lambda: None) for node in self.nodes]
+        for i in range(n):
+            self.start_node(i)
 
-    def _spin(self, executor, name: str) -> None:
+    def start_node(self, i: int) -> None:
+        """Spin node ``i`` (again, after :meth:`stop_node`) on a new executor and thread."""
+        from rclpy.executors import SingleThreadedExecutor
+        ex = SingleThreadedExecutor(context=self.context)
+        ex.add_node(self.nodes[i])
+        self._stop_flags[i] = stop = threading.Event()
+        self.executors[i] = ex
+        self.threads[i] = threading.Thread(target=self._spin,
+                                           args=(ex, self.nodes[i].get_name(), stop),
+                                           name=self.nodes[i].get_name(), daemon=True)
+        self.threads[i].start()
+
+    def _spin(self, executor, name: str, stop: threading.Event) -> None:
         from rclpy.executors import ExternalShutdownException
         try:
-            executor.spin()
+            while not stop.is_set() and executor.context.ok():
+                executor.spin_once()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception as exc:  # noqa: BLE001 - reported, and the caller stops
-            if executor.context.ok():
+            if executor.context.ok() and not stop.is_set():
                 self.errors.append(f'{name}: {exc!r}')
                 print(f'[ERROR] node {name} stopped: {exc!r}', file=sys.stderr, flush=True)
                 if os.environ.get('STEWART_VISION_DEBUG'):
                     import traceback
                     traceback.print_exc()
+        finally:
+            executor.shutdown(timeout_sec=0)    # on its own thread: nothing is in flight
 
     def alive(self) -> bool:
         """Every node's thread still spins."""
@@ -60,14 +85,34 @@ class NodeThreads:
             time.sleep(0.02)
         return bool(predicate())
 
-    def stop(self) -> None:
-        """Shut the executors down, join their threads, destroy the nodes (an error of a node
-        whose context is already gone is ignored)."""
-        for ex in self.executors:
-            ex.shutdown(timeout_sec=2.0)
+    def _request_stop(self, i: int) -> None:
+        self._stop_flags[i].set()
+        try:
+            self._wakes[i].trigger()
+        except Exception:  # noqa: BLE001 - the node is already destroyed: nothing spins it
+            pass
+
+    def stop_node(self, i: int, timeout_s: float = STOP_TIMEOUT_S) -> bool:
+        """Stop spinning node ``i`` (a stopped camera, in a test) and keep the node; True
+        once its thread has ended."""
+        self._request_stop(i)
+        self.threads[i].join(timeout_s)
+        return not self.threads[i].is_alive()
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
+        """Stop every thread, wait up to ``timeout_s`` for the callbacks in flight, destroy
+        the nodes whose threads ended (see the module doc)."""
+        for i in range(len(self.nodes)):
+            self._request_stop(i)
+        end = time.monotonic() + timeout_s
         for t in self.threads:
-            t.join(timeout=2.0)
-        for node in self.nodes:
+            t.join(max(0.0, end - time.monotonic()))
+        for node, t in zip(self.nodes, self.threads):
+            if t.is_alive():
+                print(f'[WARN] node {node.get_name()} did not stop within {timeout_s:g} s (a '
+                      'callback still runs); it is left to the process exit', file=sys.stderr,
+                      flush=True)
+                continue
             try:
                 node.destroy_node()
             except Exception:  # noqa: BLE001 - the context may already be gone
