@@ -500,24 +500,36 @@ def test_a_sets_leg_lengths_wake_the_worker_once(ros_context):
         PoseStamped, 'pose', RESULT_QOS))
     viewer = ViewerNode(context=ros_context, namespace=ns,
                         parameter_overrides=[Parameter('foxglove', value=False)])
-    passes = []
-    real = viewer._send_series
-    viewer._send_series = lambda: (passes.append(time.monotonic()), real())[1]
+    # The passes the wake started (a wait that returned True), not the 50 ms polls: counted
+    # at the worker's wait itself, so a late wake on a loaded machine still counts.
+    woken = []
+    event = viewer._wake
+    real_wait = event.wait
+
+    def counting_wait(timeout=None):
+        hit = real_wait(timeout)
+        if hit:
+            woken.append(time.monotonic())
+        return hit
+    event.wait = counting_wait
     try:
         assert viewer._hot_subs['leg_lengths'][0] == 'polled'
         time.sleep(0.2)
+        woken.clear()
         for k in range(5):
             stamp = ns_to_stamp(1_000_000_000 * (k + 1))
             msg = PoseStamped(header=Header(stamp=stamp, frame_id='base_link'))
             msg.pose = pose_to_msg(Pose([0, 0, 0.2]))
             pose_pub.publish(msg)
-            t0 = time.monotonic()
             legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
                                                      tuple(LEG_NAMES), (0.1,) * 6))
-            time.sleep(0.03)              # within the 50 ms poll: only wakes count here
-            woken = [t for t in passes if t0 <= t <= t0 + 0.03]
-            assert len(woken) == 1, f'set {k}: {len(woken)} worker passes'
-            time.sleep(0.03)
+            end = time.monotonic() + 2.0
+            while not woken and time.monotonic() < end:
+                time.sleep(0.005)
+            assert woken, f'set {k}: the worker was not woken'
+            time.sleep(0.25)      # a second wake (the drain's) would come within a pass
+            assert len(woken) == 1, f'set {k}: {len(woken)} woken worker passes'
+            woken.clear()
     finally:
         viewer.destroy_node()
         ik.destroy_node()
