@@ -319,11 +319,11 @@ def rss_mb(pid: int) -> float:
 def soak(seconds: float, width: int, height: int) -> str:
     import rclpy
     from rclpy.context import Context
-    from stewart_vision.ros.spinning import NodeThreads
     from rclpy.node import Node
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import JointState
     from stewart_vision.ros.qos import RESULT_QOS
+    from stewart_vision.ros.spinning import NodeThreads
     ctx = Context()
     rclpy.init(context=ctx)
     node = Node('bench_soak_listener', context=ctx)

@@ -39,7 +39,6 @@ IDLE = '... the same runs, the client watching nothing'
 def run_mode(mode: str, sets, cameras, names, args) -> dict:
     import rclpy
     from rclpy.context import Context
-    from stewart_vision.ros.spinning import NodeThreads
     from rclpy.parameter import Parameter
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -48,6 +47,7 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
     from stewart_vision.ros.conversions import (camera_info_msg, ns_to_stamp, pose_to_msg,
                                                 stamp_to_ns)
     from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
+    from stewart_vision.ros.spinning import NodeThreads
     from stewart_vision.ros.marker_detector import MarkerDetectorNode
     from stewart_vision.ros.pose_estimator import PoseEstimatorNode
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode

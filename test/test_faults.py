@@ -324,7 +324,7 @@ def test_a_camera_whose_sim_stops_reports_no_frames_as_an_error(ros_context):
                              s.level[0] == OK, 20.0)
         assert spin.wait_for(lambda: (s := probe.status('sim: simulation')) is not None and
                              s.level[0] in (OK, WARN), 5.0)
-        spin.stop_node(0)                 # the sim stops
+        assert spin.stop_node(0)                        # the sim stops
         t0 = time.monotonic()
         dt = wait_level(spin, probe, 'camera_a: camera_a', ERROR, t0)
         assert dt is not None and dt <= DETECT_S, dt

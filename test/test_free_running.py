@@ -174,7 +174,7 @@ def test_a_stopped_camera_stops_the_legs_within_two_periods_and_its_return_resta
     g, listener = graph
     assert g.wait_for(lambda: len(listener.legs) >= 5, 60.0), 'no leg lengths'
     index = next(i for i, n in enumerate(g.nodes) if n.get_name() == 'camera_c')
-    g.stop_node(index)
+    assert g.stop_node(index)
     stopped = time.monotonic()
     g.wait_for(lambda: False, 0.5)
     last_c = max(s for _, s in listener.frames['camera_c'])

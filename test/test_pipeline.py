@@ -50,7 +50,7 @@ def test_leg_lengths_from_real_frames_match_ground_truth_and_stop_without_a_came
         # Stop camera_c: from then on no frame set is complete.
         camera_c = next(n for n in nodes if n.get_name() == 'camera_c')
         index = spin.nodes.index(camera_c)
-        spin.stop_node(index)
+        assert spin.stop_node(index)
         stopped_at = time.monotonic()
         time.sleep(2.5)
         after = [m for t, m in listener.legs if t > stopped_at + 0.5]

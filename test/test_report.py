@@ -69,7 +69,7 @@ def record_session(bag_dir, seconds_running=5.0, seconds_without_camera_c=4.0):
             assert spin.wait_for(lambda: counts.get('/stewart/leg_lengths', 0) >= 3, 90.0)
             time.sleep(seconds_running)
             camera_c = next(n for n in nodes if n.get_name() == 'camera_c')
-            spin.stop_node(spin.nodes.index(camera_c))
+            assert spin.stop_node(spin.nodes.index(camera_c))
             time.sleep(seconds_without_camera_c)
         finally:
             spin.stop()

@@ -6,14 +6,15 @@ spinning on a daemon thread named after its node. A shutdown (a signal, the end 
 a thread quietly; any other error while the context is up is printed once and kept in
 ``errors``, so the caller can stop and report it.
 
-Stopping: rclpy's ``Executor.shutdown`` (Jazzy) does not wait for the callback in flight, as
-its docstring says: it destroys the executor's guard condition at once, and a handler already
-made then fails with ``InvalidHandle`` (CI saw ``pipeline`` exit 1 so). So no other thread
-calls it here. :meth:`NodeThreads.stop` sets each thread's stop flag and triggers a guard
-condition of the thread's node, which wakes its executor; the thread leaves its loop after
-the callback in flight and shuts its executor down itself. Then the nodes are destroyed, each
-only once its thread has ended: a callback still running at the deadline keeps its node (and
-stop says so), since destroying a node under a running callback fails that callback.
+Stopping: rclpy's ``Executor.shutdown`` (Jazzy) does not wait for the callback in flight,
+although its docstring says it does: it destroys the executor's guard condition at once, and
+a handler already made then fails with ``InvalidHandle`` (CI saw ``pipeline`` exit 1 so). So
+no other thread calls it here. :meth:`NodeThreads.stop` sets each thread's stop flag and
+triggers a guard condition of the thread's node, which wakes its executor; the thread leaves
+its loop after the callback in flight and shuts its executor down itself. Then the nodes are
+destroyed, each only once its thread has ended: a callback still running at the deadline
+keeps its node (and stop says so), since destroying a node under a running callback fails
+that callback.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class NodeThreads:
     """Spins ``nodes`` on executor threads of their own (see the module doc)."""
 
     def __init__(self, nodes, context=None):
+        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         self.nodes = list(nodes)
         self.context = context
         self.errors: list[str] = []
@@ -38,13 +40,17 @@ class NodeThreads:
         self.threads: list = [None] * n
         self._stop_flags = [threading.Event() for _ in range(n)]
         # The wake of each node's thread: a guard condition of the node, so it lives as long
-        # as the node (the executor's own guard is what shutdown destroys too early).
-        self._wakes = [node.create_guard_condition(lambda: None) for node in self.nodes]
-        for i in range(n):
-            self.start_node(i)
+        # as the node (the executor's own guard is what shutdown destroys too early), in a
+        # group of its own (never left out of the wait set while another callback runs).
+        self._wakes = [node.create_guard_condition(
+            lambda: None, callback_group=MutuallyExclusiveCallbackGroup())
+            for node in self.nodes]
+        for i in range(n):              # every executor first: a failure starts no thread
+            self._prepare(i)
+        for t in self.threads:
+            t.start()
 
-    def start_node(self, i: int) -> None:
-        """Spin node ``i`` (again, after :meth:`stop_node`) on a new executor and thread."""
+    def _prepare(self, i: int) -> None:
         from rclpy.executors import SingleThreadedExecutor
         ex = SingleThreadedExecutor(context=self.context)
         ex.add_node(self.nodes[i])
@@ -53,6 +59,12 @@ class NodeThreads:
         self.threads[i] = threading.Thread(target=self._spin,
                                            args=(ex, self.nodes[i].get_name(), stop),
                                            name=self.nodes[i].get_name(), daemon=True)
+
+    def start_node(self, i: int) -> None:
+        """Spin node ``i`` again after :meth:`stop_node`, on a new executor and thread."""
+        if self.threads[i].is_alive():
+            raise RuntimeError(f'node {self.nodes[i].get_name()} still spins: stop it first')
+        self._prepare(i)
         self.threads[i].start()
 
     def _spin(self, executor, name: str, stop: threading.Event) -> None:
@@ -63,7 +75,7 @@ class NodeThreads:
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception as exc:  # noqa: BLE001 - reported, and the caller stops
-            if executor.context.ok() and not stop.is_set():
+            if executor.context.ok():
                 self.errors.append(f'{name}: {exc!r}')
                 print(f'[ERROR] node {name} stopped: {exc!r}', file=sys.stderr, flush=True)
                 if os.environ.get('STEWART_VISION_DEBUG'):
