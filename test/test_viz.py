@@ -479,58 +479,101 @@ def test_late_wakes_keep_the_image_rate():
     assert stalled.take(5.01, {'a'}) is None and stalled.take(5.2, {'a'}) == 'a'
 
 
+class WakeRig:
+    """A viewer in-process beside an IK and an estimator publisher, its worker's wait
+    wrapped: ``woken`` holds the times of the passes a wake started (a wait that returned
+    True), not the 50 ms polls; ``on_timeout`` runs on the worker when a poll times out."""
+
+    def __init__(self, context):
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+        from stewart_vision.ros import intra_process
+        from stewart_vision.ros.qos import RESULT_QOS
+        from stewart_vision.ros.viewer import ViewerNode
+        ns = '/wake_test'
+        self.ik = Node('ik', namespace=ns, context=context)
+        self.est = Node('est', namespace=ns, context=context)
+        self.legs_pub = intra_process.publisher(self.ik, self.ik.create_publisher(
+            JointState, 'leg_lengths', RESULT_QOS))
+        self.pose_pub = intra_process.publisher(self.est, self.est.create_publisher(
+            PoseStamped, 'pose', RESULT_QOS))
+        self.viewer = ViewerNode(context=context, namespace=ns,
+                                 parameter_overrides=[Parameter('foxglove', value=False)])
+        assert self.viewer._hot_subs['leg_lengths'][0] == 'polled'
+        self.woken = []
+        self.on_timeout = None
+        event = self.viewer._wake
+        real_wait = event.wait
+
+        def counting_wait(timeout=None):
+            hit = real_wait(timeout)
+            if hit:
+                self.woken.append(time.monotonic())
+            elif self.on_timeout is not None:
+                self.on_timeout()
+            return hit
+        event.wait = counting_wait
+
+    def publish_set(self, k: int) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import Header
+        from stewart_vision.ros import intra_process
+        from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
+        stamp = ns_to_stamp(1_000_000_000 * (k + 1))
+        msg = PoseStamped(header=Header(stamp=stamp, frame_id='base_link'))
+        msg.pose = pose_to_msg(Pose([0, 0, 0.2]))
+        self.pose_pub.publish(msg)
+        self.legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
+                                                      tuple(LEG_NAMES), (0.1,) * 6))
+
+    def wait_woken(self, timeout_s: float = 2.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while not self.woken and time.monotonic() < end:
+            time.sleep(0.005)
+        return bool(self.woken)
+
+    def close(self) -> None:
+        self.viewer.destroy_node()
+        self.ik.destroy_node()
+        self.est.destroy_node()
+
+
 def test_a_sets_leg_lengths_wake_the_worker_once(ros_context):
     """The polled hand-over of a set's leg lengths wakes the worker (notify); draining them
     must not wake it a second time (a second pass, pause and poll per set for nothing)."""
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Header
-    from stewart_vision.ros import intra_process
-    from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
-    from stewart_vision.ros.qos import RESULT_QOS
-    from stewart_vision.ros.viewer import ViewerNode
-    ns = '/wake_test'
-    ik = Node('ik', namespace=ns, context=ros_context)
-    est = Node('est', namespace=ns, context=ros_context)
-    legs_pub = intra_process.publisher(ik, ik.create_publisher(
-        JointState, 'leg_lengths', RESULT_QOS))
-    pose_pub = intra_process.publisher(est, est.create_publisher(
-        PoseStamped, 'pose', RESULT_QOS))
-    viewer = ViewerNode(context=ros_context, namespace=ns,
-                        parameter_overrides=[Parameter('foxglove', value=False)])
-    # The passes the wake started (a wait that returned True), not the 50 ms polls: counted
-    # at the worker's wait itself, so a late wake on a loaded machine still counts.
-    woken = []
-    event = viewer._wake
-    real_wait = event.wait
-
-    def counting_wait(timeout=None):
-        hit = real_wait(timeout)
-        if hit:
-            woken.append(time.monotonic())
-        return hit
-    event.wait = counting_wait
+    rig = WakeRig(ros_context)
     try:
-        assert viewer._hot_subs['leg_lengths'][0] == 'polled'
         time.sleep(0.2)
-        woken.clear()
+        rig.woken.clear()
         for k in range(5):
-            stamp = ns_to_stamp(1_000_000_000 * (k + 1))
-            msg = PoseStamped(header=Header(stamp=stamp, frame_id='base_link'))
-            msg.pose = pose_to_msg(Pose([0, 0, 0.2]))
-            pose_pub.publish(msg)
-            legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
-                                                     tuple(LEG_NAMES), (0.1,) * 6))
-            end = time.monotonic() + 2.0
-            while not woken and time.monotonic() < end:
-                time.sleep(0.005)
-            assert woken, f'set {k}: the worker was not woken'
+            rig.publish_set(k)
+            assert rig.wait_woken(), f'set {k}: the worker was not woken'
             time.sleep(0.25)      # a second wake (the drain's) would come within a pass
-            assert len(woken) == 1, f'set {k}: {len(woken)} woken worker passes'
-            woken.clear()
+            assert len(rig.woken) == 1, f'set {k}: {len(rig.woken)} woken worker passes'
+            rig.woken.clear()
     finally:
-        viewer.destroy_node()
-        ik.destroy_node()
-        est.destroy_node()
+        rig.close()
+
+
+def test_a_wake_landing_as_a_poll_times_out_is_not_swallowed(ros_context):
+    """A set whose notify lands just after the worker's 50 ms wait timed out: the worker
+    cleared the event after every wait, so that wake was lost (a full run saw "set 3: the
+    worker was not woken"); it is now cleared only by the wait it woke."""
+    rig = WakeRig(ros_context)
+    try:
+        time.sleep(0.2)
+        for k in range(3):
+            rig.woken.clear()
+            landed = []
+
+            def publish_once(k=k):
+                if not landed:                # on the worker, right after its wait timed out
+                    landed.append(True)
+                    rig.publish_set(k)
+            rig.on_timeout = publish_once
+            assert rig.wait_woken(1.0) and landed, f'set {k}: its wake was swallowed'
+            rig.on_timeout = None
+    finally:
+        rig.close()

@@ -453,10 +453,12 @@ class ViewerNode(BaseNode):
             # Woken by each set's leg lengths, which the loop has just finished with: the
             # view works in the gap before the next set, after a short pause that lets the
             # leg lengths' subscribers in this process run first. Polls every 50 ms all the
-            # same (the images still show while no set completes).
+            # same (the images still show while no set completes). Cleared only when it
+            # woke the worker: a wake that lands as a poll times out stays set for the next
+            # pass, never swallowed (a full run once saw a set wake nothing).
             if self._wake.wait(timeout=0.05):
+                self._wake.clear()
                 self._stop.wait(AFTER_SET_S)
-            self._wake.clear()
             now = time.monotonic()
             try:
                 self._poll()
