@@ -36,7 +36,6 @@ class NodeThreads:
         self.context = context
         self.errors: list[str] = []
         n = len(self.nodes)
-        self.executors: list = [None] * n
         self.threads: list = [None] * n
         self._stop_flags = [threading.Event() for _ in range(n)]
         # The wake of each node's thread: a guard condition of the node, so it lives as long
@@ -55,7 +54,6 @@ class NodeThreads:
         ex = SingleThreadedExecutor(context=self.context)
         ex.add_node(self.nodes[i])
         self._stop_flags[i] = stop = threading.Event()
-        self.executors[i] = ex
         self.threads[i] = threading.Thread(target=self._spin,
                                            args=(ex, self.nodes[i].get_name(), stop),
                                            name=self.nodes[i].get_name(), daemon=True)

@@ -560,8 +560,8 @@ class ViewerNode(BaseNode):
             if cam is None:
                 return
             msg = self.images.pop(cam)
-            corners = self.markers[cam].get(stamp_to_ns(msg.header.stamp))
-        stamp = stamp_to_ns(msg.header.stamp)
+            stamp = stamp_to_ns(msg.header.stamp)
+            corners = self.markers[cam].get(stamp)
         try:
             image = overlay_image(msg_to_image(msg), corners, self.p['image_max_width'])
         except ValueError as exc:
