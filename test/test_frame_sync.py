@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from stewart_vision.estimation.frame_sync import (DropCounter, FrameSetSynchronizer,
-                                                  StreamPeriod)
+from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
+from stewart_vision.monitoring.stream_rate import DropCounter, StreamPeriod
 
 CAMS = ('camera_a', 'camera_b', 'camera_c')
 MS = 1_000_000

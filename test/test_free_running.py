@@ -65,6 +65,18 @@ def test_free_running_clock_phase_jitter_and_restart():
     assert clock.due(500 * MS, 490 * MS) is None or clock.due(600 * MS) <= 600 * MS
 
 
+def test_a_late_free_running_camera_takes_the_newest_capture_and_counts_the_rest():
+    clock = FreeRunningClock(30.0)
+    period = clock.period_ns
+    assert clock.due(10 * period, 10 * period) == 10 * period
+    # Five periods late: the newest capture time that is due, the four before it dropped.
+    assert clock.due(15 * period + 1) == 15 * period
+    assert clock.dropped == 4
+    clock.drop()
+    assert clock.dropped == 5
+    assert clock.due(16 * period) == 16 * period and clock.dropped == 5
+
+
 # --- through the ROS graph --------------------------------------------------------------------
 PHASES = {'camera_a': 0.0, 'camera_b': 0.011, 'camera_c': 0.023}
 RATE_HZ = 10.0

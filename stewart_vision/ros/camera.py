@@ -29,7 +29,8 @@ from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import load_camera_info, load_extrinsics
 from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
                                            check_camera_matches)
-from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status
+from stewart_vision.monitoring.diagnostics import WARN, FrequencyStatus, Status
+from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
 from stewart_vision.sim.source import MujocoSource
 from stewart_vision.ros.conversions import (camera_info_msg, msg_to_pose, ns_to_stamp,
@@ -101,8 +102,11 @@ class CameraNode(BaseNode):
             self, self.create_publisher(CameraInfo, f'{self.name}/camera_info', qos))
         self.pose_pub = self.create_publisher(PoseStamped, f'{self.name}/camera_pose',
                                               LATCHED_QOS)
-        self.frames = 0
+        self.frames = self.dropped = 0
         self.frame_rate = FrequencyStatus(None)
+        self.drop_rate = FrequencyStatus(None)      # frames dropped per second
+        self.triggers = DropCounter()               # sync: the frame triggers' stamps
+        self._sim_clock = bool(self.get_parameter('use_sim_time').value)
         self.diagnostics = Updater(self)
         self.diagnostics.add(self.name, self._status)
         backend = self.p['backend']
@@ -240,12 +244,39 @@ class CameraNode(BaseNode):
         self.frame_rate.tick(time.monotonic())
 
     def _status(self, now: float) -> Status:
-        """Frames published: ERROR when none for 0.5 s (a stopped sim or camera)."""
+        """Frames published: ERROR when none for 0.5 s (a stopped sim or camera); WARN while
+        frames are dropped (a renderer slower than the frame rate asked for)."""
         s = self.frame_rate.status(now)
-        return Status(s.level, s.message.replace('events', 'frames published'),
-                      {**s.values, 'frames': self.frames, 'backend': self.p['backend']})
+        level, message = s.level, s.message.replace('events', 'frames published')
+        dropping = self.drop_rate.rate_hz(now)
+        if dropping:
+            level = max(level, WARN)
+            message += (f'; dropping {dropping:.1f} frames/s ({self.dropped} dropped in all): '
+                        'the renderer cannot keep the frame rate')
+        return Status(level, message, {**s.values, 'frames': self.frames,
+                                       'frames_dropped': self.dropped,
+                                       'backend': self.p['backend']})
+
+    def _drop(self, count: int = 1) -> None:
+        """Count frames the camera did not deliver (captures or triggers it was too late for)."""
+        if count > 0:
+            self.dropped += count
+            self.drop_rate.tick(time.monotonic())
+
+    def _late(self, stamp_ns: int, period_ns: int | None) -> bool:
+        """Whether a capture at ``stamp_ns`` is more than a frame period behind the sim clock
+        (its trigger or ticks queued while this camera rendered)."""
+        return bool(self._sim_clock and period_ns and
+                    self.get_clock().now().nanoseconds - stamp_ns > period_ns)
 
     def _on_scene_state(self, msg: PoseStamped) -> None:
+        """Triggered: the plate state of each frame trigger is rendered; a trigger a frame
+        period behind the clock is dropped, so a slow camera catches up with the newest."""
+        stamp = stamp_to_ns(msg.header.stamp)
+        self._drop(self.triggers.add(stamp))        # triggers that never reached this camera
+        if self._late(stamp, self.triggers.period.period_ns):
+            self._drop()
+            return
         try:
             image = self.source.render(msg_to_pose(msg.pose))
         except ValueError as exc:
@@ -256,12 +287,18 @@ class CameraNode(BaseNode):
 
     def _on_tick(self, msg: PoseStamped) -> None:
         """Free-running: the newest capture time the ticks now cover is rendered at the plate
-        state interpolated there (earlier ones the camera missed are dropped, as a busy
-        camera drops them)."""
+        state interpolated there. Earlier ones the camera missed, and one more than a frame
+        period behind the clock (ticks that queued while it rendered), are dropped, as a busy
+        camera drops them: it never falls further behind."""
         stamp = stamp_to_ns(msg.header.stamp)
         if not self.scene.add(stamp, msg_to_pose(msg.pose)):
             self.free_run.reset()           # sim restart: time went back
+        dropped = self.free_run.dropped
         due = self.free_run.due(stamp, self.scene.oldest_ns)
+        if due is not None and self._late(due, self.free_run.period_ns):
+            self.free_run.drop()
+            due = None
+        self._drop(self.free_run.dropped - dropped)
         if due is None:
             return
         pose = self.scene.at(due)

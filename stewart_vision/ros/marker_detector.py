@@ -26,7 +26,7 @@ from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem
 from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, detect_marker,
                                                draw_overlay, warm_up)
-from stewart_vision.estimation.frame_sync import DropCounter
+from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.ros.conversions import (camera_from_info, image_to_msg, msg_to_image,
                                             stamp_to_ns)
 from stewart_vision.monitoring.diagnostics import (ERROR, OK, WARN, FrequencyStatus, Status,

@@ -73,7 +73,13 @@ def interpolate(p0: Pose, p1: Pose, u: float) -> Pose:
 
 class FreeRunningClock:
     """The capture times of a free-running camera: ``phase_s + k / rate_hz`` plus a uniform
-    random offset within ``+-jitter_s`` (seeded, so a run is reproducible), in ns."""
+    random offset within ``+-jitter_s`` (seeded, so a run is reproducible), in ns.
+
+    A camera that is late takes the newest capture time that is due and drops the ones it
+    missed, as a real camera drops frames rather than queueing them: :attr:`dropped` counts
+    the capture times passed over by :meth:`due` and those the caller gave up with
+    :meth:`drop`.
+    """
 
     def __init__(self, rate_hz: float, phase_s: float = 0.0, jitter_s: float = 0.0,
                  seed: str | int = 0):
@@ -88,6 +94,7 @@ class FreeRunningClock:
         if isinstance(seed, str):
             seed = int.from_bytes(seed.encode()[:8].ljust(8, b'\0'), 'little')
         self._rng = np.random.default_rng(seed)
+        self.dropped = 0
         self.reset()
 
     def reset(self) -> None:
@@ -108,7 +115,13 @@ class FreeRunningClock:
             self._next_ns = self._time(self._next_k)
         found = None
         while self._next_ns <= now_ns:
+            if found is not None:
+                self.dropped += 1
             found = self._next_ns
             self._next_k += 1
             self._next_ns = self._time(self._next_k)
         return found
+
+    def drop(self) -> None:
+        """Count a due capture time that the camera could not take (it was too late)."""
+        self.dropped += 1
