@@ -1,5 +1,5 @@
-"""The shipped YAML and the README's parameter tables follow the nodes' specs; CI runs the
-README's test command."""
+"""The shipped YAML and the parameter tables of docs/parameters.md follow the nodes' specs; CI
+runs the README's test command."""
 
 import os
 
@@ -29,12 +29,18 @@ def test_pipeline_yaml_is_a_ros_params_file():
     assert doc['/**/marker_detector']['ros__parameters']['detector']['scale_factor'] == 30
 
 
-def test_readme_parameter_tables_follow_the_specs():
-    text = read('README.md')
-    assert node_specs.readme_with_tables(text) == text, \
+def test_parameter_page_tables_follow_the_specs():
+    text = read(node_specs.PARAMETERS_PAGE)
+    # Without its markers the page would pass the comparison below untouched.
+    assert text.count(node_specs.BEGIN) == 1 and text.count(node_specs.END) == 1
+    assert node_specs.with_tables(text) == text, \
         'run: python -m stewart_vision.ros.node_specs --write'
     for node in node_specs.all_specs():
         assert node in text
+
+
+def test_readme_links_the_parameter_page():
+    assert '](docs/parameters.md)' in read('README.md')
 
 
 def test_ci_runs_the_readme_test_command():

@@ -1,6 +1,6 @@
 """Every node's parameter spec, by node name: the source of config/pipeline.yaml and of the
-README's parameter tables (``python -m stewart_vision.ros.node_specs --write`` regenerates
-both)."""
+parameter tables in docs/parameters.md (``python -m stewart_vision.ros.node_specs --write``
+regenerates both)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,11 @@ def pipeline_yaml() -> str:
     return header + defaults_yaml(ordered)
 
 
-def readme_tables() -> str:
+# The page whose tables are generated, relative to the repository root.
+PARAMETERS_PAGE = os.path.join('docs', 'parameters.md')
+
+
+def parameter_tables() -> str:
     from stewart_vision.ros.parameter_spec import markdown_table
     out = []
     for node, specs in all_specs().items():
@@ -46,8 +50,9 @@ def readme_tables() -> str:
 BEGIN, END = '<!-- parameters:begin -->', '<!-- parameters:end -->'
 
 
-def readme_with_tables(text: str) -> str:
-    block = f'{BEGIN}\n{readme_tables()}{END}'
+def with_tables(text: str) -> str:
+    """``text`` with the block between the parameters markers replaced by the current tables."""
+    block = f'{BEGIN}\n{parameter_tables()}{END}'
     return re.sub(re.escape(BEGIN) + '.*?' + re.escape(END), lambda _: block, text,
                   flags=re.S)
 
@@ -57,18 +62,18 @@ def main(argv=None) -> int:
     parser.add_argument('--write', action='store_true', help='rewrite the files in place')
     args = parser.parse_args(argv)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    yaml_path, readme_path = (os.path.join(root, 'config', 'pipeline.yaml'),
-                              os.path.join(root, 'README.md'))
+    yaml_path, page_path = (os.path.join(root, 'config', 'pipeline.yaml'),
+                            os.path.join(root, PARAMETERS_PAGE))
     if not args.write:
         sys.stdout.write(pipeline_yaml())
         return 0
     with open(yaml_path, 'w', encoding='utf-8') as f:
         f.write(pipeline_yaml())
-    if os.path.exists(readme_path):
-        with open(readme_path, encoding='utf-8') as f:
+    if os.path.exists(page_path):
+        with open(page_path, encoding='utf-8') as f:
             text = f.read()
-        with open(readme_path, 'w', encoding='utf-8') as f:
-            f.write(readme_with_tables(text))
+        with open(page_path, 'w', encoding='utf-8') as f:
+            f.write(with_tables(text))
     return 0
 
 

@@ -1,5 +1,5 @@
 """Declarative parameter specs: one table per node, from which the ROS parameter descriptors,
-the shipped YAML defaults and the README tables all follow (no rclpy here)."""
+the shipped YAML defaults and the tables of docs/parameters.md all follow (no rclpy here)."""
 
 from __future__ import annotations
 
