@@ -1,5 +1,5 @@
 """The package's structure: the core imports no ROS, each package says what it owns, and the
-README's Layout section matches the tree."""
+layout page (docs/layout.md) matches the tree."""
 
 import ast
 import os
@@ -63,15 +63,15 @@ def test_every_package_says_what_it_owns():
     assert stewart_vision.__doc__
 
 
-def readme_layout_block():
-    text = open(os.path.join(ROOT, 'README.md'), encoding='utf-8').read()
+def layout_block():
+    text = open(os.path.join(ROOT, 'docs', 'layout.md'), encoding='utf-8').read()
     m = re.search(r'<!-- layout:begin -->\n```\n(.*?)```\n<!-- layout:end -->', text, re.S)
-    assert m, 'README.md needs a Layout tree between <!-- layout:begin/end --> markers'
+    assert m, 'docs/layout.md needs a layout tree between <!-- layout:begin/end --> markers'
     return m.group(1)
 
 
-def test_readme_layout_lists_every_module_and_package():
-    block = readme_layout_block()
+def test_layout_page_lists_every_module_and_package():
+    block = layout_block()
     listed = set(re.findall(r'([\w]+(?:\.py|/))', block))
     want = set()
     for info in pkgutil.walk_packages([PACKAGE], 'stewart_vision.'):
@@ -79,5 +79,5 @@ def test_readme_layout_lists_every_module_and_package():
         want.add(leaf + '/' if info.ispkg else leaf + '.py')
     missing, stale = want - listed, {x for x in listed - want if x.endswith('.py')} - {
         'setup.py'}
-    assert not missing, f'README Layout lacks {sorted(missing)}'
-    assert not stale, f'README Layout lists modules that do not exist: {sorted(stale)}'
+    assert not missing, f'docs/layout.md lacks {sorted(missing)}'
+    assert not stale, f'docs/layout.md lists modules that do not exist: {sorted(stale)}'
