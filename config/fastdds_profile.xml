@@ -11,7 +11,7 @@
     whatever ROS_AUTOMATIC_DISCOVERY_RANGE says: this profile is for one machine. For nodes on
     several machines, set FASTRTPS_DEFAULT_PROFILES_FILE to a copy of this file with the
     interfaceWhiteList removed (or listing your interfaces) and raise the socket buffers (see
-    README, "Transport between processes").
+    docs/transport.md).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
