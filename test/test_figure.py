@@ -1,5 +1,6 @@
 """The platform figure: the committed PNG is what the code draws from the description today, it
-numbers the legs as the IK does, and the README's numbering sentence says the same."""
+numbers the legs as the IK does, and the numbering sentence of docs/platform.md says the same
+(the README shows the figure)."""
 
 import os
 
@@ -48,10 +49,15 @@ def test_the_figure_numbers_the_legs_as_the_ik_does(platform):
         np.testing.assert_allclose(leg['upper'], layout['upper_joints'][joint], atol=1e-12)
 
 
-def test_the_readme_numbering_sentence_matches_the_geometry(platform):
-    text = ' '.join(open(os.path.join(ROOT, 'README.md'), encoding='utf-8').read().split())
+def words(*parts):
+    return ' '.join(open(os.path.join(ROOT, *parts), encoding='utf-8').read().split())
+
+
+def test_the_numbering_sentence_matches_the_geometry(platform):
+    text = words('docs', 'platform.md')
     assert NUMBERING in text
-    assert 'docs/platform.png' in text
+    assert '](platform.png)' in text
+    assert '](docs/platform.png)' in words('README.md')
     for n in range(1, 7):
         upper = platform.upper_joints_plate[LEG_TO_UPPER_JOINT[n - 1]]
         lower = platform.lower_joints_base[n - 1]
