@@ -4,8 +4,8 @@ status-line latency, before and after the issue-12 changes, in one run.
 
 * Render cost (this process): median ms of one camera's render at WxH with the scene as
   shipped (MSAA 4x) and, for reference, without MSAA (which the corner accuracy needs: see
-  README); and the cost of a frame set (pose + three renders) with one model per camera
-  (before) and one shared scene (after).
+  docs/design/in-process-delivery.md); and the cost of a frame set (pose + three renders)
+  with one model per camera (before) and one shared scene (after).
 * Demo (``python -m stewart_vision.ros.pipeline`` with config/pipeline.yaml at WxH, sim frame
   rate --rate): "before" runs it with STEWART_VISION_INTRA_PROCESS=0 and
   STEWART_VISION_SHARED_SCENE=0 (frames through DDS, a model per camera), "after" as shipped;

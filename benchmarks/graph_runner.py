@@ -6,14 +6,14 @@ throughput benchmarks, in one of three modes:
 * ``inprocess``: the same, with intra-process delivery (stewart_vision.ros.intra_process), as
   in the ``pipeline`` executable;
 * ``processes``: each node its own process (``python -m stewart_vision.ros.<node>``), frames
-  through DDS with a Fast DDS profile whose shared-memory segment holds a whole frame.
+  through DDS with a Fast DDS profile whose shared-memory segment holds a whole frame (one
+  written here, :func:`shm_profile_file`, not the shipped config/fastdds_profile.xml).
 
 A player node stands in for the cameras: it publishes each frame set's three images and
 camera_info with one stamp at a fixed rate (absolute schedule; both handed over in-process in
-the ``inprocess`` mode, as the pipeline's cameras do; until the viewer's round of
-2026-12-15 camera_info went through DDS here, in the README's earlier tables), for one or
-more platforms (namespaces) side by side, and receives ``leg_lengths``. CPU is read from
-/proc (utime + stime of this process and of the node processes). DDS stays on loopback.
+the ``inprocess`` mode, as the pipeline's cameras do), for one or more platforms
+(namespaces) side by side, and receives ``leg_lengths``. CPU is read from /proc (utime +
+stime of this process and of the node processes). DDS stays on loopback.
 """
 
 from __future__ import annotations

@@ -50,7 +50,7 @@ def test_a_recorded_sweep_gives_a_working_calibration(tmp_path, capsys):
         assert est.valid, est.reason
         errors.append(inverse_kinematics(platform, est.pose).extensions_m[0] -
                       inverse_kinematics(platform, pose).extensions_m[0])
-    # The paper method's own accuracy (README): about 0.1 mm on the legs.
+    # The paper method's own accuracy (docs/performance.md): 0.08 mm RMS on the legs at 1280x960.
     assert np.sqrt(np.mean(np.square(errors))) < 0.5e-3
 
 

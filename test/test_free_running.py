@@ -43,7 +43,8 @@ def test_interpolated_plate_state_is_within_a_micrometre_of_the_physics(platform
         d = history.at(stamp).distance_to(pose)
         pos.append(d[0])
         rot.append(d[1])
-    # README: interpolation error of the free-running cameras' scene state (~0.3 um).
+    # docs/design/time-and-sync.md: interpolation error of the free-running cameras' scene
+    # state (~0.3 um).
     assert max(pos) < 1e-6 and max(rot) < 1e-5, (max(pos), max(rot))
     assert history.at(fine[0][0]) is None               # outside the samples: unknown
 

@@ -116,5 +116,6 @@ def test_paper_method_runs_in_the_pipeline(ros_context):
     errors = [np.array(m.position) - listener.truth[stamp_to_ns(m.header.stamp)]
               for _, m in listener.legs if stamp_to_ns(m.header.stamp) in listener.truth]
     assert len(errors) >= 10
-    # The paper's method is coarser than multiview (README: ~0.1 mm RMS at 1280x960).
+    # The paper's method is coarser than multiview (docs/performance.md: legs 0.08 mm RMS at
+    # 1280x960).
     assert np.sqrt(np.mean(np.square(errors))) < 1e-3
