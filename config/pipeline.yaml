@@ -83,6 +83,7 @@
       scale_factor: 30
       score_threshold: 40.0
       colour_weights: [-0.5, 1.0, -0.5]
+      edge_weights: [-0.299, -0.587, -0.114]
       min_area_px: 200.0
       roi_margin_px: 8
 /**/pose_estimator:

@@ -537,8 +537,9 @@ def test_strong_lens_far_from_the_centre_is_still_a_square():
 def test_warm_up_compiles_and_a_synthetic_square_is_found():
     from stewart_vision.detection.detector import warm_up
     warm_up()
-    img = np.full((120, 160, 3), 110, np.uint8)
-    img[30:90, 50:110] = (40, 180, 60)
+    img = np.empty((120, 160, 3), np.uint8)
+    img[:] = sm.PLATE_RGB
+    img[30:90, 50:110] = sm.MARKER_RGB
     det = detect_marker(img, DetectorConfig(scale_factor=10))
     assert det.found
     # an axis-aligned, pixel-exact 60x60 square: corners at the pixel edges

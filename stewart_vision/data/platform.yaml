@@ -28,8 +28,12 @@ marker:
   # Slanted edges (as in ISO 12233 edge metrology) let sub-pixel edge fits average out the
   # renderer's coverage steps; any value works for the estimator.
   yaw_rad: 0.2617993877991494   # 15 degrees
-  rgb: [0.15, 0.7, 0.25]        # linear material colour in [0, 1]
-  plate_rgb: [0.5, 0.5, 0.5]
+  # A mid green square on a light matte plate: the colour finds and identifies the square,
+  # and its luminance contrast (about 0.3 against 0.8) carries the sub-pixel edge fit, since
+  # webcams subsample and compress the colour (YUYV 4:2:2, MJPEG 4:2:0) but keep the luma at
+  # full resolution (docs/real-cameras.md has the measurements).
+  rgb: [0.05, 0.4, 0.1]         # linear material colour in [0, 1]
+  plate_rgb: [0.8, 0.8, 0.8]
 
 cameras:
   names: [camera_a, camera_b, camera_c]      # looking at A, B, C

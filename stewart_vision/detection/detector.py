@@ -15,10 +15,11 @@ Pure numpy/OpenCV, no ROS.  The detector runs in two stages:
    ``edge_kernels.trace_blob``; the top and bottom rows are found exactly), and the polygon of
    the interval ends gives a rough quadrilateral (``cv2.approxPolyDP``).  A hole inside the
    marker does not matter: a row's interval is its outermost extent.  Each side is then measured
-   at sub-pixel precision:
+   at sub-pixel precision, in the edge signal ``edge_weights . rgb`` (by default the darkness,
+   minus the luma, which a webcam keeps at full resolution while it subsamples the colour):
    near-vertical sides are crossed by image rows, near-horizontal sides by image columns (a few
    pixels near the corners are skipped). For every scanline a short window across the edge is read;
-   the score is turned into area coverage in [0, 1] with inside/outside levels measured locally at
+   the signal is turned into area coverage in [0, 1] with inside/outside levels measured locally at
    the two ends of that very window (robust to uneven light), and for an area-sampled straight edge
    ``window_end - sum(coverage)`` is exactly the edge position at the scanline centre. A first
    wide-window pass re-centres the windows, a second narrow pass measures. A least-squares line is
@@ -96,6 +97,10 @@ _REJECT_SIGMA = 3.0
 _REJECT_FLOOR_PX = 0.05
 
 
+# Minus BT.601 luma: the edge signal of a marker darker than its surround.
+DARK_MARKER_EDGE_WEIGHTS = (-0.299, -0.587, -0.114)
+
+
 class DetectionStatus(enum.Enum):
     FOUND = 'found'
     NOT_FOUND = 'not_found'
@@ -112,6 +117,10 @@ class DetectorConfig:
     roi_margin_px: int = 8
     max_side_ratio: float = 1.5
     coarse_enabled: bool = True
+    # The signal whose edges are fitted, as weights of R, G, B, larger inside the marker than
+    # around it: the darkness (minus BT.601 luma) of a dark marker on a light plate, which a
+    # webcam keeps at full resolution; None: the colour score.
+    edge_weights: Optional[Tuple[float, float, float]] = DARK_MARKER_EDGE_WEIGHTS
 
     def validate(self) -> None:
         """Raise ``ValueError`` with a fix-it message if a value is unusable."""
@@ -129,6 +138,15 @@ class DetectorConfig:
         if sum(abs(v) for v in w) == 0.0:
             raise ValueError('colour_weights are all zero, so every pixel scores 0; give the '
                              'marker colour a positive weight, e.g. (-0.5, 1.0, -0.5)')
+        if self.edge_weights is not None:
+            try:
+                e = tuple(float(v) for v in self.edge_weights)
+            except (TypeError, ValueError):
+                e = ()
+            if len(e) != 3 or not all(math.isfinite(v) for v in e) or not any(e):
+                raise ValueError(f'edge_weights must be three finite numbers, not all zero (got '
+                                 f'{self.edge_weights!r}); e.g. {DARK_MARKER_EDGE_WEIGHTS} for '
+                                 'a marker darker than the plate')
         t = self.score_threshold
         if not isinstance(t, (int, float, np.number)) or not math.isfinite(t) or t <= 0:
             raise ValueError(f'score_threshold must be a finite number > 0 (got {t!r}); about '
@@ -235,7 +253,8 @@ def _measure_quad(image, quad, lens, cfg, check_bounds):
     line per side through the (undistorted) crossings, intersected at the corners.
     """
     outcome, side, t, cross, xy, ok, tmid, isv, counts, info = edge_kernels.edge_points(
-        image, np.asarray(quad, dtype=np.float64), _weights64(cfg), float(cfg.score_threshold),
+        image, np.asarray(quad, dtype=np.float64), _edge_weights64(cfg),
+        float(cfg.score_threshold),
         bool(check_bounds), _H1, _LEVEL1, _H2, _LEVEL2, _PASS1_STEP, _MIN_EDGE_POINTS)
     if outcome != edge_kernels.OK:
         k, a, b = (int(v) for v in info)
@@ -345,6 +364,16 @@ def _weights64(cfg):
         return _weights64_cached(tuple(cfg.colour_weights))
     except TypeError:
         return np.asarray(cfg.colour_weights, dtype=np.float64)
+
+
+def _edge_weights64(cfg):
+    """The weights of the signal whose edges are fitted, as float64."""
+    if cfg.edge_weights is None:
+        return _weights64(cfg)
+    try:
+        return _weights64_cached(tuple(cfg.edge_weights))
+    except TypeError:
+        return np.asarray(cfg.edge_weights, dtype=np.float64)
 
 
 def _validated_weights(cfg):
@@ -629,8 +658,10 @@ def warm_up() -> None:
     Every layout the detector hands the kernels is compiled: C-contiguous uint8, writable and
     read-only (an image viewed on a message's bytes); any other layout (BGR view, padded step)
     is copied to C-contiguous first (``_kernel_layout``), so no frame compiles at run time."""
-    img = np.full((120, 160, 3), 110, np.uint8)
-    img[30:90, 50:110] = (40, 180, 60)
+    from stewart_vision.detection.synthetic import MARKER_RGB, PLATE_RGB
+    img = np.empty((120, 160, 3), np.uint8)
+    img[:] = PLATE_RGB
+    img[30:90, 50:110] = MARKER_RGB
     frozen = img.copy()
     frozen.setflags(write=False)
     for image in (img, frozen):

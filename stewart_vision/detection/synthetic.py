@@ -17,8 +17,10 @@ import numpy as np
 
 from stewart_vision.geometry.polygon import polygon_area_centroid  # noqa: F401 (used by the tests)
 
-MARKER_RGB = (38, 178, 64)      # ~ (0.15, 0.70, 0.25) * 255
-PLATE_RGB = (128, 128, 128)
+# The shipped marker (linear 0.05, 0.4, 0.1) and plate (0.8 grey) as the simulated cameras see
+# them under the scene's light.
+MARKER_RGB = (14, 111, 28)
+PLATE_RGB = (222, 222, 222)
 
 
 class Polygon:

@@ -53,6 +53,9 @@ SPECS = (
           min_value=0.0, max_value=255.0, read_only=False, unit='grey levels'),
     Param('detector.colour_weights', tuple(_D.colour_weights), 'Colour score = w . (r, g, b)',
           read_only=False),
+    Param('detector.edge_weights', tuple(_D.edge_weights), 'Edge signal = w . (r, g, b), '
+          'larger inside the marker: its edges are fitted (default: minus the luma, for a '
+          'marker darker than the plate)', read_only=False),
     Param('detector.min_area_px', _D.min_area_px, 'Smallest marker area accepted',
           min_value=1.0, read_only=False, unit='px^2'),
     Param('detector.roi_margin_px', _D.roi_margin_px, 'Margin around the measured marker of its '
@@ -118,6 +121,7 @@ class MarkerDetectorNode(BaseNode):
         return DetectorConfig(
             scale_factor=int(p['detector.scale_factor']),
             colour_weights=tuple(float(v) for v in p['detector.colour_weights']),
+            edge_weights=tuple(float(v) for v in p['detector.edge_weights']),
             score_threshold=float(p['detector.score_threshold']),
             min_area_px=float(p['detector.min_area_px']),
             roi_margin_px=int(p['detector.roi_margin_px']))
