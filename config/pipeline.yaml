@@ -16,6 +16,8 @@
     jitter_s: 0.0
     qos: sensor_data
     supersample: 1
+    encoding: rgb8
+    jpeg_quality: 80
     distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     platform_file: ''
     device: /dev/video0
@@ -39,6 +41,8 @@
     jitter_s: 0.0
     qos: sensor_data
     supersample: 1
+    encoding: rgb8
+    jpeg_quality: 80
     distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     platform_file: ''
     device: /dev/video0
@@ -62,6 +66,8 @@
     jitter_s: 0.0
     qos: sensor_data
     supersample: 1
+    encoding: rgb8
+    jpeg_quality: 80
     distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     platform_file: ''
     device: /dev/video0

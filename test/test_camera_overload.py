@@ -24,9 +24,9 @@ from stewart_vision.ros.qos import SENSOR_QOS
 from stewart_vision.sim.interpolation import PoseHistory
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# Three 320x240 renders cost this 2-core machine ~70 ms a set: 30 Hz asks for twice what it
-# renders, in both trigger modes.
-RATE_HZ = 30.0
+# Three 320x240 renders cost this 2-core machine 30-70 ms a set: 90 Hz (the sim ticks at
+# 100 Hz) asks for several times what it renders, in both trigger modes.
+RATE_HZ = 90.0
 RUN_S = 14.0                   # legs are judged over the last WATCH_S of the run
 WATCH_S = 8.0
 # The free-running tolerance of test_free_running (320x240, skew compensated).
@@ -55,7 +55,9 @@ class Observer(Node):
                                if s.name == 'camera_a: camera_a']
 
 
-def run_pipeline(ctx, tmp_path, params):
+def run_pipeline(ctx, tmp_path, params, run_s=RUN_S):
+    """Run ``pipeline`` with a params file for ``run_s`` s after its first leg length; the
+    observer and the monotonic time of that first leg length."""
     path = tmp_path / 'overload.yaml'
     path.write_text(yaml.safe_dump(params))
     observer = Observer(ctx)
@@ -67,7 +69,7 @@ def run_pipeline(ctx, tmp_path, params):
     try:
         started = spin.wait_for(lambda: len(observer.legs) >= 1, 90.0)
         t0 = time.monotonic()
-        spin.wait_for(lambda: proc.poll() is not None, RUN_S)
+        spin.wait_for(lambda: proc.poll() is not None, run_s)
     finally:
         proc.terminate()
         _, err = proc.communicate(timeout=30)
@@ -76,10 +78,25 @@ def run_pipeline(ctx, tmp_path, params):
     return observer, t0
 
 
+def leg_errors(observer, t0, t1):
+    """Per leg-lengths message received in [t0, t1) and stamped within the observed ground
+    truth: its largest leg error (m) against the truth at its stamp."""
+    platform = load_platform()
+    errors = []
+    for t, msg in observer.legs:
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not t0 <= t < t1 or stamp < (observer.truth.oldest_ns or 0):
+            continue                # (before the observer's first tick)
+        pose = observer.truth.at(stamp)
+        assert pose is not None, 'a leg length stamped after the ground truth'
+        truth = inverse_kinematics(platform, pose).extensions_m[0]
+        errors.append(np.abs(np.array(msg.position) - truth).max())
+    return errors
+
+
 def check_legs_keep_coming(observer, t0):
     """Over the last WATCH_S s: leg lengths in every second, at the achieved frame rate, each
     within the tolerance of the ground truth at its stamp."""
-    platform = load_platform()
     t1 = t0 + RUN_S
     watch = [(t, m) for t, m in observer.legs if t1 - WATCH_S <= t < t1]
     frames = sum(1 for t in observer.frames if t1 - WATCH_S <= t < t1)
@@ -88,12 +105,7 @@ def check_legs_keep_coming(observer, t0):
     assert min(per_second) > 0, f'leg lengths stopped: {per_second} per second, ' \
         f'{frames} camera_a frames'
     assert len(watch) >= 0.5 * frames, (len(watch), frames, per_second)
-    errors = []
-    for _, msg in watch:
-        pose = observer.truth.at(stamp_to_ns(msg.header.stamp))
-        assert pose is not None, 'a leg length stamped outside the ground truth'
-        truth = inverse_kinematics(platform, pose).extensions_m[0]
-        errors.append(np.abs(np.array(msg.position) - truth).max())
+    errors = leg_errors(observer, t1 - WATCH_S, t1)
     assert max(errors) < LEG_TOLERANCE_M, max(errors)
     assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M, errors
     # The camera says it drops frames (WARN), and how many.

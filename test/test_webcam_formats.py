@@ -101,3 +101,16 @@ def test_bad_edge_weights_are_refused_with_a_hint():
     for bad in ((0, 0, 0), (1, 2), (float('nan'), 0, 1)):
         with pytest.raises(ValueError, match='edge_weights'):
             detect_marker(img, DetectorConfig(scale_factor=10, edge_weights=bad))
+
+
+# --- through the ROS graph: simulated MJPEG webcams, pipeline in another process --------------
+def test_mjpeg_sim_cameras_through_pipeline_give_leg_lengths_within_the_tolerance(
+        ros_context, tmp_path):
+    from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
+                                      run_pipeline)
+    observer, t0 = run_pipeline(ros_context, tmp_path, {'/**': {'ros__parameters': {
+        'width': 320, 'height': 240, 'encoding': 'mjpeg', 'jpeg_quality': 80}}}, run_s=8.0)
+    errors = leg_errors(observer, t0, t0 + 8.0)
+    assert len(errors) >= 20, len(errors)
+    assert max(errors) < LEG_TOLERANCE_M, max(errors)
+    assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M / 2, errors

@@ -33,6 +33,7 @@ from stewart_vision.monitoring.diagnostics import WARN, FrequencyStatus, Status
 from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
 from stewart_vision.sim.source import MujocoSource
+from stewart_vision.sim.webcam import ENCODINGS
 from stewart_vision.ros.conversions import (camera_info_msg, msg_to_pose, ns_to_stamp,
                                             pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import Updater
@@ -63,6 +64,11 @@ SPECS = (
     Param('qos', 'sensor_data', 'QoS of image_raw and camera_info', choices=QOS_CHOICES),
     Param('supersample', 1, 'mujoco: render this many times larger and average down '
           '(pixel-area integration)', min_value=1, max_value=4),
+    Param('encoding', 'rgb8', 'mujoco: the colour format of the simulated webcam: rgb8 (as '
+          'rendered), yuyv (4:2:2 chroma) or mjpeg (JPEG at jpeg_quality, 4:2:0 chroma); '
+          'published as rgb8, as a driver decodes it', choices=ENCODINGS),
+    Param('jpeg_quality', 80, 'mujoco, encoding mjpeg: JPEG quality', min_value=1,
+          max_value=100),
     Param('distortion', (0.0, 0.0, 0.0, 0.0, 0.0), 'mujoco: render through a plumb_bob lens '
           '(k1, k2, p1, p2, k3); camera_info carries the same coefficients'),
     PLATFORM_FILE,
@@ -113,9 +119,13 @@ class CameraNode(BaseNode):
         if backend == 'mujoco':
             if len(self.p['distortion']) != 5:
                 raise ValueError('distortion needs five plumb_bob coefficients k1 k2 p1 p2 k3')
-            self.source = MujocoSource(self.platform, self.name,
-                                       self.p['width'], self.p['height'], self.p['supersample'],
-                                       self.p['distortion'])
+            try:
+                self.source = MujocoSource(self.platform, self.name, self.p['width'],
+                                           self.p['height'], self.p['supersample'],
+                                           self.p['distortion'], encoding=self.p['encoding'],
+                                           jpeg_quality=self.p['jpeg_quality'])
+            except CameraSourceError as exc:
+                raise ValueError(f'{self.name}: {exc}') from None
             self.camera = self.source.camera
             if self.p['trigger'] == 'free_running':
                 self.free_run = FreeRunningClock(self.p['rate_hz'], self.p['phase_s'],

@@ -21,6 +21,7 @@ from stewart_vision.geometry.pose import Pose
 from stewart_vision.sim.lens import DistortingRenderer, simulation_lens
 from stewart_vision.sim.simulation import (PlatformSimulation, average_blocks,
                                            close_offscreen_renderer, new_offscreen_renderer)
+from stewart_vision.sim.webcam import ENCODINGS, deliver
 
 # STEWART_VISION_SHARED_SCENE=0: one model per camera, as before (for benchmarks).
 SHARE_SCENES = os.environ.get('STEWART_VISION_SHARED_SCENE', '1') != '0'
@@ -92,14 +93,23 @@ def release_scene(scene: SharedScene) -> None:
 
 
 class MujocoSource:
-    """Renders one camera of the simulated platform at a given plate pose."""
+    """Renders one camera of the simulated platform at a given plate pose, delivered in a
+    webcam's colour format (``encoding``: :data:`~stewart_vision.sim.webcam.ENCODINGS`)."""
 
     def __init__(self, platform: Platform, name: str, width: int, height: int,
-                 supersample: int = 1, distortion=None, share: bool | None = None):
+                 supersample: int = 1, distortion=None, share: bool | None = None,
+                 encoding: str = 'rgb8', jpeg_quality: int = 80):
         if name not in platform.cameras.names:
             raise CameraSourceError(f'camera {name!r} is not in the platform description '
                                     f'(cameras.names = {list(platform.cameras.names)})')
+        if encoding not in ENCODINGS:
+            raise CameraSourceError(f'encoding {encoding!r} is not one of {list(ENCODINGS)}')
+        if encoding == 'yuyv' and width % 2:
+            raise CameraSourceError(f'encoding yuyv needs an even width (got {width})')
+        if not 1 <= jpeg_quality <= 100:
+            raise CameraSourceError(f'jpeg_quality must be in 1..100 (got {jpeg_quality})')
         self.name = name
+        self.encoding, self.jpeg_quality = encoding, int(jpeg_quality)
         self.distortion = None if distortion is None or not np.any(distortion) else \
             np.asarray(distortion, dtype=float)
         share = SHARE_SCENES if share is None else share
@@ -116,6 +126,10 @@ class MujocoSource:
             self.camera = simulation_lens(self.sim, name, self.distortion)
 
     def render(self, pose: Pose) -> np.ndarray:
+        """The RGB uint8 image (H, W, 3) of the plate at ``pose``, as the webcam delivers it."""
+        return deliver(self._render(pose), self.encoding, self.jpeg_quality)
+
+    def _render(self, pose: Pose) -> np.ndarray:
         if self.scene is not None:
             return self.scene.render(pose, self.name)
         self.sim.set_pose(pose)
