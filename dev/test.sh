@@ -19,6 +19,7 @@ step() {
 step python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames 20
 step python benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
 step python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
+step python benchmarks/bench_webcam.py --sizes 320x240 --poses 3
 step python benchmarks/bench_executor.py --wakes 100
 step python benchmarks/bench_latency.py --frames 20 --width 320 --height 240 --render-sets 5 \
     --foxglove

@@ -1,0 +1,162 @@
+#!/usr/bin/env python3
+"""Accuracy of the multiview pipeline on frames degraded the way webcams degrade them.
+
+For N random envelope poses the project's MuJoCo scene renders the three cameras once; each
+row then passes the same renders through one effect, detects the markers (``detect_marker``)
+and fits the plate (the multiview estimator, synchronised cameras, a plate at rest) and the
+leg lengths (inverse kinematics); the truth is the simulator's plate pose. Every row has
+Gaussian noise (sigma 2 grey levels) after the effect, as a sensor adds it.
+
+Rows: plain; yuyv (4:2:2 chroma); mjpeg at quality 95, 80 and 60 (4:2:0 chroma, libjpeg);
+a 5 px box motion blur along the rows; a warm white-balance cast; vignetting (35 % darker in
+the corners); and "webcam": mjpeg 80 with the cast, the vignetting and the blur at once.
+Rolling shutter and free-running cameras at 10 Hz are not simulated yet (issue #20).
+
+    python3 benchmarks/bench_webcam.py                          # 640x480 and 1280x960, 20 poses
+    python3 benchmarks/bench_webcam.py --sizes 320x240 --poses 3 --check    # CI size
+
+``--check`` exits 1 when a row misses its target: every single-effect row within 1.5x the
+plain row's legs RMS and the webcam row within 2x, with at least 95 % of the poses fitted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from bench_accuracy import amax, machine_info, rms  # noqa: E402 (benchmarks/ is on sys.path)
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+os.environ.setdefault('MUJOCO_GL', 'egl')
+
+from stewart_vision.detection.detector import DetectorConfig, detect_marker  # noqa: E402
+from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402
+from stewart_vision.estimation.types import measurement_from_detection  # noqa: E402
+from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402
+from stewart_vision.geometry.platform import load_platform  # noqa: E402
+from stewart_vision.sim.webcam import deliver  # noqa: E402
+
+NOISE_SIGMA = 2.0
+SINGLE_EFFECT_RATIO, WEBCAM_RATIO, MIN_FITTED = 1.5, 2.0, 0.95
+
+
+def blur(img):
+    return cv2.blur(img, (5, 1))
+
+
+def cast(img):
+    return np.clip(img * np.array([1.08, 1.0, 0.9]), 0, 255).astype(np.uint8)
+
+
+def vignette(img):
+    h, w = img.shape[:2]
+    y, x = np.mgrid[0:h, 0:w]
+    r2 = ((x - (w - 1) / 2) ** 2 + (y - (h - 1) / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
+    return np.clip(img * (1.0 - 0.35 * r2)[..., None], 0, 255).astype(np.uint8)
+
+
+ROWS = {
+    'plain': lambda img: img,
+    'yuyv': lambda img: deliver(img, 'yuyv'),
+    'mjpeg 95': lambda img: deliver(img, 'mjpeg', 95),
+    'mjpeg 80': lambda img: deliver(img, 'mjpeg', 80),
+    'mjpeg 60': lambda img: deliver(img, 'mjpeg', 60),
+    'blur 5 px': blur,
+    'colour cast': cast,
+    'vignetting': vignette,
+    'webcam': lambda img: deliver(vignette(cast(blur(img))), 'mjpeg', 80),
+}
+
+
+def render(platform, width, height, poses):
+    from stewart_vision.sim.simulation import PlatformSimulation
+    frames = []
+    with PlatformSimulation(platform, width, height, 1) as sim:
+        cameras = sim.cameras()
+        for pose in poses:
+            sim.set_pose(pose)
+            frames.append((sim.plate_pose(), {n: sim.render(n) for n in platform.cameras.names}))
+    return cameras, frames
+
+
+def measure_row(platform, cameras, frames, effect, rng):
+    cfg = DetectorConfig()
+    estimator = MultiviewEstimator(platform, cameras)
+    pos, rot, legs, failed = [], [], [], 0
+    for gt, images in frames:
+        meas = {}
+        for n, img in images.items():
+            img = effect(img)
+            img = np.clip(np.rint(img + rng.normal(0.0, NOISE_SIGMA, img.shape)), 0, 255)
+            det = detect_marker(img.astype(np.uint8), cfg)
+            meas[n] = measurement_from_detection(n, det)
+        r = estimator.estimate(meas)
+        if not r.valid:
+            failed += 1
+            continue
+        t, a = gt.distance_to(r.pose)
+        pos.append(t * 1e3)
+        rot.append(np.degrees(a))
+        legs.extend((inverse_kinematics(platform, r.pose).extensions_m[0] -
+                     inverse_kinematics(platform, gt).extensions_m[0]) * 1e3)
+    return {'pos': pos, 'rot': rot, 'legs': legs, 'failed': failed}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--sizes', default='640x480,1280x960', help='WxH,... (default 640x480,'
+                    '1280x960)')
+    ap.add_argument('--poses', type=int, default=20, help='random envelope poses (default 20)')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--check', action='store_true', help='exit 1 if a row misses its target')
+    args = ap.parse_args(argv)
+    try:
+        sizes = [tuple(int(v) for v in s.lower().split('x')) for s in args.sizes.split(',')]
+    except ValueError:
+        ap.error(f'--sizes: need WxH[,WxH...], got {args.sizes!r}')
+    if args.poses < 1:
+        ap.error('--poses must be >= 1')
+    platform = load_platform()
+    print(machine_info())
+    failures = []
+    t_start = time.perf_counter()
+    for width, height in sizes:
+        poses = platform.envelope.sample(np.random.default_rng(args.seed), platform.home_pose,
+                                         args.poses)
+        cameras, frames = render(platform, width, height, poses)
+        print(f'\n{width}x{height}, {args.poses} poses, seed {args.seed}, noise sigma '
+              f'{NOISE_SIGMA:g}; synchronised cameras, plate at rest')
+        print('\n| frames | legs RMS / max (mm) | position RMS / max (mm) | '
+              'rotation RMS / max (deg) | vs plain (legs RMS) | not fitted |')
+        print('|---|---|---|---|---|---|')
+        plain = None
+        for name, effect in ROWS.items():
+            s = measure_row(platform, cameras, frames, effect, np.random.default_rng(1))
+            legs = rms(s['legs'])
+            plain = legs if plain is None else plain
+            ratio = legs / plain
+            print(f"| {name} | {legs:.4f} / {amax(s['legs']):.4f} | "
+                  f"{rms(s['pos']):.4f} / {amax(s['pos']):.4f} | "
+                  f"{rms(s['rot']):.4f} / {amax(s['rot']):.4f} | {ratio:.2f}x | "
+                  f"{s['failed']} / {args.poses} |")
+            bound = WEBCAM_RATIO if name == 'webcam' else SINGLE_EFFECT_RATIO
+            if name != 'plain' and not ratio <= bound:
+                failures.append(f'{width}x{height} {name}: {ratio:.2f}x plain > {bound}x')
+            if s['failed'] > (1 - MIN_FITTED) * args.poses:
+                failures.append(f"{width}x{height} {name}: {s['failed']} poses not fitted")
+    print(f'\nTotal {time.perf_counter() - t_start:.1f} s')
+    if failures:
+        print('MISSED: ' + '; '.join(failures))
+    else:
+        print(f'All rows within their targets (single effects <= {SINGLE_EFFECT_RATIO}x plain, '
+              f'webcam <= {WEBCAM_RATIO}x, >= {MIN_FITTED:.0%} of the poses fitted).')
+    return 1 if (args.check and failures) else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
