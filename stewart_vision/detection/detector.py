@@ -70,6 +70,7 @@ from typing import Optional, Tuple
 import cv2
 import numpy as np
 
+from stewart_vision import kernel_cache
 from stewart_vision.detection import edge_kernels
 from stewart_vision.geometry.polygon import signed_area_centroid
 
@@ -622,13 +623,19 @@ def _refine_tracked(image, prev, cfg, lens):
     return det if det.found else None
 
 
-def warm_up() -> None:
+def warm_up(log=None) -> bool:
     """Compile (or load from numba's cache) the detector's kernels now, so that the first real
-    frame is not the one that pays for it; a node calls this while it starts.
+    frame is not the one that pays for it; a node calls this while it starts. ``log``: called
+    with one line before compiling when the cache is cold (``kernel_cache``). Returns True
+    when it was cold.
 
     Every layout the detector hands the kernels is compiled: C-contiguous uint8, writable and
     read-only (an image viewed on a message's bytes); any other layout (BGR view, padded step)
     is copied to C-contiguous first (``_kernel_layout``), so no frame compiles at run time."""
+    return kernel_cache.warm_up_group('detector', _exercise_kernels, log)
+
+
+def _exercise_kernels() -> None:
     img = np.full((120, 160, 3), 110, np.uint8)
     img[30:90, 50:110] = (40, 180, 60)
     frozen = img.copy()

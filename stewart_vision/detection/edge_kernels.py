@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 
+# Before numba: it chooses each kernel's cache directory at the decoration below.
+from stewart_vision import kernel_cache  # noqa: F401
 import numba
 import numpy as np
 

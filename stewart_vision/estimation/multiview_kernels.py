@@ -10,6 +10,9 @@ keeps the compiled code on disk). :func:`warm_up` compiles them.
 from __future__ import annotations
 
 import numpy as np
+
+# Before numba: it chooses each kernel's cache directory at the decoration below.
+from stewart_vision import kernel_cache
 from numba import njit
 
 
@@ -308,8 +311,14 @@ def best_orderings(pred, obs, orderings):
     return out
 
 
-def warm_up() -> None:
-    """Compile (or load from the cache) the kernels for the one layout they are called with."""
+def warm_up(log=None) -> bool:
+    """Compile (or load from the cache) the kernels for the one layout they are called with.
+    ``log``: called with one line before compiling when the cache is cold
+    (``kernel_cache``). Returns True when it was cold."""
+    return kernel_cache.warm_up_group('estimator', _exercise_kernels, log)
+
+
+def _exercise_kernels() -> None:
     n = 4
     model = np.zeros((n, 3))
     model[:, 0] = [0.0, 0.01, 0.01, 0.0]

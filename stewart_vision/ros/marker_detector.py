@@ -92,7 +92,9 @@ class MarkerDetectorNode(BaseNode):
         self.cameras = check_camera_names(self.p['cameras'])
         self.config = self._config_from(self.p)
         self.config.validate()
-        warm_up()         # compile the edge kernels before the first frame arrives
+        # Compile the edge kernels before the first frame arrives (says so first when the cache
+        # is cold: `compile_kernels` after an install avoids it).
+        warm_up(log=self.get_logger().warning)
         self.add_on_set_parameters_callback(on_dynamic_update(
             SPECS, self.p, self._apply, lambda p: self._config_from(p).validate()))
         self.state = {}

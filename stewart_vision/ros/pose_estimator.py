@@ -108,7 +108,8 @@ class PoseEstimatorNode(BaseNode):
             int(window * 1e9) if window > 0 else None, int(self.p['future_tolerance_s'] * 1e9))
         self.fusion = None
         if self.p['method'] == 'multiview':
-            multiview_kernels.warm_up()   # compile now, not inside the first set's callback
+            # Compile now, not inside the first set's callback (one line first when cold).
+            multiview_kernels.warm_up(log=self.get_logger().warning)
         self.published = self.rejected = self.errors = 0
         self.compensated = 0
         self.last_reason = 'no marker set yet'
