@@ -188,11 +188,19 @@ def _check_image(image) -> None:
 
 
 def _kernel_layout(image: np.ndarray) -> np.ndarray:
-    """The one array layout the compiled kernels see: C-contiguous (H, W, 3) uint8. numba
-    compiles one specialisation per layout, so a BGR view (negative stride) or a padded-step
-    image would otherwise stall the first such frame for seconds; the copy costs ~1 ms at
-    1280x960 and is made only for such images."""
-    return image if image.flags.c_contiguous else np.ascontiguousarray(image)
+    """The one array type the compiled kernels see: a read-only C-contiguous (H, W, 3) uint8.
+    numba compiles one specialisation per layout and per writable flag, so a BGR view
+    (negative stride) or a padded-step image would otherwise stall the first such frame for
+    seconds; the copy costs ~1 ms at 1280x960 and is made only for such images. Writable
+    images (a message's buffer) get a read-only view (free): in-process frames are read-only,
+    and one type instead of two halves the image kernels' compile time. The kernels only
+    read the image."""
+    if not image.flags.c_contiguous:
+        image = np.ascontiguousarray(image)
+    if image.flags.writeable:
+        image = image.view()
+        image.flags.writeable = False
+    return image
 
 
 def order_corners(corners: np.ndarray, centre: Optional[np.ndarray] = None) -> np.ndarray:
@@ -625,26 +633,27 @@ def _refine_tracked(image, prev, cfg, lens):
 
 def warm_up(log=None) -> bool:
     """Compile (or load from numba's cache) the detector's kernels now, so that the first real
-    frame is not the one that pays for it; a node calls this while it starts. ``log``: called
-    with one line before compiling when the cache is cold (``kernel_cache``). Returns True
-    when it was cold.
+    frame is not the one that pays for it; a node calls this while it starts, and
+    ``compile_kernels`` after an install. ``log``: called with one line before compiling when
+    the cache is cold (``kernel_cache``). Returns True when it was cold.
 
-    Every layout the detector hands the kernels is compiled: C-contiguous uint8, writable and
-    read-only (an image viewed on a message's bytes); any other layout (BGR view, padded step)
-    is copied to C-contiguous first (``_kernel_layout``), so no frame compiles at run time."""
+    Every kernel is compiled for the one image type the detector hands them
+    (``_kernel_layout``: read-only C-contiguous uint8; any other layout is converted first),
+    through every path that reaches a kernel: the coarse scan, the tracked refinement and the
+    search in the tracked region (after a refinement failed), so no frame compiles at run
+    time."""
     return kernel_cache.warm_up_group('detector', _exercise_kernels, log)
 
 
 def _exercise_kernels() -> None:
     img = np.full((120, 160, 3), 110, np.uint8)
     img[30:90, 50:110] = (40, 180, 60)
-    frozen = img.copy()
-    frozen.setflags(write=False)
-    for image in (img, frozen):
-        detect_marker(image, DetectorConfig(scale_factor=10))
-        tracker = MarkerTracker(DetectorConfig(scale_factor=10))
-        tracker.detect(image)
-        tracker.detect(image)       # the tracked path
+    cfg = DetectorConfig(scale_factor=10)
+    detect_marker(img, cfg)                                  # coarse scan, outline, edges
+    detect_marker(img, cfg, search_roi=(40, 20, 120, 100))   # search in a tracked region
+    tracker = MarkerTracker(cfg)
+    tracker.detect(img)
+    tracker.detect(img)       # the tracked path
 
 
 class MarkerTracker:
