@@ -22,6 +22,7 @@ EXECUTABLES = {
     'calibrate_paper': 'stewart_vision.tools.calibrate_paper:main',
     'print_markers': 'stewart_vision.tools.print_markers:main',
     'report': 'stewart_vision.tools.report:main',
+    'compile_kernels': 'stewart_vision.tools.compile_kernels:main',
 }
 
 setup(

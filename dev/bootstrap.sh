@@ -33,6 +33,12 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   fi
   echo "$want" >"$stamp"
 fi
+# The numba kernels, once per version and CPU (docs/kernels.md), so that the first start does
+# not compile them; silent when the cache is warm. From $root: its sources are the ones cached.
+if ! (cd "$root" && "$venv/bin/python" -m stewart_vision.tools.compile_kernels --if-needed) >&2
+then
+  echo "bootstrap: compile_kernels failed; the nodes will compile on their first start" >&2
+fi
 # DDS discovery stays on this machine; each caller picks its own domain.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-42}

@@ -12,7 +12,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXECUTABLES = ['pipeline', 'sim', 'camera', 'marker_detector', 'pose_estimator',
                'inverse_kinematics', 'leg_controller', 'monitor', 'calibrate_intrinsics',
                'calibrate_extrinsics', 'calibrate_paper', 'print_markers', 'viewer', 'report',
-               'record']
+               'record', 'compile_kernels']
 
 
 @pytest.fixture(scope='module')
