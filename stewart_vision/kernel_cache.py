@@ -16,10 +16,11 @@ this module is the one place that decides the cache directory:
 directory that cannot be written gives one warning line and a per-user temporary directory
 instead (if that fails too, numba's own default).
 
-Whether a start must compile is told by a stamp per kernel group (``<group>.stamp`` in the
-numba directory), written after that group's warm-up: it records what numba's cache entries
-depend on (numba and Python versions, the CPU, the kernel and warm-up sources by path and
-content hash). A missing or different stamp means the next warm-up compiles.
+Whether a start must compile is told by a stamp per kernel group and installed copy
+(``stewart_vision-<group>-<hash of the package path>.stamp`` in the numba directory), written
+after that group's warm-up: it records what numba's cache entries depend on (numba and Python
+versions, the CPU, the kernel and warm-up sources by path and content hash). A missing or
+different stamp means the next warm-up compiles.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ NUMBA_ENV = 'NUMBA_CACHE_DIR'
 _CHOSEN_ENV = 'STEWART_VISION_NUMBA_CACHE_DIR'
 STAMP_FORMAT = 1
 COMPILE_COMMAND = 'ros2 run stewart_vision compile_kernels'
+_PKG = os.path.dirname(os.path.abspath(__file__))     # this installed copy of the package
 
 _configured: str | None = None
 
@@ -169,8 +171,12 @@ def fingerprint(files, env=None) -> dict:
 
 
 def stamp_path(group: str, env=None) -> str | None:
+    """The group's stamp in the numba directory; one per installed copy of the package (as
+    numba keeps one cache entry per source directory), so two checkouts of one version do not
+    overwrite each other's."""
     d = (os.environ if env is None else env).get(NUMBA_ENV, '')
-    return os.path.join(d, f'stewart_vision-{group}.stamp') if d else None
+    copy = hashlib.sha1(_PKG.encode()).hexdigest()[:12]
+    return os.path.join(d, f'stewart_vision-{group}-{copy}.stamp') if d else None
 
 
 def is_warm(group: str, files, env=None) -> bool:
@@ -209,7 +215,6 @@ def compile_notice(what: str, seconds: float) -> str:
 # The kernel groups: the sources their cached code depends on (the kernel module, and the
 # module whose warm-up picks the signatures), what the notice calls them, and their rough cold
 # compile time on a 2-core machine (said before compiling).
-_PKG = os.path.dirname(os.path.abspath(__file__))
 GROUPS = {
     'detector': (('detection/edge_kernels.py', 'detection/detector.py'),
                  'the detector kernels', 10.0),
