@@ -42,6 +42,7 @@ COMPILE_COMMAND = 'ros2 run stewart_vision compile_kernels'
 _PKG = os.path.dirname(os.path.abspath(__file__))     # this installed copy of the package
 
 _configured: str | None = None
+_warmed: set[str] = set()       # the groups whose warm-up ran in this process
 
 
 def package_version() -> str:
@@ -229,13 +230,18 @@ def group_files(group: str) -> tuple[str, ...]:
 def warm_up_group(group: str, compile_all, log=None) -> bool:
     """Run ``compile_all`` (which calls every kernel of ``group`` with the signatures used at
     run time); when the stamp says the cache is cold, first ``log`` the compile notice and
-    afterwards write the stamp. Returns True when it was cold (numba compiled)."""
+    afterwards write the stamp. Returns True when it was cold (numba compiled). Once per
+    process: the compiled kernels stay in memory (an estimator built per camera_info change
+    calls this again)."""
+    if group in _warmed:
+        return False
     files = group_files(group)
     warm = is_warm(group, files)
     if not warm and log is not None:
         _, what, seconds = GROUPS[group]
         log(compile_notice(what, seconds))
     compile_all()
+    _warmed.add(group)
     if not warm:
         mark_warm(group, files)
     return not warm

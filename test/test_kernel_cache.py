@@ -94,6 +94,7 @@ def test_a_node_warm_up_says_one_line_before_compiling_when_cold(monkeypatch, tm
     loads) a kernel, writes the stamp, and says nothing on the next start."""
     from stewart_vision.detection import detector, edge_kernels
     monkeypatch.setattr(kc, 'stamp_path', lambda group, env=None: str(tmp_path / group))
+    monkeypatch.setattr(kc, '_warmed', set())       # as in a new process
     before = len(edge_kernels.edge_points.signatures)
     lines = []
     assert detector.warm_up(log=lambda line: lines.append(
@@ -106,6 +107,8 @@ def test_a_node_warm_up_says_one_line_before_compiling_when_cold(monkeypatch, tm
     assert len(edge_kernels.edge_points.signatures) == 1
     assert (tmp_path / 'detector').exists()
     lines.clear()
+    assert detector.warm_up(log=lines.append) is False and lines == []
+    kc._warmed.clear()                              # the next start: the stamp says warm
     assert detector.warm_up(log=lines.append) is False and lines == []
 
 
