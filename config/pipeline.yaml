@@ -101,7 +101,7 @@
     sync_window_s: 0.0
     future_tolerance_s: 0.2
     skew_compensation: true
-    motion_window_sets: 6
+    motion_window_sets: 8
     velocity_window_s: 1.0
     extrinsics_file: ''
     paper_calibration_file: ''

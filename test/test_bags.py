@@ -19,6 +19,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from ros_helpers import Spinner
 from stewart_vision.camera.rig import nominal_cameras
+from stewart_vision.estimation.motion import WINDOW_SETS
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.recording.replay import ReplayTimeline
 from stewart_vision.ros.qos import SENSOR_QOS
@@ -221,22 +222,24 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     # Bit-identical images give the live session's leg lengths again (up to the detector's
     # tracking state, which differs where the live run dropped a frame, and, with free-running
     # cameras, the skew compensation's motion window, which the replay starts afresh: its
-    # first sets are fitted over three sets where the live run had six, tens of micrometres
-    # apart, then a few nanometres).
-    agree_m = 1e-7 if FREE_RUNNING else 1e-9
+    # first sets are fitted over three sets where the live run had eight, tens of micrometres
+    # apart; after that each joint fit starts from the fit before it, and its flattest
+    # directions (the jerk) stop converging at slightly different points: a fraction of a
+    # micrometre).
+    agree_m = 1e-6 if FREE_RUNNING else 1e-9
     # Compared: the sets both runs fused. An overloaded machine makes the live session refuse
     # sets (markers past max_age in sim time, a WARN on /diagnostics; seen with a busy loop
     # beside the suite: 37 of 132), which the replay, rendering nothing, fuses.
     assert len(diffs) >= max(20, 0.5 * min(len(legs), len(live))), (len(diffs), len(live))
-    assert np.median(diffs) <= agree_m, diffs
     # Settled: a set that both runs fused together with the MOTION sets before it (in the
     # order of every set either fused), so both motion windows held the same sets; after a
     # set one run dropped, the windows differ for a while, as at the start.
-    motion = 6 if FREE_RUNNING else 0
+    motion = WINDOW_SETS if FREE_RUNNING else 0
     order = sorted(set(live) | {s for s, _ in legs})
     settled = [same[s] for k, s in enumerate(order)
                if k >= motion and all(p in same for p in order[k - motion:k + 1])]
     assert len(settled) >= 10, (len(settled), len(diffs))
+    assert np.median(settled) <= agree_m, settled
     assert max(diffs) <= 2e-4 and max(settled) <= 5e-5, diffs
     assert rms_mm <= 0.05, f'{rms_mm:.4f} mm RMS against the recorded ground truth'
 

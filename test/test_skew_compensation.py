@@ -199,3 +199,51 @@ def test_no_kernel_compiles_at_run_time(platform, cameras):
     run(platform, cameras, True, noise_px=0.02, sets=6)
     run(platform, cameras, True, noise_px=0.02, skew=False, sets=4)
     assert {n: len(getattr(kernels, n).signatures) for n in names} == before
+
+
+# --- rolling shutter ----------------------------------------------------------------------
+def rolling_measurement(platform, cameras, camera, stamp_ns, timing, scale):
+    """Camera ``camera``'s corners with each corner seen at its own row's instant (closed form:
+    the row of a corner depends on when it was seen, solved by fixed-point iteration)."""
+    from stewart_vision.estimation.types import measurement_from_corners
+    index = platform.cameras.names.index(camera)
+    cam = cameras[camera]
+    px = cam.project(platform.marker_corners_base(truth(platform, stamp_ns, scale))[index])
+    for _ in range(8):
+        seen = [truth(platform, stamp_ns + int(round(dt * 1e9)), scale)
+                for dt in timing.offsets_s(px)]
+        px = np.array([cam.project(platform.marker_corners_base(p)[index][i:i + 1])[0]
+                       for i, p in enumerate(seen)])
+    from stewart_vision.estimation.types import signed_area
+    return measurement_from_corners(camera, px if signed_area(px) >= 0 else px[::-1])
+
+
+def test_a_rolling_shutter_plate_at_constant_velocity_is_followed_to_the_static_error(
+        platform, cameras):
+    from stewart_vision.estimation.motion import RowTiming
+    height = next(iter(cameras.values())).height
+    for stamp_row, fraction in (('first', 0.0), ('middle', 0.5)):
+        timing = RowTiming(0.033, height, fraction)
+        rows = {c: timing for c in cameras}
+        fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+        ignored = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+        errors, plain = [], []
+        for k in range(20):
+            stamp = 1000 * MS + k * PERIOD          # synchronised: one stamp per set
+            meas = {c: rolling_measurement(platform, cameras, c, stamp, timing, 1.0)
+                    for c in cameras}
+            stamps = {c: stamp for c in cameras}
+            result, twist = fusion.fuse(meas, stamps, stamp, rows)
+            errors.append(leg_error(platform, result.pose, truth(platform, stamp))
+                          if result.valid else np.nan)
+            plain_result, _ = ignored.fuse(meas, stamps, stamp)
+            plain.append(leg_error(platform, plain_result.pose, truth(platform, stamp))
+                         if plain_result.valid else np.inf)     # (rejected: residual)
+        errors = np.array(errors)
+        # The first sets fill the motion window; then each corner at its row's instant gives
+        # the static (noise-free) error, while a fit that ignores the readout is tens of
+        # micrometres off or rejected for its residual.
+        assert np.all(np.isnan(errors[:2])) and np.all(np.isfinite(errors[2:])), stamp_row
+        assert errors[10:].max() < 1e-6, (stamp_row, errors)
+        assert min(plain) > 2e-5, (stamp_row, plain)
+        np.testing.assert_allclose(twist.linear, V, atol=1e-4)

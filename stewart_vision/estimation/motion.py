@@ -7,9 +7,11 @@ their own times:
 
 * :class:`SkewCompensatedFusion` keeps the matched corners of the last ``window_sets`` frame
   sets (those not older than ``horizon_s``) and fits, in one Levenberg-Marquardt problem
-  (:meth:`MultiviewEstimator.fit_motion`), the pose at ``t_ref`` and a constant-acceleration
-  motion about it: linear and angular velocity and acceleration in base_link axes, 18
-  unknowns from 8 residuals per camera image (144 with six sets of three cameras). Every fit
+  (:meth:`MultiviewEstimator.fit_motion`), the pose at ``t_ref`` and a constant-jerk motion
+  about it: linear and angular velocity, acceleration and jerk in base_link axes, 24 unknowns
+  from 8 residuals per camera image (192 with eight sets of three cameras; fewer sets fit
+  fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
+  the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md). Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -25,6 +27,10 @@ their own times:
   their twist comes from :class:`ConstantVelocityModel`: a least-squares line through the
   positions and rotation vectors of the last ``samples`` estimates.
 * :func:`skew_motion` / :func:`predict`: the constant-twist motion of the plate (closed form).
+
+A rolling-shutter camera exposes its rows one after another: :class:`RowTiming` gives each
+corner the instant of its own row, and the joint fit takes every corner at that instant. A
+set with any such camera goes through the joint fit even when its stamps agree.
 """
 
 from __future__ import annotations
@@ -50,6 +56,27 @@ class Twist:
 
 
 ZERO_TWIST = Twist(np.zeros(3), np.zeros(3))
+
+# Frame sets in the joint fit: within 1.5x of synchronised cameras at 10, 30 and 60 Hz.
+WINDOW_SETS = 8
+# Which row's exposure instant an image stamp marks, as a fraction of the readout.
+STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
+
+
+@dataclass(frozen=True)
+class RowTiming:
+    """The rows of a rolling-shutter image: row 0 (top) to row ``height - 1`` exposed
+    ``readout_s`` apart, the stamp marking the row at ``stamp_fraction`` of the way (0 the
+    first row, 0.5 the middle, 1 the last; :data:`STAMP_ROWS`)."""
+
+    readout_s: float
+    height: int
+    stamp_fraction: float = 0.0
+
+    def offsets_s(self, pixels: np.ndarray) -> np.ndarray:
+        """Exposure instant minus the stamp (s) of each pixel (N, 2) (x, y), by its row."""
+        y = np.asarray(pixels, dtype=float)[:, 1]
+        return self.readout_s * (y / max(self.height - 1, 1) - self.stamp_fraction)
 
 
 class ConstantVelocityModel:
@@ -107,13 +134,13 @@ class SkewCompensatedFusion:
     Args:
         estimator: a pose estimator; with ``fit_motion`` (multiview) the joint fit is used.
         compensate: False fuses every set as if all cameras saw one instant (the baseline).
-        window_sets: frame sets in the joint fit.
+        window_sets: frame sets in the joint fit (default :data:`WINDOW_SETS`).
         horizon_s: sets older than this before the newest leave the window.
         min_sets: fewest sets a skewed set is published from (the constant-acceleration
             model needs three distinct instants per camera).
     """
 
-    def __init__(self, estimator, compensate: bool = True, window_sets: int = 6,
+    def __init__(self, estimator, compensate: bool = True, window_sets: int = WINDOW_SETS,
                  horizon_s: float = 1.0, min_sets: int = 3):
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
@@ -138,11 +165,13 @@ class SkewCompensatedFusion:
             reset()
 
     def fuse(self, measurements: dict, stamps: dict, ref_ns: int,
-             ) -> tuple[PoseEstimate, Twist | None]:
+             rows: dict | None = None) -> tuple[PoseEstimate, Twist | None]:
         """The pose at ``ref_ns`` (ns) from measurements taken at ``stamps[camera]``, and the
-        twist at ``ref_ns`` (None while unknown)."""
+        twist at ``ref_ns`` (None while unknown). ``rows``: the :class:`RowTiming` of the
+        rolling-shutter cameras (absent or a zero readout: a global shutter)."""
         self.compensated = False
-        skewed = any(t != ref_ns for t in stamps.values())
+        rows = {c: r for c, r in (rows or {}).items() if r.readout_s > 0}
+        skewed = bool(rows) or any(t != ref_ns for t in stamps.values())
         if not self._joint:
             return self._fuse_estimates(measurements, ref_ns)
         if self._window and ref_ns <= self._window[-1][0]:
@@ -160,21 +189,23 @@ class SkewCompensatedFusion:
                 plain = self._relaxed_fit(measurements)
                 if not plain.valid:
                     return plain, None
-            start = (plain.pose.rotation, plain.pose.position, np.zeros(12))
+            start = (plain.pose.rotation, plain.pose.position, np.zeros(18))
         rot, t, motion = start
         matched = self.estimator.matched_corners(measurements, rot, t)
         if len(matched) < getattr(self.estimator.config, 'min_markers', 1):
             return (plain if plain is not None else
                     rejected(f'{len(matched)} usable markers')), None
-        self._window.append((ref_ns, dict(stamps), matched))
+        times = {c: self._times(c, (stamps[c] - ref_ns) * 1e-9, corners, rows)
+                 for c, corners in matched.items()}
+        self._window.append((ref_ns, times, matched))
         fit, restarted = None, ''
         if len(self._window) >= 2:
-            # Constant acceleration from three sets on (three instants per camera), constant
-            # velocity from two.
+            # Constant jerk from four sets on (four instants per camera), constant
+            # acceleration from three, constant velocity from two.
             fit = self.estimator.fit_motion(
-                [(c, (ts[c] - ref_ns) * 1e-9, corners) for _, ts, m in self._window
+                [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners) for t0, ts, m in self._window
                  for c, corners in m.items()], rot, t,
-                motion if len(self._window) >= 3 else motion[:6])
+                motion[:6 * min(len(self._window) - 1, 3)])
             if not fit.estimate.valid:        # the model does not fit: start over
                 restarted, fit = fit.estimate.reason, None
                 while len(self._window) > 1:
@@ -184,9 +215,10 @@ class SkewCompensatedFusion:
         twist = None
         if fit is not None:
             v, w = fit.velocity()
-            accel = fit.motion[6:] if len(fit.motion) == 12 else np.zeros(6)
+            higher = np.zeros(12)
+            higher[:len(fit.motion) - 6] = fit.motion[6:]
             pose = fit.estimate.pose
-            self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, accel]))
+            self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, higher]))
             twist = Twist(v, w) if full else None
         if skewed and self.compensate:
             if fit is None or not full:
@@ -197,6 +229,13 @@ class SkewCompensatedFusion:
             return fit.estimate, twist
         return plain, twist
 
+    @staticmethod
+    def _times(camera: str, dt_s: float, corners: np.ndarray, rows: dict):
+        """The instants (s after the set's reference time) its corners were seen at: one for
+        a global shutter, one per corner's row for a rolling one."""
+        timing = rows.get(camera)
+        return dt_s if timing is None else dt_s + timing.offsets_s(corners)
+
     def _predicted(self, ref_ns: int):
         """(rot, t, motion) of the last fit carried to ``ref_ns`` by its motion; None without
         a recent one."""
@@ -204,10 +243,11 @@ class SkewCompensatedFusion:
             return None
         t0, rot, pos, motion = self._state
         dt = (ref_ns - t0) * 1e-9
-        v, w, a, alpha = motion[:3], motion[3:6], motion[6:9], motion[9:12]
-        turn = rotation_vector_to_matrix((w + alpha * dt / 2) * dt)
-        return (turn @ rot, pos + (v + a * dt / 2) * dt,
-                np.concatenate([v + a * dt, w + alpha * dt, a, alpha]))
+        v, w, a, alpha, j, beta = (motion[i:i + 3] for i in range(0, 18, 3))
+        turn = rotation_vector_to_matrix((w + (alpha / 2 + beta * dt / 6) * dt) * dt)
+        return (turn @ rot, pos + (v + (a / 2 + j * dt / 6) * dt) * dt,
+                np.concatenate([v + (a + j * dt / 2) * dt, w + (alpha + beta * dt / 2) * dt,
+                                a + j * dt, alpha + beta * dt, j, beta]))
 
     def _relaxed_fit(self, measurements: dict) -> PoseEstimate:
         """The plain fit without the residual limit: a moving plate's skewed set fails the

@@ -267,14 +267,17 @@ class MultiviewEstimator:
 
         ``observations``: (camera, dt_s, corners (4, 2) px in the model order, as
         :meth:`matched_corners` gives them) with ``dt_s`` the capture time minus the reference
-        time; (rot, t) the start pose. ``start_motion``: [v, w] (constant velocity, 6) or
-        [v, w, a, alpha] (constant acceleration, 12) in base axes about the start position,
+        time, one for the image or one per corner (4,) (a rolling shutter's rows); (rot, t)
+        the start pose. ``start_motion``: [v, w] (constant velocity, 6),
+        [v, w, a, alpha] (constant acceleration, 12) or [v, w, a, alpha, j, beta] (constant
+        jerk, 18) in base axes about the start position,
         which stays the centre of the motion during the fit. Never raises: a failed fit's
         estimate is rejected.
         """
         names = tuple(n for n, _, _ in observations)
         st = self._stack(names)
-        dts = np.repeat(np.array([dt for _, dt, _ in observations], dtype=float), 4)
+        dts = np.concatenate([np.broadcast_to(np.asarray(dt, dtype=float), (4,))
+                              for _, dt, _ in observations])
         obs = np.ascontiguousarray(np.concatenate([c for _, _, c in observations]),
                                    dtype=float)
         centre = _writable(t)
@@ -296,7 +299,7 @@ class MultiviewEstimator:
         elif worst > limit:
             cam, dt, _ = observations[int(np.argmax(per_obs))]
             estimate = rejected(f'joint fit: rms residual {worst:.3g} px > {limit} px '
-                                f'({cam} at {dt * 1e3:+.1f} ms)', worst, it)
+                                f'({cam} at {np.mean(dt) * 1e3:+.1f} ms)', worst, it)
         else:
             estimate = self._result(rot, t, r, j, float(np.sqrt(r @ r * 2 / len(r))), it)
         return MotionFit(estimate, motion, centre)

@@ -68,9 +68,11 @@ def project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, 
 
     The plate is at (rot, t) at the reference time; corner ``i`` is seen ``dts[i]`` s after
     it, the plate moved by ``motion`` about the fixed point ``centre``:
-    x -> exp([th]x) (x - c) + c + s with th = w dt + alpha dt^2 / 2, s = v dt + a dt^2 / 2;
+    x -> exp([th]x) (x - c) + c + s with th = w dt + alpha dt^2 / 2 + beta dt^3 / 6,
+    s = v dt + a dt^2 / 2 + j dt^3 / 6;
     ``motion`` = [] (a plate at rest: every corner at (rot, t)), [v, w] (constant velocity)
-    or [v, w, a, alpha] (constant acceleration), base axes. The pose perturbation is about
+    or [v, w, a, alpha] (constant acceleration) or [v, w, a, alpha, j, beta] (constant jerk),
+    base axes. The pose perturbation is about
     the base axes, R <- exp([w]x) R, t <- t + dt; the motion's angles are perturbed on the
     left, exp([d th]x) exp([th]x)."""
     q = np.empty((2, 3))
@@ -78,20 +80,25 @@ def project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, 
     th = np.empty(3)
     s = np.empty(3)
     moving = motion.shape[0] >= 6
-    accel = motion.shape[0] == 12
+    accel = motion.shape[0] >= 12
+    jerk = motion.shape[0] == 18
     last_dt = np.nan
-    h = 0.0
+    h = c3 = 0.0
     for i in range(model.shape[0]):
         dt = dts[i]
         if dt != last_dt:            # the corners of one image share their motion
             last_dt = dt
             h = 0.5 * dt * dt if accel else 0.0
+            c3 = dt * dt * dt / 6.0 if jerk else 0.0
             for c in range(3):
                 th[c] = motion[3 + c] * dt if moving else 0.0
                 s[c] = motion[c] * dt if moving else 0.0
                 if accel:
                     th[c] += motion[9 + c] * h
                     s[c] += motion[6 + c] * h
+                if jerk:
+                    th[c] += motion[15 + c] * c3
+                    s[c] += motion[12 + c] * c3
             _rodrigues(th, rd)
         m0, m1, m2 = model[i, 0], model[i, 1], model[i, 2]
         a0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
@@ -125,6 +132,9 @@ def project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, 
             if accel:
                 jac[o, 12], jac[o, 13], jac[o, 14] = q0 * h, qa * h, qb * h
                 jac[o, 15], jac[o, 16], jac[o, 17] = e0 * h, e1 * h, e2 * h
+            if jerk:
+                jac[o, 18], jac[o, 19], jac[o, 20] = q0 * c3, qa * c3, qb * c3
+                jac[o, 21], jac[o, 22], jac[o, 23] = e0 * c3, e1 * c3, e2 * c3
 
 
 @njit(cache=True, nogil=True)
@@ -335,6 +345,6 @@ def _exercise_kernels() -> None:
         px, jac = np.empty((n, 2)), np.empty((2 * n, 6))
         project(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), np.eye(3), np.zeros(3),
                 np.zeros(3), np.zeros(0), px, jac, True)       # called from Python (matching)
-        for n_motion in (0, 6, 12):
+        for n_motion in (0, 6, 12, 18):
             levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), obs,
                                 np.eye(3), np.zeros(3), np.zeros(3), np.zeros(n_motion), 2)

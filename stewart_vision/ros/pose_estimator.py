@@ -33,7 +33,7 @@ from std_msgs.msg import Header
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
-from stewart_vision.estimation.motion import SkewCompensatedFusion
+from stewart_vision.estimation.motion import WINDOW_SETS, SkewCompensatedFusion
 from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
                                             ns_to_stamp, pose_to_msg, stamp_to_ns)
@@ -65,11 +65,12 @@ SPECS = (
     Param('future_tolerance_s', 0.2, 'Markers stamped further ahead of the node clock are '
           'refused', min_value=0.0, max_value=10.0, unit='s'),
     Param('skew_compensation', True, 'Fuse each set at its newest stamp with the plate\'s '
-          'motion between the cameras\' stamps removed (joint fit of pose, velocity and '
-          'acceleration to the corners of the last motion_window_sets sets at their stamps)'),
-    Param('motion_window_sets', 6, 'Frame sets in the joint fit of the pose and the plate\'s '
-          'motion (it gives the twist; skewed sets publish from three sets on)', min_value=3,
-          max_value=30),
+          'motion between the cameras\' stamps removed (joint fit of pose, velocity, '
+          'acceleration and jerk to the corners of the last motion_window_sets sets at their '
+          'stamps)'),
+    Param('motion_window_sets', WINDOW_SETS, 'Frame sets in the joint fit of the pose and the '
+          'plate\'s motion (it gives the twist; skewed sets publish from three sets on)',
+          min_value=3, max_value=30),
     Param('velocity_window_s', 1.0, 'Sets older than this before the newest leave the motion '
           'window (a longer gap starts it again)', min_value=0.01, max_value=10.0, unit='s'),
     Param('extrinsics_file', '', 'Camera poses YAML (calibrate_extrinsics); empty: use the '
