@@ -3,7 +3,8 @@
 # copy and pass it with `--ros-args --params-file <file>`.
 /**/sim:
   ros__parameters: {platform_file: '', mode: demo, frame_rate_hz: 10.0, tick_rate_hz: 100.0,
-    real_time_factor: 1.0, demo_fraction: 0.8, start_time_s: 1.0}
+    real_time_factor: 1.0, lockstep: true, lockstep_timeout_s: 1.0, demo_fraction: 0.8,
+    start_time_s: 1.0}
 /**/camera_a:
   ros__parameters:
     camera_name: camera_a

@@ -23,7 +23,9 @@ def pipeline_yaml() -> str:
     from stewart_vision.ros.parameter_spec import defaults_yaml
     specs = all_specs()
     camera = specs.pop('camera_a')
-    ordered = {'sim': specs.pop('sim')}
+    from stewart_vision.ros.sim import pipeline_specs
+    specs.pop('sim')
+    ordered = {'sim': pipeline_specs()}      # the pipeline's defaults (lockstep on)
     for name in ('camera_a', 'camera_b', 'camera_c'):
         ordered[name] = tuple(p if p.name != 'camera_name' else p.__class__(
             **{**p.__dict__, 'default': name}) for p in camera)

@@ -72,7 +72,7 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     from stewart_vision.ros.pose_estimator import PoseEstimatorNode
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
     from stewart_vision.ros.monitor import MonitorNode
-    from stewart_vision.ros.sim import SimNode
+    from stewart_vision.ros.sim import SimNode, pipeline_specs
     from stewart_vision.geometry.platform import load_platform
     from rclpy.parameter import Parameter
 
@@ -82,7 +82,9 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     nodes = []
     if not opts.no_sim:
         mode = [Parameter('mode', value='command')] if opts.closed_loop else []
-        nodes.append(SimNode(context=context, parameter_overrides=common + mode))
+        # lockstep on unless a parameter says otherwise (sim.PIPELINE_DEFAULTS).
+        nodes.append(SimNode(specs=pipeline_specs(), context=context,
+                             parameter_overrides=common + mode))
     for name in load_platform(platform_file or None).cameras.names:
         nodes.append(CameraNode(camera_name=name, context=context, parameter_overrides=[
             *sim_time, Parameter('camera_name', value=name)]))
