@@ -31,7 +31,8 @@ class MonitorNode(BaseNode):
         super().__init__('monitor', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
         self.p = declare_parameters(self, SPECS)
         self.cameras = check_camera_names(self.p['cameras'])
-        self.status = LiveStatus(tuple(self.cameras))
+        self.status = LiveStatus(tuple(self.cameras),
+                                 sim_time=bool(self.get_parameter('use_sim_time').value))
         self.printer = printer
         for cam in self.cameras:
             # camera_info carries the image's header and is tiny: count frames with it.
@@ -49,7 +50,9 @@ class MonitorNode(BaseNode):
         self.create_timer(self.p['period_s'], self._print)
 
     def _print(self) -> None:
-        self.printer(self.status.line(time.monotonic()))
+        now = time.monotonic()
+        self.status.on_clock(self.get_clock().now().nanoseconds * 1e-9, now)
+        self.printer(self.status.line(now))
 
 
 def main(args=None) -> int:
