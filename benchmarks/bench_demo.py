@@ -31,7 +31,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
-STATUS = re.compile(r'fps (?P<fps>[^|]+)\| latency\s+(?P<med>[\d.nan]+) ms \(p99\s+'
+# 'fps a:.. b:.. | latency ...' or, on sim time, 'fps (sim time) a:.. | real time x0.62 |
+# latency image->legs ...'.
+STATUS = re.compile(r'fps (?:\(sim time\) )?(?P<fps>[^|]+)\|(?: real time x(?P<rtf>[\d.]+|nan) '
+                    r'\|)? latency(?: image->legs)?\s+(?P<med>[\d.nan]+) ms \(p99\s+'
                     r'(?P<p99>[\d.nan]+)\)')
 
 
