@@ -210,8 +210,9 @@ class SimNode(BaseNode):
         self.frame_rate.tick(time.monotonic())
 
     def _status(self, now: float) -> Status:
-        """The ground-truth (frame trigger) rate against frame_rate_hz, a clipped or invalid
-        command (WARN), a non-finite state (ERROR)."""
+        """The ground-truth (frame trigger) rate against frame_rate_hz (with lockstep: only
+        a stall), a clipped or invalid command (WARN), a non-finite state (ERROR), with
+        lockstep the cameras not answering (WARN); the real-time factor."""
         rate = self.frame_rate.status(now)
         parts = [Status(rate.level, rate.message.replace('events', 'ground-truth frames'))]
         if not self._command_ok:
@@ -224,7 +225,7 @@ class SimNode(BaseNode):
         if self.lockstep is not None:
             parts.append(self.lockstep.status(now))
         top = worst(parts)
-        return Status(top.level, top.message, {**rate.values, **values})
+        return Status(top.level, top.message, {**rate.values, **top.values, **values})
 
     def _real_time_factor(self, now: float) -> float:
         """Sim seconds per wall second over the last RTF_WINDOW_S (nan until two reports)."""
