@@ -123,7 +123,8 @@ SMALL = {'width': 320, 'height': 240}
     {'/**': {'ros__parameters': {**SMALL, 'trigger': 'free_running', 'rate_hz': RATE_HZ}},
      '/**/camera_b': {'ros__parameters': {'phase_s': 0.011}},
      '/**/camera_c': {'ros__parameters': {'phase_s': 0.023}}},
-    {'/**': {'ros__parameters': {**SMALL, 'frame_rate_hz': RATE_HZ}}},
+    # lockstep off (pipeline has it on): sim time keeps to wall time, the cameras drop.
+    {'/**': {'ros__parameters': {**SMALL, 'frame_rate_hz': RATE_HZ, 'lockstep': False}}},
 ], ids=['free_running', 'sync'])
 def test_cameras_that_cannot_keep_their_rate_drop_frames_and_legs_keep_coming(
         ros_context, tmp_path, params):
