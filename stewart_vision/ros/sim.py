@@ -121,9 +121,9 @@ class SimNode(BaseNode):
                 # In-process (the cameras publish camera_info through intra_process) and DDS.
                 intra_process.subscribe(self, self.create_subscription(
                     CameraInfo, f'{cam}/camera_info',
-                    lambda m, c=cam: self.lockstep.answer(c, stamp_to_ns(m.header.stamp),
-                                                          time.monotonic()), SENSOR_QOS))
+                    lambda m, c=cam: self._on_answer(c, m), SENSOR_QOS))
         self._rtf = deque()                 # (wall s, sim s) at each report
+        self._held = False                  # lockstep: the last tick waited for the cameras
         self.timer = self.create_timer(1.0 / self.p['tick_rate_hz'], self._tick)
         if self.lockstep is None:
             # Ground-truth frames per wall second: frame_rate_hz x real_time_factor, at most
@@ -152,6 +152,11 @@ class SimNode(BaseNode):
             else True
         self._command = values
 
+    def _on_answer(self, camera: str, msg: CameraInfo) -> None:
+        self.lockstep.answer(camera, stamp_to_ns(msg.header.stamp), time.monotonic())
+        if self._held and not self.lockstep.pending:
+            self._tick()            # the last answer: the next trigger now, not a tick later
+
     def _tick(self) -> None:
         dt = self.p['real_time_factor'] / self.p['tick_rate_hz']
         t = self.sim.time
@@ -159,9 +164,11 @@ class SimNode(BaseNode):
                 and self.lockstep.hold(time.monotonic())):
             # The cameras have not all published the current trigger: hold the physics just
             # before the next one, the clock still.
+            self._held = True
             now_ns = int(round((self._t0 + t) * 1e9))
             self.clock_pub.publish(Clock(clock=ns_to_stamp(now_ns)))
             return
+        self._held = False
         if self.p['mode'] == 'demo':
             target = self._demo_pose(self.platform, t + dt, self.p['demo_fraction'])
             self.sim.set_leg_targets(inverse_kinematics(self.platform, target).extensions_m[0])
