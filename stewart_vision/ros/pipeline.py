@@ -33,6 +33,10 @@ USAGE = '''usage: pipeline [--duration S] [--closed-loop] [--no-sim] [--quiet]
   --foxglove      also run the viewer: a Foxglove WebSocket on ws://127.0.0.1:8765 (3-D scene,
                   images, plots), platform_markers and transforms for RViz
   --foxglove-port N   its port (default 8765)
+
+The sim runs in lockstep with the cameras (every frame rendered; sim time as fast as the
+renders allow, the status line says the real-time factor); -p lockstep:=false keeps sim time
+to wall time.
 '''
 
 
