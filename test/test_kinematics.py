@@ -127,3 +127,26 @@ def test_bad_platform_descriptions_are_refused():
         platform_from_dict(doc)
     with pytest.raises(ValueError, match='cannot read'):
         load_platform('/nonexistent/platform.yaml')
+
+
+def test_leg_velocities_are_the_finite_differences_of_ik_along_a_random_twist():
+    """dLb/dt of the leg Jacobian against central differences of IK on the rigid motion
+    p(t) = p + v t, R(t) = exp([w] t) R (scipy's rotation vector, not the package's)."""
+    from scipy.spatial.transform import Rotation
+    from stewart_vision.geometry.kinematics import leg_velocities
+    rng = np.random.default_rng(6)
+    h = 1e-5
+    for pose in PLATFORM.envelope.sample(rng, PLATFORM.home_pose, 50):
+        v, w = rng.normal(0, 0.05, 3), rng.normal(0, 0.5, 3)
+
+        def moved(t):
+            rot = Rotation.from_rotvec(w * t).as_matrix() @ pose.rotation
+            return Pose.from_matrix(rot, pose.position + v * t)
+        fd = (inverse_kinematics(PLATFORM, moved(h)).extensions_m[0]
+              - inverse_kinematics(PLATFORM, moved(-h)).extensions_m[0]) / (2 * h)
+        got = leg_velocities(PLATFORM, pose, v, w)
+        assert got.shape == (6,)
+        assert np.abs(got - fd).max() < 1e-9, np.abs(got - fd).max()
+        assert np.abs(fd).max() > 1e-3          # a real motion, not a zero against a zero
+    with pytest.raises(ValueError, match='not finite'):
+        leg_velocities(PLATFORM, PLATFORM.home_pose, [0, 0, float('nan')], [0, 0, 0])

@@ -65,6 +65,20 @@ def leg_jacobian(platform: Platform, pose: Pose) -> np.ndarray:
     return np.hstack([u, np.cross(arm, u)])
 
 
+def leg_velocities(platform: Platform, pose: Pose, linear_mps, angular_radps) -> np.ndarray:
+    """(6,) extension rates dLb_i/dt (m/s) of the legs of a plate at ``pose`` moving with the
+    twist (``linear_mps``: velocity of the plate origin, ``angular_radps``: angular velocity,
+    both in base axes): for the unit vector u_i from lower to upper joint and the upper joint
+    at r_i = R a_i from the plate origin, dL_i/dt = u_i . (v + w x r_i), which is
+    :func:`leg_jacobian` times (v, w) (Lb differs from L by a constant). Raises ValueError for
+    a twist that is not finite."""
+    twist = np.concatenate([np.asarray(linear_mps, dtype=float).reshape(3),
+                            np.asarray(angular_radps, dtype=float).reshape(3)])
+    if not np.all(np.isfinite(twist)):
+        raise ValueError(f'twist is not finite: {twist.tolist()}')
+    return leg_jacobian(platform, pose) @ twist
+
+
 @dataclass(frozen=True)
 class ForwardKinematicsResult:
     pose: Pose | None          # None when it did not converge
