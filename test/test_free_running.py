@@ -85,6 +85,11 @@ RATE_HZ = 10.0
 # 0.2 mm plus what the twist's noise adds over a skew of 23 ms (max 0.5 mm, RMS 0.15 mm).
 LEG_TOLERANCE_M = 5e-4
 LEG_RMS_TOLERANCE_M = 1.5e-4
+# Leg rates (m/s) against the finite differences of the ground-truth leg lengths, and against
+# the sim's slide velocities; measured at legs up to 35 mm/s: max 1.6, RMS 0.9 and 2.6 mm/s.
+LEG_RATE_TOLERANCE_MPS = 5e-3
+LEG_RATE_RMS_TOLERANCE_MPS = 2e-3
+LEG_RATE_SLIDE_TOLERANCE_MPS = 6e-3
 
 
 class Listener(Node):
@@ -97,6 +102,9 @@ class Listener(Node):
         self.create_subscription(JointState, '/stewart/leg_lengths',
                                  lambda m: self.legs.append((time.monotonic(), m)), 10)
         self.create_subscription(TwistStamped, '/stewart/twist', self.twists.append, 10)
+        self.truth_legs = []
+        self.create_subscription(JointState, '/stewart/ground_truth/leg_lengths',
+                                 self.truth_legs.append, 50)
         self.create_subscription(PoseStamped, '/stewart/ground_truth/pose_tick', self._tick,
                                  50)
         for cam in PHASES:
@@ -180,6 +188,50 @@ def test_free_running_cameras_give_leg_lengths_for_the_frame_sets_at_their_stamp
     assert np.all(np.abs(phase - 23.0) <= 1.5), phase
     assert len(listener.twists) >= 0.9 * len(legs)
     assert all(t.header.frame_id == 'base_link' for t in listener.twists)
+
+
+def test_leg_velocities_follow_the_ground_truth_leg_rates_at_their_stamps(graph):
+    """leg_lengths' velocity (the estimator's twist through the leg Jacobian) against the
+    finite differences of the sim's ground-truth leg lengths (ground_truth/leg_lengths, 10 Hz
+    of sim time, interpolated at each stamp), and against the velocity that message carries
+    (MuJoCo's slide velocities: they also carry the servo's small vibration about the
+    plate's motion, so the bound is looser). A velocity only comes with the twist of its own
+    stamp (skewed sets are published from the motion window's third set on: all have one)."""
+    g, listener = graph
+    assert g.wait_for(lambda: sum(1 for _, m in listener.legs if m.velocity) >= 30, 120.0), \
+        f'{len(listener.legs)} leg lengths, none or few with velocity'
+    g.wait_for(lambda: False, 0.5)       # the twists of the last legs are still on the way
+    legs = [m for _, m in listener.legs]
+    twist_stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in listener.twists}
+    truth = sorted(listener.truth_legs, key=lambda m: m.header.stamp.sec * 10**9
+                   + m.header.stamp.nanosec)
+    t = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in truth]) / 1e9
+    pos = np.array([m.position for m in truth])
+    slide = np.array([m.velocity for m in truth])
+    assert pos.shape == slide.shape and len(t) >= 20
+    fd_t, fd = t[1:-1], (pos[2:] - pos[:-2]) / (t[2:] - t[:-2])[:, None]
+    errors, slide_errors, speeds = [], [], []
+    for msg in legs[:-2]:
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if not msg.velocity:
+            continue
+        assert len(msg.velocity) == 6 and stamp in twist_stamps, 'a velocity without its twist'
+        s = stamp[0] + stamp[1] / 1e9
+        if not fd_t[0] <= s <= fd_t[-1]:
+            continue
+        got = np.array(msg.velocity)
+        expected = np.array([np.interp(s, fd_t, fd[:, i]) for i in range(6)])
+        errors.append(np.abs(got - expected).max())
+        slide_errors.append(np.abs(got - [np.interp(s, t, slide[:, i])
+                                          for i in range(6)]).max())
+        speeds.append(np.abs(expected).max())
+    print(f'leg rates: {len(errors)} judged, max {max(errors):.5f} m/s, RMS '
+          f'{np.sqrt(np.mean(np.square(errors))):.5f} m/s, against the slides max '
+          f'{max(slide_errors):.5f}, fastest leg {max(speeds):.4f} m/s')
+    assert len(errors) >= 20 and max(speeds) > 0.01    # the demo moves the legs
+    assert max(errors) < LEG_RATE_TOLERANCE_MPS, errors
+    assert np.sqrt(np.mean(np.square(errors))) < LEG_RATE_RMS_TOLERANCE_MPS, errors
+    assert max(slide_errors) < LEG_RATE_SLIDE_TOLERANCE_MPS, slide_errors
 
 
 def test_a_stopped_camera_stops_the_legs_within_two_periods_and_its_return_restarts_them(

@@ -99,12 +99,14 @@ class LocalMarker:
 @dataclass(frozen=True)
 class LocalPose:
     """``pose`` in-process: the plate pose (core Pose, base frame) and, when the estimator
-    computed it, the pose's leg solution and the platform it is for."""
+    computed it, the pose's leg solution and the platform it is for, and the twist of the
+    same frame set (core Twist; None: no twist for this stamp)."""
 
     header: Any
     pose: Any
     legs: Any = None
     platform: Any = None
+    twist: Any = None
 
     def to_msg(self):
         from geometry_msgs.msg import PoseStamped
@@ -117,12 +119,14 @@ class LocalPose:
 
 @dataclass(frozen=True)
 class LocalLegs:
-    """``leg_lengths`` in-process: the six lengths (a tuple, m) in ``names`` order and the
-    pose's header; ``fill`` writes them into a reused JointState."""
+    """``leg_lengths`` in-process: the six lengths (a tuple, m) in ``names`` order, their
+    rates (a tuple, m/s; empty without a twist) and the pose's header; ``fill`` writes them
+    into a reused JointState."""
 
     header: Any
     name: tuple
     position: tuple
+    velocity: tuple = ()
 
     def to_msg(self):
         from sensor_msgs.msg import JointState
@@ -132,6 +136,7 @@ class LocalLegs:
         msg.header = self.header
         msg.name = list(self.name)
         msg.position = list(self.position)
+        msg.velocity = list(self.velocity)
         return msg
 
 

@@ -1,8 +1,13 @@
 """Inverse-kinematics node: six leg lengths from the plate pose.
 
-Subscribes ``pose`` (geometry_msgs/PoseStamped); publishes ``leg_lengths``
-(sensor_msgs/JointState: leg_1..leg_6, position = extensions Lb1..Lb6 of eqs. 17-22 in m,
-the images' stamp) and ``leg_lengths/array`` (std_msgs/Float64MultiArray, the same six numbers).
+Subscribes ``pose`` (geometry_msgs/PoseStamped) and ``twist`` (geometry_msgs/TwistStamped);
+publishes ``leg_lengths`` (sensor_msgs/JointState: leg_1..leg_6, position = extensions Lb1..Lb6
+of eqs. 17-22 in m, velocity = their rates in m/s, the images' stamp) and ``leg_lengths/array``
+(std_msgs/Float64MultiArray, the six positions). The velocity is the pose's twist through the
+leg Jacobian (dL_i/dt = u_i . (v + w x r_i)), from the twist of exactly the pose's stamp and
+frame (in-process the pose carries it; over DDS the estimator publishes it just before the
+pose); it is empty when there is no such twist (method paper, the first sets of a motion
+window, a twist that came after its pose), never another stamp's.
 Reliable QoS with a small depth. A pose is refused (nothing published, ERROR on
 ``/diagnostics`` for a second) when its stamp is zero, its frame_id is not ``base_frame``, its
 quaternion is not unit (relative error of |q| above 1e-6, or zero) or it is not finite; a pose
@@ -16,12 +21,14 @@ import math
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+import collections
+
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from stewart_vision.ros.base_node import BaseNode
-from stewart_vision.geometry.kinematics import inverse_kinematics
+from stewart_vision.geometry.kinematics import inverse_kinematics, leg_velocities
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
                                                    worst)
@@ -43,6 +50,8 @@ SPECS = (
 QUATERNION_TOLERANCE = 1e-6
 # A refused pose is reported for this long.
 HOLD_S = 1.0
+# Twists kept (by stamp) for the poses that follow them over DDS.
+RECENT_TWISTS = 16
 
 
 def pose_msg_problem(msg: PoseStamped, base_frame: str) -> str | None:
@@ -77,12 +86,17 @@ class InverseKinematicsNode(BaseNode):
             self, self.create_publisher(JointState, 'leg_lengths', RESULT_QOS))
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
+        # Created before the pose subscription: a twist and its pose ready together are
+        # taken in this order.
+        self._twists: collections.OrderedDict = collections.OrderedDict()
+        self.create_subscription(TwistStamped, 'twist', self._on_twist, RESULT_QOS)
         intra_process.subscribe(self, self.create_subscription(
             PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS))
         self._out = JointState(name=list(LEG_NAMES), position=[0.0] * 6)
         self._arr = Float64MultiArray()
         self._arr.layout.dim = [MultiArrayDimension(label='leg', size=6, stride=6)]
         self.published = self.out_of_stroke = self.invalid = 0
+        self.with_velocity = 0
         self.last_problem = 'no pose yet'
         self.rate = FrequencyStatus(None)
         self.problem: tuple[float, int, str] | None = None    # (monotonic s, level, why)
@@ -94,6 +108,19 @@ class InverseKinematicsNode(BaseNode):
             self.invalid += 1
         self.last_problem = why
         self.problem = (time.monotonic(), level, why)
+
+    def _on_twist(self, msg: TwistStamped) -> None:
+        lin, ang = msg.twist.linear, msg.twist.angular
+        self._twists[_stamp_key(msg.header)] = ((lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
+        while len(self._twists) > RECENT_TWISTS:
+            self._twists.popitem(last=False)
+
+    def _twist_of(self, msg):
+        """(linear, angular) of the pose's own frame set, or None."""
+        local = getattr(msg, 'twist', None)      # in-process: the estimator's, same set
+        if local is not None:
+            return local.linear, local.angular
+        return self._twists.get(_stamp_key(msg.header))
 
     def _on_pose(self, msg: PoseStamped) -> None:
         problem = pose_msg_problem(msg, self.p['base_frame'])
@@ -119,8 +146,17 @@ class InverseKinematicsNode(BaseNode):
         out, arr = self._out, self._arr    # reused: publish() serialises at once
         position = ext.tolist()
         arr.data = position
+        velocity = ()
+        twist = self._twist_of(msg)
+        if twist is not None:
+            rates = leg_velocities(self.platform, pose, *twist) if all(
+                math.isfinite(v) for part in twist for v in part) else None
+            if rates is not None:
+                velocity = tuple(rates.tolist())
+                self.with_velocity += 1
         # In-process subscribers get an immutable copy; DDS the reused message.
-        self.legs_pub.publish(intra_process.LocalLegs(msg.header, LEG_NAMES, tuple(position)),
+        self.legs_pub.publish(intra_process.LocalLegs(msg.header, LEG_NAMES, tuple(position),
+                                                      velocity),
                               to_msg=lambda legs: legs.fill(out))
         self.array_pub.publish(arr)
         self.published += 1
@@ -135,8 +171,13 @@ class InverseKinematicsNode(BaseNode):
             parts.append(Status(self.problem[1], self.problem[2]))
         top = worst(parts)
         return Status(top.level, top.message, {
-            **rate.values, 'published': self.published, 'out_of_stroke': self.out_of_stroke,
+            **rate.values, 'published': self.published, 'with_velocity': self.with_velocity,
+            'out_of_stroke': self.out_of_stroke,
             'refused': self.invalid, 'last_problem': self.last_problem})
+
+
+def _stamp_key(header) -> tuple:
+    return (int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id)
 
 
 def _same_platform(a, b) -> bool:

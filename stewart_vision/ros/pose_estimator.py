@@ -216,14 +216,9 @@ class PoseEstimatorNode(BaseNode):
         self.compensated += int(self.fusion.compensated)
         self.last_reason = ''
         header = Header(stamp=ns_to_stamp(frame_set.stamp_ns), frame_id=self.p['base_frame'])
-        self.pose_pub.publish(intra_process.LocalPose(header, result.pose, result.legs,
-                                                      self.platform))
-        if self.cov_pub.get_subscription_count() > 0:
-            cov = PoseWithCovarianceStamped()
-            cov.header = header
-            cov.pose.pose = pose_to_msg(result.pose)
-            cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
-            self.cov_pub.publish(cov)
+        # The twist goes out before the pose, so a subscriber of both (the IK, for the legs'
+        # velocities) normally has a pose's twist when the pose arrives; in-process the pose
+        # carries it.
         if twist is not None:
             tw = TwistStamped()
             tw.header = header
@@ -232,6 +227,14 @@ class PoseEstimatorNode(BaseNode):
             (tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z) = (
                 float(v) for v in twist.angular)
             self.twist_pub.publish(tw)
+        self.pose_pub.publish(intra_process.LocalPose(header, result.pose, result.legs,
+                                                      self.platform, twist))
+        if self.cov_pub.get_subscription_count() > 0:
+            cov = PoseWithCovarianceStamped()
+            cov.header = header
+            cov.pose.pose = pose_to_msg(result.pose)
+            cov.pose.covariance = [float(v) for v in np.asarray(result.covariance).ravel()]
+            self.cov_pub.publish(cov)
         self.pose_rate.tick(time.monotonic())
         self.pose_stamps.tick(frame_set.stamp_ns * 1e-9, self.get_clock().now().nanoseconds * 1e-9)
 
