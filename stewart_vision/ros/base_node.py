@@ -15,6 +15,11 @@ subscriber requesting what is not offered, another type on the topic) is a WARN 
 ``/diagnostics`` for as long as it lasts, named after the topic, the other node and the policy.
 A handler passed explicitly (``event_callbacks=``) is kept; a destroyed node also leaves the
 intra-process registry;
+the publishers of the images and results (:func:`qos_overridable`: ``<camera>/image_raw``,
+``<camera>/marker``, ``pose``, ``leg_lengths``) take rclpy's QoS override parameters
+(``qos_overrides./stewart/leg_lengths.publisher.reliability:=best_effort``; history, depth,
+reliability, durability; read-only), on a copy of the profile they were given (rclpy writes
+the overrides into the profile passed, which is shared by other endpoints);
 ``STEWART_VISION_EVENT_HANDLERS=1`` gives every endpoint rclpy's default handlers back (the
 benchmark's comparison).
 """
@@ -26,7 +31,8 @@ import time
 
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import QoSCompatibility, qos_check_compatible
+from rclpy.qos import QoSCompatibility, QoSProfile, qos_check_compatible
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from stewart_vision.monitoring.diagnostics import OK, WARN, Status
 
@@ -38,6 +44,26 @@ FULL_CHECK_PERIOD_S = 10.0
 
 def _stock_handlers() -> bool:
     return os.environ.get('STEWART_VISION_EVENT_HANDLERS', '0') == '1'
+
+
+# Publishers (relative names as the nodes create them) whose QoS a user may override.
+QOS_OVERRIDE_TOPICS = ('pose', 'leg_lengths')
+QOS_OVERRIDE_LEAVES = ('image_raw', 'marker')
+
+
+def qos_overridable(topic: str) -> bool:
+    """Whether a publisher of ``topic`` takes ``qos_overrides./<topic>.publisher.*``: the
+    results ``pose`` and ``leg_lengths`` and each camera's ``image_raw`` and ``marker``."""
+    return topic in QOS_OVERRIDE_TOPICS or topic.rsplit('/', 1)[-1] in QOS_OVERRIDE_LEAVES
+
+
+def copy_qos(qos: QoSProfile) -> QoSProfile:
+    """A new profile with every policy of ``qos``."""
+    return QoSProfile(history=qos.history, depth=qos.depth, reliability=qos.reliability,
+                      durability=qos.durability, lifespan=qos.lifespan, deadline=qos.deadline,
+                      liveliness=qos.liveliness,
+                      liveliness_lease_duration=qos.liveliness_lease_duration,
+                      avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
 def type_name(msg_type) -> str:
@@ -59,6 +85,12 @@ class BaseNode(Node):
     def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
         if not _stock_handlers() and kwargs.get('event_callbacks') is None:
             kwargs['event_callbacks'] = PublisherEventCallbacks(use_default_callbacks=False)
+        if kwargs.get('qos_overriding_options') is None and qos_overridable(topic):
+            kwargs['qos_overriding_options'] = QoSOverridingOptions.with_default_policies()
+        if kwargs.get('qos_overriding_options') is not None and isinstance(qos_profile,
+                                                                           QoSProfile):
+            # rclpy writes the overrides into the profile it is given: never a shared one.
+            qos_profile = copy_qos(qos_profile)
         pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
         self._endpoints.append(('publisher', pub))
         return pub
