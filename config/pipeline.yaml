@@ -83,6 +83,7 @@
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]
     qos: sensor_data
+    image_transport: raw
     use_distortion: true
     tracking: true
     detector:

@@ -1,6 +1,10 @@
 """Marker-detector node: finds each camera's square marker (coarse-to-fine, sub-pixel).
 
-Subscribes ``<camera>/image_raw`` and ``<camera>/camera_info`` for each camera; publishes per
+Subscribes ``<camera>/image_raw`` (with ``image_transport: compressed``,
+``<camera>/image_raw/compressed``: sensor_msgs/CompressedImage, jpeg or png as
+image_transport's compressed plugin publishes it, decoded with OpenCV at the subscription to
+the same RGB array; one that does not decode is a bad image) and ``<camera>/camera_info`` for
+each camera; publishes per
 camera ``<camera>/marker`` (geometry_msgs/PolygonStamped: the four sub-pixel corners in pixels,
 clockwise on screen starting at the top-left one; empty when not found),
 ``<camera>/marker_centroid`` (geometry_msgs/PointStamped: x, y = area centroid in px,
@@ -20,15 +24,15 @@ import math
 import time
 
 from geometry_msgs.msg import PointStamped, PolygonStamped
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem
 from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, detect_marker,
                                                draw_overlay, warm_up)
 from stewart_vision.monitoring.stream_rate import DropCounter
-from stewart_vision.ros.conversions import (camera_from_info, image_to_msg, msg_to_image,
-                                            stamp_to_ns)
+from stewart_vision.ros.conversions import (camera_from_info, decode_compressed, image_to_msg,
+                                            msg_to_image, stamp_to_ns)
 from stewart_vision.monitoring.diagnostics import (ERROR, OK, WARN, FrequencyStatus, Status,
                                                    worst)
 from stewart_vision.ros.diagnostics import Updater
@@ -44,6 +48,9 @@ SPECS = (
     cameras_param('Cameras to detect in'),
     Param('qos', 'sensor_data', 'QoS of the image subscriptions',
           choices=('sensor_data', 'reliable', 'system_default')),
+    Param('image_transport', 'raw', 'raw: subscribe <camera>/image_raw (sensor_msgs/Image); '
+          'compressed: <camera>/image_raw/compressed (sensor_msgs/CompressedImage, jpeg or '
+          'png, decoded with OpenCV)', choices=('raw', 'compressed')),
     Param('use_distortion', True, 'Fit the square\'s edges on undistorted points using the '
           'camera_info distortion'),
     Param('tracking', True, 'Search where the marker was in the last frame first'),
@@ -110,8 +117,12 @@ class MarkerDetectorNode(BaseNode):
             self.centroid_pub[cam] = self.create_publisher(
                 PointStamped, f'{cam}/marker_centroid', RESULT_QOS)
             self.overlay_pub[cam] = self.create_publisher(Image, f'{cam}/marker_overlay', qos)
-            intra_process.subscribe(self, self.create_subscription(
-                Image, f'{cam}/image_raw', lambda m, c=cam: self._on_image(c, m), qos))
+            if self.p['image_transport'] == 'compressed':
+                self.create_subscription(CompressedImage, f'{cam}/image_raw/compressed',
+                                         lambda m, c=cam: self._on_compressed(c, m), qos)
+            else:
+                intra_process.subscribe(self, self.create_subscription(
+                    Image, f'{cam}/image_raw', lambda m, c=cam: self._on_image(c, m), qos))
             self.create_subscription(CameraInfo, f'{cam}/camera_info',
                                      lambda m, c=cam: self._on_info(c, m), qos)
         self.diagnostics = Updater(self)
@@ -154,6 +165,25 @@ class MarkerDetectorNode(BaseNode):
         st.lens = (camera_from_info(msg, cam) if self.p['use_distortion'] and any(msg.d)
                    else None)
 
+    def _on_compressed(self, cam: str, msg: CompressedImage) -> None:
+        """Decode once here; the detection then sees what the raw path gives it."""
+        try:
+            image = decode_compressed(msg.format, msg.data)
+        except ValueError as exc:
+            st = self.state[cam]
+            st.drops.add(stamp_to_ns(msg.header.stamp))
+            st.images.tick(time.monotonic())
+            return self._bad_image(cam, msg.header, exc)
+        self._on_image(cam, intra_process.LocalImage(msg.header, intra_process.readonly(image)))
+
+    def _bad_image(self, cam: str, header, exc: Exception) -> None:
+        st = self.state[cam]
+        st.errors += 1
+        st.status = f'bad image: {exc}'
+        st.last_error = (time.monotonic(), st.status)
+        st.last_found = False
+        self._publish_result(cam, header, None)
+
     def _on_image(self, cam: str, msg: Image) -> None:
         st = self.state[cam]
         st.drops.add(stamp_to_ns(msg.header.stamp))
@@ -165,12 +195,7 @@ class MarkerDetectorNode(BaseNode):
                    else detect_marker(image, self.config, lens=st.lens))
             st.detect_ms = (time.perf_counter() - t0) * 1e3
         except ValueError as exc:
-            st.errors += 1
-            st.status = f'bad image: {exc}'
-            st.last_error = (time.monotonic(), st.status)
-            st.last_found = False
-            self._publish_result(cam, msg.header, None)
-            return
+            return self._bad_image(cam, msg.header, exc)
         st.last_found = det.found
         if det.found:
             st.found += 1
