@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose as PoseMsg
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from stewart_vision.camera.model import CameraModel
 from stewart_vision.geometry.pose import Pose
+from stewart_vision.recording import image_codec
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -55,48 +56,19 @@ def msg_to_image(msg: Image) -> np.ndarray:
     return img[..., ::-1] if bgr else img
 
 
-COMPRESSED_FORMATS = ('jpeg', 'png')
-
-
 def decode_compressed(fmt: str, data) -> np.ndarray:
-    """The RGB uint8 (H, W, 3) array of a sensor_msgs/CompressedImage's ``data`` (OpenCV),
-    whose ``format`` names jpeg or png as image_transport's compressed plugin writes it
-    (``rgb8; jpeg compressed bgr8``, ``mono8; png compressed mono8``, or plain ``jpeg``): the
-    same array the raw path gives for that image. Raises ValueError for another format
-    (compressedDepth included) or data that does not decode."""
-    import cv2
-    text = (fmt or '').lower()
-    depth = 'compresseddepth' in text.replace(' ', '')
-    if depth or not any(f in text for f in COMPRESSED_FORMATS):
-        raise ValueError(f'compressed image format {fmt!r} is not jpeg or png')
-    buf = np.frombuffer(bytes(data), dtype=np.uint8)
-    if buf.size == 0:
-        raise ValueError(f'compressed image ({fmt!r}) has no data')
-    try:
-        bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-    except cv2.error as exc:
-        raise ValueError(f'compressed image ({fmt!r}) does not decode: {exc}') from None
-    if bgr is None or bgr.ndim != 3 or bgr.shape[2] != 3:
-        raise ValueError(f'compressed image ({fmt!r}, {buf.size} bytes) does not decode')
-    return np.ascontiguousarray(bgr[..., ::-1])
+    """A sensor_msgs/CompressedImage's format and data (jpeg or png) as the RGB array the raw
+    path gives (stewart_vision.recording.image_codec.decode); raises ValueError."""
+    return image_codec.decode(fmt, data)
 
 
-def encode_compressed(image: np.ndarray, header, fmt: str = 'jpeg', quality: int = 90):
+def encode_compressed(image: np.ndarray, header, fmt: str = 'jpeg',
+                      quality: int = image_codec.DEFAULT_JPEG_QUALITY) -> CompressedImage:
     """An RGB uint8 array as a sensor_msgs/CompressedImage in image_transport's compressed
-    format (``rgb8; jpeg compressed bgr8``); raises ValueError if OpenCV cannot encode it."""
-    import cv2
-    from sensor_msgs.msg import CompressedImage
-    if fmt not in COMPRESSED_FORMATS:
-        raise ValueError(f'format {fmt!r} is not one of {list(COMPRESSED_FORMATS)}')
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if fmt == 'jpeg' else []
-    ok, data = cv2.imencode('.jpg' if fmt == 'jpeg' else '.png',
-                            np.ascontiguousarray(image[..., ::-1]), params)
-    if not ok:
-        raise ValueError(f'OpenCV could not encode the image as {fmt}')
+    format (``rgb8; jpeg compressed bgr8``); raises ValueError."""
     msg = CompressedImage()
     msg.header = header
-    msg.format = f'rgb8; {fmt} compressed bgr8'
-    msg.data = data.tobytes()
+    msg.format, msg.data = image_codec.encode(image, fmt, quality)
     return msg
 
 
