@@ -40,6 +40,10 @@ PHASES_S = {'camera_a': 0.0, 'camera_b': 0.011, 'camera_c': 0.023}
 # stay under 5 % of the session.
 SESSION_S = 25.0
 SMALL = ['-p', 'width:=320', '-p', 'height:=240']
+# Legs replayed from JPEG (quality 90, 320x240) against the recorded truth; measured RMS
+# 0.044 mm, max 0.14 mm (raw images: RMS 0.05 mm allowed above).
+COMPRESSED_RMS_MM = 0.1
+COMPRESSED_MAX_MM = 0.3
 
 
 def module(name, *args):
@@ -371,3 +375,62 @@ def test_replay_timeline_is_one_offset_at_1x_and_scaled_at_2x():
     assert fast.replay_ns(6_000_000_000) == 10 + 500_000_000
     with pytest.raises(ValueError, match='rate'):
         ReplayTimeline(0, 0, rate=0.0)
+
+
+def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_truth(tmp_path):
+    """``record --compressed`` of a short triggered session (nobody publishes
+    image_raw/compressed: record encodes the raw images as JPEG), replayed by ``pipeline
+    --no-sim`` (the bag source decodes them): the leg lengths at the recorded truth."""
+    from sensor_msgs.msg import CompressedImage
+    from stewart_vision.recording.image_codec import decode
+    bag = tmp_path / 'compressed'
+    rec = start(module('record', '--output', str(bag), '--compressed'))
+    try:
+        pipe = subprocess.run(module('pipeline', '--duration', '5', '--quiet', '--ros-args',
+                                     *SMALL), cwd=ROOT, capture_output=True, text=True,
+                              timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, out, err = stop(rec)
+    assert rc == 0, err[-2000:]
+    assert 'images encoded as JPEG here' in out, out[-500:]
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t['topic_metadata']['type']
+              for t in meta['topics_with_message_count']}
+    for cam in CAMERAS:
+        assert topics[f'/stewart/{cam}/image_raw/compressed'] == \
+            'sensor_msgs/msg/CompressedImage'
+        assert f'/stewart/{cam}/image_raw' not in topics
+    frames = read_topic(bag, '/stewart/camera_a/image_raw/compressed', CompressedImage)
+    assert len(frames) >= 15 and 'jpeg' in frames[0][1].format
+    assert decode(frames[0][1].format, frames[0][1].data).shape == (240, 320, 3)
+    truth = {stamp_ns(m.header): np.array(m.position) for _, m in
+             read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
+
+    params = tmp_path / 'replay.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'backend': 'bag', 'bag_path': str(bag)}}}))
+    replayed = tmp_path / 'replayed'
+    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths'))
+    try:
+        span_s = (frames[-1][1].header.stamp.sec - frames[0][1].header.stamp.sec)
+        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
+                                     str(span_s + 4.0), '--ros-args', '--params-file',
+                                     str(params)),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, _, err = stop(rec, signal.SIGTERM)
+    assert rc == 0, err[-2000:]
+    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
+    assert len(logged) == 1, pipe.stderr[-2000:]
+    origin, start_ns = (int(v) for v in logged.pop())
+    timeline = ReplayTimeline(origin, start_ns)
+    legs = [(timeline.recorded_ns(stamp_ns(m.header)), np.array(m.position))
+            for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
+    errors = [lg - truth[s] for s, lg in legs if s in truth]
+    assert len(errors) >= 0.8 * len(frames), (len(errors), len(legs), len(frames))
+    rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
+    max_mm = 1e3 * float(np.abs(errors).max())
+    print(f'compressed replay: {len(errors)} legs, RMS {rms_mm:.4f} mm, max {max_mm:.4f} mm')
+    assert rms_mm <= COMPRESSED_RMS_MM and max_mm <= COMPRESSED_MAX_MM, (rms_mm, max_mm)

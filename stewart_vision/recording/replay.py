@@ -12,6 +12,13 @@ result's recorded stamp is ``stamp - (start - origin)``. Every camera replaying 
 with the same start and rate therefore stays in the recorded order and phase. In one process
 the cameras share the start (``shared_start_ns``); across processes, give them the same
 start time.
+
+Compressed images. A bag recorded with ``record --compressed`` holds
+``<camera>/image_raw/compressed`` (sensor_msgs/CompressedImage, jpeg or png) instead of
+``image_raw``; :class:`BagSource` then decodes each one (OpenCV) and gives it as the CDR of an
+rgb8 sensor_msgs/Image with the recorded header, so what replays it sees a raw image either
+way. The raw topic is used when the bag has both. A recorded image that does not decode is
+skipped and counted (``undecodable``).
 """
 
 from __future__ import annotations
@@ -24,6 +31,8 @@ from typing import Iterator
 from stewart_vision.recording.bag_writer import bag_is_complete, typestore
 
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
+COMPRESSED_TYPE = 'sensor_msgs/msg/CompressedImage'
+COMPRESSED_LEAF = 'image_raw/compressed'
 INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 
@@ -91,6 +100,12 @@ class BagSource:
             raise BagError(f'cannot read bag {self.path}: {exc}') from None
         conns = self._reader.connections
         self._images = _find_topic(conns, camera, 'image_raw', IMAGE_TYPE, namespace)
+        self._image_type = IMAGE_TYPE
+        self.undecodable = 0
+        if not sum(c.msgcount for c in self._images):
+            compressed = _find_topic(conns, camera, COMPRESSED_LEAF, COMPRESSED_TYPE, namespace)
+            if sum(c.msgcount for c in compressed):
+                self._images, self._image_type = compressed, COMPRESSED_TYPE
         self._infos = _find_topic(conns, camera, 'camera_info', INFO_TYPE, namespace)
         self.frame_count = sum(c.msgcount for c in self._images)
         if not self.frame_count:
@@ -110,11 +125,29 @@ class BagSource:
     def _origin_ns(self, conns) -> int:
         """The earliest image stamp over every camera in the bag (shared by all cameras)."""
         first = []
-        for conn in (c for c in conns if c.msgtype == IMAGE_TYPE):
+        for conn in (c for c in conns if c.msgtype == IMAGE_TYPE or (
+                c.msgtype == COMPRESSED_TYPE and c.topic.endswith(f'/{COMPRESSED_LEAF}'))):
             for _, _, raw in self._reader.messages(connections=[conn]):
-                first.append(_header_stamp_ns(self._store, raw, IMAGE_TYPE))
+                first.append(_header_stamp_ns(self._store, raw, conn.msgtype))
                 break
         return min(first)
+
+    def _image_cdr(self, raw: bytes) -> bytes | None:
+        """The recorded image as sensor_msgs/Image CDR: as recorded, or a compressed one
+        decoded to rgb8 (None, counted, when it does not decode)."""
+        if self._image_type == IMAGE_TYPE:
+            return raw
+        from stewart_vision.recording.image_codec import decode
+        msg = self._store.deserialize_cdr(raw, COMPRESSED_TYPE)
+        try:
+            rgb = decode(msg.format, msg.data)
+        except ValueError:
+            self.undecodable += 1
+            return None
+        image = self._store.types[IMAGE_TYPE](
+            header=msg.header, height=rgb.shape[0], width=rgb.shape[1], encoding='rgb8',
+            is_bigendian=0, step=rgb.shape[1] * 3, data=rgb.reshape(-1))
+        return bytes(self._store.serialize_cdr(image, IMAGE_TYPE))
 
     def frames(self) -> Iterator[RecordedFrame]:
         """The camera's frames in recorded order, each with the camera_info of its stamp (or
@@ -126,13 +159,15 @@ class BagSource:
                 stamp = _header_stamp_ns(self._store, raw, INFO_TYPE)
                 last_info = bytes(raw)
                 if pending is not None and pending[0] == stamp:
-                    yield RecordedFrame(pending[0], pending[1], last_info)
+                    if pending[1] is not None:
+                        yield RecordedFrame(pending[0], pending[1], last_info)
                     pending = None
                 continue
-            if pending is not None and last_info is not None:
+            if pending is not None and last_info is not None and pending[1] is not None:
                 yield RecordedFrame(pending[0], pending[1], last_info)
-            pending = (_header_stamp_ns(self._store, raw, IMAGE_TYPE), bytes(raw))
-        if pending is not None and last_info is not None:
+            pending = (_header_stamp_ns(self._store, raw, self._image_type),
+                       self._image_cdr(bytes(raw)))
+        if pending is not None and last_info is not None and pending[1] is not None:
             yield RecordedFrame(pending[0], pending[1], last_info)
 
     def close(self) -> None:
