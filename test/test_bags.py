@@ -434,3 +434,63 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
     max_mm = 1e3 * float(np.abs(errors).max())
     print(f'compressed replay: {len(errors)} legs, RMS {rms_mm:.4f} mm, max {max_mm:.4f} mm')
     assert rms_mm <= COMPRESSED_RMS_MM and max_mm <= COMPRESSED_MAX_MM, (rms_mm, max_mm)
+
+
+def test_a_published_compressed_topic_is_recorded_as_published_and_replays_decoded(
+        ros_context, tmp_path):
+    """``record --compressed`` prefers a published ``image_raw/compressed`` to encoding the raw
+    images (both are published here): the bag holds the publisher's bytes; BagSource gives
+    each frame as the rgb8 Image it decodes to (PNG: the exact array) and skips, counting, the
+    frame that does not decode."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import CompressedImage
+    from std_msgs.msg import Header
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.detection.synthetic import render_marker
+    from stewart_vision.recording.replay import BagSource
+    from stewart_vision.ros.conversions import (camera_info_msg, encode_compressed,
+                                                image_to_msg, msg_to_image, ns_to_stamp)
+    image = render_marker(160, 120, [[50.2, 30.1], [110.7, 35.3], [105.4, 90.9], [45.6, 85.2]])
+    model = nominal_cameras(load_platform(), 160, 120)['camera_a']
+    node = Node('compressed_source', namespace='/stewart', context=ros_context)
+    comp = node.create_publisher(CompressedImage, 'camera_a/image_raw/compressed', SENSOR_QOS)
+    raw = node.create_publisher(Image, 'camera_a/image_raw', SENSOR_QOS)
+    info = node.create_publisher(CameraInfo, 'camera_a/camera_info', SENSOR_QOS)
+    sent = [0]
+
+    def publish():
+        sent[0] += 1
+        header = Header(stamp=ns_to_stamp(10**9 + sent[0] * 10**8),
+                        frame_id='camera_a_optical_frame')
+        msg = encode_compressed(image, header, 'png')
+        if sent[0] % 5 == 0:
+            msg.data = b'not a png'
+        comp.publish(msg)
+        raw.publish(image_to_msg(image, header))
+        info.publish(camera_info_msg(model, header))
+    node.create_timer(0.1, publish)
+    spin = Spinner(ros_context, [node])
+    bag = tmp_path / 'published'
+    try:
+        rec = subprocess.run(module('record', '--output', str(bag), '--compressed',
+                                    '--duration', '4', 'camera_a/image_raw',
+                                    'camera_a/camera_info'),
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+    finally:
+        spin.stop()
+    assert rec.returncode == 0, rec.stderr
+    assert 'encoded as JPEG here' not in rec.stdout
+    recorded = read_topic(bag, '/stewart/camera_a/image_raw/compressed', CompressedImage)
+    assert len(recorded) >= 10 and all('png' in m.format for _, m in recorded)
+    source = BagSource(bag, 'camera_a')
+    try:
+        frames = list(source.frames())
+        bad = sum(1 for _, m in recorded if bytes(m.data) == b'not a png')
+        assert bad >= 1 and source.undecodable == bad
+        assert len(frames) == len(recorded) - bad
+        for frame in frames:
+            decoded = deserialize_message(frame.image_cdr, Image)
+            assert decoded.encoding == 'rgb8' and stamp_ns(decoded.header) == frame.stamp_ns
+            assert np.array_equal(msg_to_image(decoded), image)
+    finally:
+        source.close()
