@@ -413,9 +413,9 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
     replayed = tmp_path / 'replayed'
     rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths'))
     try:
-        span_s = (frames[-1][1].header.stamp.sec - frames[0][1].header.stamp.sec)
+        span_s = (stamp_ns(frames[-1][1].header) - stamp_ns(frames[0][1].header)) / 1e9
         pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
-                                     str(span_s + 4.0), '--ros-args', '--params-file',
+                                     str(span_s + 8.0), '--ros-args', '--params-file',
                                      str(params)),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
@@ -426,10 +426,13 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
     assert len(logged) == 1, pipe.stderr[-2000:]
     origin, start_ns = (int(v) for v in logged.pop())
     timeline = ReplayTimeline(origin, start_ns)
-    legs = [(timeline.recorded_ns(stamp_ns(m.header)), np.array(m.position))
-            for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
+    msgs = [m for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
+    legs = [(timeline.recorded_ns(stamp_ns(m.header)), np.array(m.position)) for m in msgs]
     errors = [lg - truth[s] for s, lg in legs if s in truth]
     assert len(errors) >= 0.8 * len(frames), (len(errors), len(legs), len(frames))
+    # The motion window's first two sets have no twist, hence no leg velocity; then all do.
+    assert [len(m.velocity) for m in msgs[:3]] == [0, 0, 6], [m.velocity for m in msgs[:3]]
+    assert all(len(m.velocity) == 6 for m in msgs[2:])
     rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
     max_mm = 1e3 * float(np.abs(errors).max())
     print(f'compressed replay: {len(errors)} legs, RMS {rms_mm:.4f} mm, max {max_mm:.4f} mm')

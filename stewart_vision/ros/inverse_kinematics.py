@@ -6,8 +6,8 @@ of eqs. 17-22 in m, velocity = their rates in m/s, the images' stamp) and ``leg_
 (std_msgs/Float64MultiArray, the six positions). The velocity is the pose's twist through the
 leg Jacobian (dL_i/dt = u_i . (v + w x r_i)), from the twist of exactly the pose's stamp and
 frame (in-process the pose carries it; over DDS the estimator publishes it just before the
-pose); it is empty when there is no such twist (method paper, the first sets of a motion
-window, a twist that came after its pose), never another stamp's.
+pose); it is empty when there is no such twist (the first sets of a motion window, a twist
+that came after its pose), never another stamp's.
 Reliable QoS with a small depth. A pose is refused (nothing published, ERROR on
 ``/diagnostics`` for a second) when its stamp is zero, its frame_id is not ``base_frame``, its
 quaternion is not unit (relative error of |q| above 1e-6, or zero) or it is not finite; a pose
