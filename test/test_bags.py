@@ -41,6 +41,10 @@ PHASES_S = {'camera_a': 0.0, 'camera_b': 0.011, 'camera_c': 0.023}
 # stay under 5 % of the session.
 SESSION_S = 25.0
 SMALL = ['-p', 'width:=320', '-p', 'height:=240']
+# Legs replayed from JPEG (quality 90, 320x240) against the recorded truth; measured RMS
+# 0.044 mm, max 0.14 mm (raw images: RMS 0.05 mm allowed above).
+COMPRESSED_RMS_MM = 0.1
+COMPRESSED_MAX_MM = 0.3
 
 
 def module(name, *args):
@@ -374,3 +378,125 @@ def test_replay_timeline_is_one_offset_at_1x_and_scaled_at_2x():
     assert fast.replay_ns(6_000_000_000) == 10 + 500_000_000
     with pytest.raises(ValueError, match='rate'):
         ReplayTimeline(0, 0, rate=0.0)
+
+
+def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_truth(tmp_path):
+    """``record --compressed`` of a short triggered session (nobody publishes
+    image_raw/compressed: record encodes the raw images as JPEG), replayed by ``pipeline
+    --no-sim`` (the bag source decodes them): the leg lengths at the recorded truth."""
+    from sensor_msgs.msg import CompressedImage
+    from stewart_vision.recording.image_codec import decode
+    bag = tmp_path / 'compressed'
+    rec = start(module('record', '--output', str(bag), '--compressed'))
+    try:
+        pipe = subprocess.run(module('pipeline', '--duration', '5', '--quiet', '--ros-args',
+                                     *SMALL), cwd=ROOT, capture_output=True, text=True,
+                              timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, out, err = stop(rec)
+    assert rc == 0, err[-2000:]
+    assert 'images encoded as JPEG here' in out, out[-500:]
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t['topic_metadata']['type']
+              for t in meta['topics_with_message_count']}
+    for cam in CAMERAS:
+        assert topics[f'/stewart/{cam}/image_raw/compressed'] == \
+            'sensor_msgs/msg/CompressedImage'
+        assert f'/stewart/{cam}/image_raw' not in topics
+    frames = read_topic(bag, '/stewart/camera_a/image_raw/compressed', CompressedImage)
+    assert len(frames) >= 15 and 'jpeg' in frames[0][1].format
+    assert decode(frames[0][1].format, frames[0][1].data).shape == (240, 320, 3)
+    truth = {stamp_ns(m.header): np.array(m.position) for _, m in
+             read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
+
+    params = tmp_path / 'replay.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'backend': 'bag', 'bag_path': str(bag)}}}))
+    replayed = tmp_path / 'replayed'
+    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths'))
+    try:
+        span_s = (stamp_ns(frames[-1][1].header) - stamp_ns(frames[0][1].header)) / 1e9
+        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
+                                     str(span_s + 8.0), '--ros-args', '--params-file',
+                                     str(params)),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, _, err = stop(rec, signal.SIGTERM)
+    assert rc == 0, err[-2000:]
+    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
+    assert len(logged) == 1, pipe.stderr[-2000:]
+    origin, start_ns = (int(v) for v in logged.pop())
+    timeline = ReplayTimeline(origin, start_ns)
+    msgs = [m for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
+    legs = [(timeline.recorded_ns(stamp_ns(m.header)), np.array(m.position)) for m in msgs]
+    errors = [lg - truth[s] for s, lg in legs if s in truth]
+    assert len(errors) >= 0.8 * len(frames), (len(errors), len(legs), len(frames))
+    # The motion window's first two sets have no twist, hence no leg velocity; then all do.
+    assert [len(m.velocity) for m in msgs[:3]] == [0, 0, 6], [m.velocity for m in msgs[:3]]
+    assert all(len(m.velocity) == 6 for m in msgs[2:])
+    rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
+    max_mm = 1e3 * float(np.abs(errors).max())
+    print(f'compressed replay: {len(errors)} legs, RMS {rms_mm:.4f} mm, max {max_mm:.4f} mm')
+    assert rms_mm <= COMPRESSED_RMS_MM and max_mm <= COMPRESSED_MAX_MM, (rms_mm, max_mm)
+
+
+def test_a_published_compressed_topic_is_recorded_as_published_and_replays_decoded(
+        ros_context, tmp_path):
+    """``record --compressed`` prefers a published ``image_raw/compressed`` to encoding the raw
+    images (both are published here): the bag holds the publisher's bytes; BagSource gives
+    each frame as the rgb8 Image it decodes to (PNG: the exact array) and skips, counting, the
+    frame that does not decode."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import CompressedImage
+    from std_msgs.msg import Header
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.detection.synthetic import render_marker
+    from stewart_vision.recording.replay import BagSource
+    from stewart_vision.ros.conversions import (camera_info_msg, encode_compressed,
+                                                image_to_msg, msg_to_image, ns_to_stamp)
+    image = render_marker(160, 120, [[50.2, 30.1], [110.7, 35.3], [105.4, 90.9], [45.6, 85.2]])
+    model = nominal_cameras(load_platform(), 160, 120)['camera_a']
+    node = Node('compressed_source', namespace='/stewart', context=ros_context)
+    comp = node.create_publisher(CompressedImage, 'camera_a/image_raw/compressed', SENSOR_QOS)
+    raw = node.create_publisher(Image, 'camera_a/image_raw', SENSOR_QOS)
+    info = node.create_publisher(CameraInfo, 'camera_a/camera_info', SENSOR_QOS)
+    sent = [0]
+
+    def publish():
+        sent[0] += 1
+        header = Header(stamp=ns_to_stamp(10**9 + sent[0] * 10**8),
+                        frame_id='camera_a_optical_frame')
+        msg = encode_compressed(image, header, 'png')
+        if sent[0] % 5 == 0:
+            msg.data = b'not a png'
+        comp.publish(msg)
+        raw.publish(image_to_msg(image, header))
+        info.publish(camera_info_msg(model, header))
+    node.create_timer(0.1, publish)
+    spin = Spinner(ros_context, [node])
+    bag = tmp_path / 'published'
+    try:
+        rec = subprocess.run(module('record', '--output', str(bag), '--compressed',
+                                    '--duration', '4', 'camera_a/image_raw',
+                                    'camera_a/camera_info'),
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+    finally:
+        spin.stop()
+    assert rec.returncode == 0, rec.stderr
+    assert 'encoded as JPEG here' not in rec.stdout
+    recorded = read_topic(bag, '/stewart/camera_a/image_raw/compressed', CompressedImage)
+    assert len(recorded) >= 10 and all('png' in m.format for _, m in recorded)
+    source = BagSource(bag, 'camera_a')
+    try:
+        frames = list(source.frames())
+        bad = sum(1 for _, m in recorded if bytes(m.data) == b'not a png')
+        assert bad >= 1 and source.undecodable == bad
+        assert len(frames) == len(recorded) - bad
+        for frame in frames:
+            decoded = deserialize_message(frame.image_cdr, Image)
+            assert decoded.encoding == 'rgb8' and stamp_ns(decoded.header) == frame.stamp_ns
+            assert np.array_equal(msg_to_image(decoded), image)
+    finally:
+        source.close()

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose as PoseMsg
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from stewart_vision.camera.model import CameraModel
 from stewart_vision.geometry.pose import Pose
+from stewart_vision.recording import image_codec
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -53,6 +54,22 @@ def msg_to_image(msg: Image) -> np.ndarray:
     if channels == 1:
         return np.repeat(img, 3, axis=2)
     return img[..., ::-1] if bgr else img
+
+
+def decode_compressed(fmt: str, data) -> np.ndarray:
+    """A sensor_msgs/CompressedImage's format and data (jpeg or png) as the RGB array the raw
+    path gives (stewart_vision.recording.image_codec.decode); raises ValueError."""
+    return image_codec.decode(fmt, data)
+
+
+def encode_compressed(image: np.ndarray, header, fmt: str = 'jpeg',
+                      quality: int = image_codec.DEFAULT_JPEG_QUALITY) -> CompressedImage:
+    """An RGB uint8 array as a sensor_msgs/CompressedImage in image_transport's compressed
+    format (``rgb8; jpeg compressed bgr8``); raises ValueError."""
+    msg = CompressedImage()
+    msg.header = header
+    msg.format, msg.data = image_codec.encode(image, fmt, quality)
+    return msg
 
 
 def camera_info_msg(camera: CameraModel, header) -> CameraInfo:
