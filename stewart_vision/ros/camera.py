@@ -40,7 +40,7 @@ from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters
-from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, RESULT_QOS, image_qos
+from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, image_qos
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.shared_params import PLATFORM_FILE, check_camera_names
 from stewart_vision.ros.sim import TICK_QOS
@@ -134,8 +134,10 @@ class CameraNode(BaseNode):
                 self.create_subscription(PoseStamped, 'ground_truth/pose_tick',
                                          self._on_tick, TICK_QOS)
             else:
+                # Every trigger, so that the period is known and a late camera skips the
+                # queued ones rather than rendering the oldest.
                 self.create_subscription(PoseStamped, 'ground_truth/pose',
-                                         self._on_scene_state, RESULT_QOS)
+                                         self._on_scene_state, TICK_QOS)
         elif backend == 'bag':
             self._open_bag()
         else:
