@@ -35,8 +35,9 @@ os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.camera.model import CameraModel  # noqa: E402
 from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402
-from stewart_vision.estimation.paper import (  # noqa: E402
-    PaperMethodEstimator, calibrate_paper_from_records, default_sweep_heights, sweep_poses)
+from stewart_vision.calibration.paper import (  # noqa: E402
+    calibrate_paper_from_records, default_sweep_heights, sweep_poses)
+from stewart_vision.estimation.paper import PaperMethodEstimator  # noqa: E402
 from stewart_vision.geometry.platform import load_platform  # noqa: E402
 from stewart_vision.geometry.pose import Pose  # noqa: E402
 from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402

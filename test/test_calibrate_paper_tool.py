@@ -5,7 +5,8 @@ import numpy as np
 import yaml
 
 from stewart_vision.geometry.kinematics import inverse_kinematics
-from stewart_vision.estimation.paper import PaperCalibration, sweep_poses
+from stewart_vision.calibration.paper import sweep_poses
+from stewart_vision.estimation.paper import PaperCalibration
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.estimation.methods import make_estimator
 from stewart_vision.estimation.types import synthetic_measurements

@@ -1,15 +1,17 @@
 """The paper's method (section 2.3.1), calibrated in sim-free synthetic mode, against known poses.
 
-Tolerances are the method's own (see stewart_vision/paper_method.py, "Accuracy"), far looser
+Tolerances are the method's own (see stewart_vision/estimation/paper.py, "Accuracy"), far looser
 than the multiview fit's.
 """
 
 import numpy as np
 import pytest
 
+from stewart_vision.calibration.paper import (calibrate_paper_from_records,
+                                              calibrate_paper_method, sweep_poses,
+                                              synthetic_measure_fn)
 from stewart_vision.estimation.paper import (PaperCalibration, PaperMethodEstimator,
-                                             calibrate_paper_from_records, calibrate_paper_method,
-                                             diagonal_centre, sweep_poses, synthetic_measure_fn)
+                                             diagonal_centre)
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.estimation.methods import METHODS
 from stewart_vision.estimation.types import (MarkerMeasurement, measurement_from_detection,
@@ -172,7 +174,7 @@ def test_rejections_never_raise(platform, cameras, estimator):
 def test_rendered_sweep_and_estimate(platform):
     """Calibrate in the simulator (rendered, detected) and estimate two rendered poses."""
     from stewart_vision.detection import detector as detection
-    from stewart_vision.estimation.paper import simulation_measure_fn
+    from stewart_vision.calibration.paper import simulation_measure_fn
     from stewart_vision.sim.simulation import PlatformSimulation
     with PlatformSimulation(platform, 320, 240) as sim:
         cal = calibrate_paper_method(platform, simulation_measure_fn(sim),

@@ -5,6 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from stewart_vision.calibration.paper import nominal_paper_calibration
 from stewart_vision.geometry.pose import Pose, matrix_to_rotation_vector
 from stewart_vision.estimation.methods import METHODS, make_estimator
 from stewart_vision.estimation.multiview import MultiviewEstimator
@@ -200,7 +201,7 @@ def test_method_table(platform, cameras):
     meas = synthetic_measurements(platform, cameras, truth)
     options = {'multiview': {'min_markers': 3, 'max_rms_residual_px': 0.5,
                              'corner_noise_px': 0.03},
-               'paper': {'paper_calibration_file': None}}
+               'paper': {'calibration': nominal_paper_calibration(platform, cameras)}}
     for name in METHODS:
         est = make_estimator(name, platform, cameras, **options[name])
         r = est.estimate(meas)

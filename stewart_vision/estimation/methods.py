@@ -17,8 +17,9 @@ def _make_multiview(platform: Platform, cameras: dict[str, CameraModel], **param
 
 
 def _make_paper(platform: Platform, cameras: dict[str, CameraModel] | None = None, **params):
-    """PaperMethodEstimator: ``calibration`` or ``paper_calibration_file``, else a calibration
-    derived from the camera models (exact projections of the sweep)."""
+    """PaperMethodEstimator: ``calibration`` or ``paper_calibration_file`` (the pose_estimator
+    node derives one from the camera models without a file:
+    stewart_vision.calibration.paper.nominal_paper_calibration)."""
     return PaperMethodEstimator(platform, cameras=cameras, **params)
 
 

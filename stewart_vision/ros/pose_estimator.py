@@ -160,6 +160,9 @@ class PoseEstimatorNode(BaseNode):
                                     for c in self.cameras}
             if self.p['method'] == 'paper':
                 options = {'paper_calibration_file': self.p['paper_calibration_file'] or None}
+                if not options['paper_calibration_file']:
+                    from stewart_vision.calibration.paper import nominal_paper_calibration
+                    options['calibration'] = nominal_paper_calibration(self.platform, models)
             else:
                 options = {'min_markers': self.p['min_markers'],
                            'max_rms_residual_px': self.p['max_rms_residual_px'],

@@ -67,9 +67,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from stewart_vision.geometry.kinematics import inverse_kinematics
     from stewart_vision.detection.detector import DetectorConfig
-    from stewart_vision.estimation.paper import (calibrate_paper_from_records,
-                                                 calibrate_paper_method, simulation_measure_fn,
-                                                 sweep_poses)
+    from stewart_vision.calibration.paper import (calibrate_paper_from_records,
+                                                  calibrate_paper_method, simulation_measure_fn,
+                                                  sweep_poses)
     from stewart_vision.geometry.platform import load_platform
     try:
         platform = load_platform(args.platform)
