@@ -19,7 +19,7 @@ class CalibrationError(ValueError):
 
 def iter_frames(path: str, step: int = 1):
     """Yield (name, RGB uint8 image) from a folder of images or a video file, read as the
-    camera node's ``file`` backend reads them (``stewart_vision.camera_sources``).
+    camera node's ``file`` backend reads them (``stewart_vision.camera.sources``).
 
     Args:
         path: folder of .png/.jpg frames (name order) or a video file OpenCV can read.
