@@ -12,7 +12,7 @@ from ros_helpers import Spinner
 def _warned(spin, node, timeout_s=5.0):
     """The node's qos status once it is a WARN (the graph re-checked each poll), else the
     last status seen."""
-    from stewart_vision.monitoring.diagnostics import WARN
+    from stewart_vision.monitoring.status import WARN
     seen = []
 
     def warned():
@@ -57,7 +57,7 @@ def test_incompatible_qos_is_a_warn_naming_topic_node_and_policy(ros_context):
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy
     from sensor_msgs.msg import Image
-    from stewart_vision.monitoring.diagnostics import OK, WARN
+    from stewart_vision.monitoring.status import OK, WARN
     det = _detector(ros_context)
     other = Node('user_tool', context=ros_context, namespace='/qos_test')
     spin = Spinner(ros_context, [det, other])
@@ -102,7 +102,7 @@ def test_other_type_on_a_topic_is_a_warn_and_diagnostics_carry_it(ros_context):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from std_msgs.msg import String
-    from stewart_vision.monitoring.diagnostics import WARN
+    from stewart_vision.monitoring.status import WARN
     import rclpy
     from rclpy.context import Context
     det = _detector(ros_context)
@@ -158,7 +158,7 @@ def test_the_warn_ends_with_the_endpoint_and_an_unchanged_graph_reads_no_profile
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
-    from stewart_vision.monitoring.diagnostics import OK, WARN
+    from stewart_vision.monitoring.status import OK, WARN
     det = _detector(ros_context)
     other = Node('user_tool2', context=ros_context, namespace='/qos_test')
     spin = Spinner(ros_context, [det, other])

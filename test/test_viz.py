@@ -78,9 +78,9 @@ def layout_topics(layout):
 
 
 def test_the_layout_file_is_generated_and_shows_scene_images_and_plots():
-    from stewart_vision.viz.layout import layout_json
+    from stewart_vision.viz.foxglove_layout import layout_json
     assert open(LAYOUT, encoding='utf-8').read() == layout_json(PLATFORM.cameras.names), \
-        'run: python -m stewart_vision.viz.layout config/foxglove_layout.json'
+        'run: python -m stewart_vision.viz.foxglove_layout config/foxglove_layout.json'
     layout = json.loads(layout_json(PLATFORM.cameras.names))
     kinds = {k.split('!')[0] for k in layout['configById']}
     assert kinds == {'3D', 'Image', 'Plot'}

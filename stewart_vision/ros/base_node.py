@@ -28,7 +28,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import QoSCompatibility, qos_check_compatible
 
-from stewart_vision.monitoring.diagnostics import OK, WARN, Status
+from stewart_vision.monitoring.status import OK, WARN, Status
 
 # How often the graph is queried (s): the check counts each topic's endpoints and reads the
 # profiles of those whose counts changed; every FULL_CHECK_PERIOD_S it reads them all.

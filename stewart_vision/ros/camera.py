@@ -29,7 +29,7 @@ from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import load_camera_info, load_extrinsics
 from stewart_vision.camera.sources import (CameraSourceError, FileSource, V4l2Source,
                                            check_camera_matches)
-from stewart_vision.monitoring.diagnostics import WARN, FrequencyStatus, Status
+from stewart_vision.monitoring.status import WARN, FrequencyStatus, Status
 from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
 from stewart_vision.sim.source import MujocoSource

@@ -2,7 +2,7 @@
 which is not installable here).
 
 A node makes one :class:`Updater`, adds named tasks (functions of the monotonic time that
-return a :class:`~stewart_vision.monitoring.diagnostics.Status`, e.g. a FrequencyStatus of
+return a :class:`~stewart_vision.monitoring.status.Status`, e.g. a FrequencyStatus of
 each stream it publishes), and the updater publishes them all as one DiagnosticArray every
 ``period_s`` of *wall* time, named ``<node>: <task>``, hardware_id = the node's namespace. The
 timer runs on the steady clock, so diagnostics keep coming when sim time stops. A
@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from stewart_vision.monitoring.diagnostics import ERROR, OK, STALE, WARN, Status
+from stewart_vision.monitoring.status import ERROR, OK, STALE, WARN, Status
 
 __all__ = ['ERROR', 'OK', 'STALE', 'WARN', 'Updater', 'diagnostic', 'diagnostic_array']
 # How often every node reports: with a stream timeout of at most 0.5 s a stopped stream is an

@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.pose import Pose
-from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
-                                                   worst)
+from stewart_vision.monitoring.status import (ERROR, WARN, FrequencyStatus, Status,
+                                              worst)
 from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node

@@ -17,7 +17,7 @@ from std_msgs.msg import Float64MultiArray
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.control.leg_controller import VisionLegController
 from stewart_vision.ros.conversions import stamp_to_ns
-from stewart_vision.monitoring.diagnostics import WARN, FrequencyStatus, Status, worst
+from stewart_vision.monitoring.status import WARN, FrequencyStatus, Status, worst
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters

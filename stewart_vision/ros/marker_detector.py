@@ -29,8 +29,8 @@ from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, de
 from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.ros.conversions import (camera_from_info, image_to_msg, msg_to_image,
                                             stamp_to_ns)
-from stewart_vision.monitoring.diagnostics import (ERROR, OK, WARN, FrequencyStatus, Status,
-                                                   worst)
+from stewart_vision.monitoring.status import (ERROR, OK, WARN, FrequencyStatus, Status,
+                                              worst)
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import intra_process

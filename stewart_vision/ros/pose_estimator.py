@@ -34,7 +34,7 @@ from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
 from stewart_vision.estimation.motion import SkewCompensatedFusion
-from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status, TimestampStatus
+from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
                                             ns_to_stamp, pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, Updater

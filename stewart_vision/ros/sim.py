@@ -27,8 +27,8 @@ from std_msgs.msg import Float64MultiArray
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
-from stewart_vision.monitoring.diagnostics import (ERROR, WARN, FrequencyStatus, Status,
-                                                   worst)
+from stewart_vision.monitoring.status import (ERROR, WARN, FrequencyStatus, Status,
+                                              worst)
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters

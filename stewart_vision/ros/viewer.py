@@ -54,7 +54,7 @@ from stewart_vision.geometry.platform import load_platform
 from stewart_vision.monitoring.live_status import LiveStatus
 from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_image,
                                             msg_to_pose, ns_to_stamp, stamp_to_ns)
-from stewart_vision.monitoring.diagnostics import OK, WARN, Status
+from stewart_vision.monitoring.status import OK, WARN, Status
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node

@@ -3,7 +3,7 @@
 
 A 3-D panel on ``/scene`` (fixed frame base_link), the three cameras' images, and plots of the
 leg extensions, their error against ground truth and the latency. ``python -m
-stewart_vision.viz.layout config/foxglove_layout.json`` regenerates the file.
+stewart_vision.viz.foxglove_layout config/foxglove_layout.json`` regenerates the file.
 """
 
 from __future__ import annotations
