@@ -52,3 +52,27 @@ def test_plumb_bob_matches_opencv_and_its_jacobian_matches_finite_differences():
         xm, ym = plumb_bob(pts[:, 0] - step[0], pts[:, 1] - step[1], d)
         numeric = np.column_stack([xp - xm, yp - ym]) / (2 * e)
         assert np.allclose(jd[:, :, axis], numeric, atol=1e-7)
+
+
+def test_the_multiview_kernel_distorts_as_plumb_bob_does():
+    """The numba kernel writes the plumb_bob formula a second time (it cannot call numpy code
+    per point); camera/model.py's plumb_bob is the reference, and the two must agree, the
+    distortion and its Jacobian, on random points and coefficients."""
+    from stewart_vision.camera.model import plumb_bob
+    from stewart_vision.estimation.multiview_kernels import _pixel
+    rng = np.random.default_rng(7)
+    eye, zero = np.eye(3), np.zeros(3)
+    k, cc = np.eye(2), np.zeros(2)
+    for _ in range(20):
+        d = np.concatenate([rng.uniform(-0.4, 0.4, 2), rng.uniform(-0.01, 0.01, 2),
+                            rng.uniform(-0.1, 0.1, 1)])
+        xy = rng.uniform(-0.6, 0.6, (25, 2))
+        px, q = np.empty((len(xy), 2)), np.empty((2, 3))
+        jac = np.empty((len(xy), 2, 2))
+        for i, (x, y) in enumerate(xy):
+            # identity rotation and intrinsics, z = 1: px is (xd, yd), q[:, :2] d(xd, yd)/d(x, y)
+            _pixel(eye, zero, k, cc, d, True, x, y, 1.0, px, i, q, True)
+            jac[i] = q[:, :2]
+        xd, yd, jd = plumb_bob(xy[:, 0], xy[:, 1], d, jacobian=True)
+        assert np.abs(px - np.column_stack([xd, yd])).max() < 1e-12
+        assert np.abs(jac - jd).max() < 1e-12
