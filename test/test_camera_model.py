@@ -76,3 +76,26 @@ def test_the_multiview_kernel_distorts_as_plumb_bob_does():
         xd, yd, jd = plumb_bob(xy[:, 0], xy[:, 1], d, jacobian=True)
         assert np.abs(px - np.column_stack([xd, yd])).max() < 1e-12
         assert np.abs(jac - jd).max() < 1e-12
+
+
+def test_the_frame_sources_share_one_interface(tmp_path):
+    """The camera node's v4l2, file and bag backends read their sources through
+    camera.sources.Source: next_frame (with its stamp), camera_info, close."""
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.camera.sources import (FileSource, Frame, Source, V4l2Source,
+                                               camera_from_files)
+    from stewart_vision.geometry.platform import load_platform
+    from stewart_vision.recording.replay import BagSource
+    for cls in (FileSource, V4l2Source, BagSource):
+        assert issubclass(cls, Source), cls
+    camera = nominal_cameras(load_platform(), 32, 24)['camera_a']
+    save_camera_info(camera, str(tmp_path / 'a.yaml'))
+    camera = camera_from_files('camera_a', str(tmp_path / 'a.yaml'))
+    for i in range(2):
+        np.save(tmp_path / f'{i}.npy', np.full((24, 32, 3), i, np.uint8))
+    source = FileSource(str(tmp_path), loop=False, camera=camera)
+    frames = [source.next_frame(), source.next_frame(), source.next_frame()]
+    source.close()
+    assert [type(f) for f in frames] == [Frame, Frame, type(None)]
+    assert [int(f.image[0, 0, 0]) for f in frames[:2]] == [0, 1]
+    assert frames[0].stamp_ns is None and source.camera_info() is camera

@@ -225,6 +225,15 @@ def camera_info_to_yaml(camera: CameraModel) -> str:
     return yaml.safe_dump(doc, sort_keys=False)
 
 
+def camera_from_info_fields(name: str, width: int, height: int, k, d,
+                            pose: Pose | None = None) -> CameraModel:
+    """The CameraModel of a sensor_msgs/CameraInfo's fields (K row-major, D: its first five
+    coefficients, none: zeros), from rclpy's message or a bag's (rosbags) alike."""
+    d = list(d)[:5] if len(d) else [0.0] * 5
+    return CameraModel(name, int(width), int(height), np.array(k, dtype=float).reshape(3, 3),
+                       np.array(d, dtype=float), pose)
+
+
 def load_camera_info(path: str, name: str | None = None) -> CameraModel:
     """Read a camera_calibration_parsers YAML file; raises ValueError saying what is wrong."""
     doc = read_yaml_mapping(path, 'camera calibration')

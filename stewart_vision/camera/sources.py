@@ -1,16 +1,22 @@
-"""Image sources behind the camera node: a V4L2 device or recorded files (the simulated
-camera is ``stewart_vision.sim.source.MujocoSource``).
+"""Image sources behind the camera node: the :class:`Source` interface, a V4L2 device and
+recorded files (the simulated camera is ``stewart_vision.sim.source.MujocoSource``, a bag's
+camera ``stewart_vision.recording.replay.BagSource``).
 
-Every source returns RGB uint8 arrays (H, W, 3). Failures that a user can fix (no device, busy
-device, missing folder) raise CameraSourceError with one line saying what to do.
+A source is open once constructed: the constructor raises with one line saying what to do
+when it cannot be (no device, busy device, missing folder: CameraSourceError). Then
+``next_frame()`` gives the next frame with its stamp, ``camera_info()`` the camera it images
+(the CameraModel that camera_info carries) and ``close()`` releases it. Images are RGB uint8
+arrays (H, W, 3).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import glob
 import math
 import os
 import time
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -21,6 +27,40 @@ IMAGE_EXTENSIONS = ('.png', '.jpg', '.jpeg', '.bmp', '.tif', '.tiff', '.npy')
 
 class CameraSourceError(RuntimeError):
     """A camera that cannot be opened or read, with a message saying why."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame: the RGB uint8 image (H, W, 3) and its capture stamp on the node's clock (ns),
+    None where the source has none (the node stamps it when it publishes)."""
+    image: np.ndarray
+    stamp_ns: int | None = None
+
+
+@runtime_checkable
+class Source(Protocol):
+    """What the camera node reads a frame source through (its ``v4l2``, ``file`` and ``bag``
+    backends): opened by its constructor, then these three.
+
+    ``next_frame()`` returns the next frame, something with a ``stamp_ns`` (ns, or None):
+    a :class:`Frame` for image sources, a bag's recorded frame (its messages as recorded)
+    for :class:`~stewart_vision.recording.replay.BagSource`; None when there is none (the end
+    of a file that does not loop, of a bag).
+    """
+
+    def next_frame(self): ...
+
+    def camera_info(self) -> CameraModel:
+        """The camera the frames are of (intrinsics, distortion; its pose where known)."""
+
+    def close(self) -> None: ...
+
+
+def _camera_info(source) -> CameraModel:
+    if source.camera is None:
+        raise CameraSourceError(f'{type(source).__name__} was made without its camera model '
+                                '(pass camera=, from camera_info_file)')
+    return source.camera
 
 
 class DriverClock:
@@ -70,8 +110,9 @@ class V4l2Source:
     """
 
     def __init__(self, device: str, width: int, height: int, fps: float,
-                 node_clock_ns=None, capture=None):
+                 node_clock_ns=None, capture=None, camera: CameraModel | None = None):
         import cv2
+        self.camera = camera
         if capture is None:
             if isinstance(device, str) and device.isdigit():
                 device = f'/dev/video{device}'
@@ -101,6 +142,14 @@ class V4l2Source:
             self.last_stamp_ns = self.clock.stamp_ns(float(self.cap.get(cv2.CAP_PROP_POS_MSEC)))
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
 
+    def next_frame(self) -> Frame:
+        """The next frame, stamped with its driver capture time (None without a node clock)."""
+        image = self.read()
+        return Frame(image, self.last_stamp_ns)
+
+    def camera_info(self) -> CameraModel:
+        return _camera_info(self)
+
     def close(self) -> None:
         self.cap.release()
 
@@ -128,8 +177,8 @@ def read_image_file(path: str) -> np.ndarray:
 class FileSource:
     """Replays a folder of images (sorted by name) or a video file, optionally looping."""
 
-    def __init__(self, path: str, loop: bool = True):
-        self.path, self.loop = path, loop
+    def __init__(self, path: str, loop: bool = True, camera: CameraModel | None = None):
+        self.path, self.loop, self.camera = path, loop, camera
         self._cap = None
         self._files: list[str] = []
         self._index = 0
@@ -143,7 +192,7 @@ class FileSource:
             if not self._cap.isOpened():
                 raise CameraSourceError(f'cannot open video file {path}')
         else:
-            raise CameraSourceError(f'file_path {path!r} is neither a folder of images nor a '
+            raise CameraSourceError(f'file.path {path!r} is neither a folder of images nor a '
                                     'video file')
 
     def read(self) -> np.ndarray | None:
@@ -167,6 +216,15 @@ class FileSource:
                 return None
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
 
+    def next_frame(self) -> Frame | None:
+        """The next frame (no stamp: a file has no capture time), None at the end when not
+        looping."""
+        image = self.read()
+        return None if image is None else Frame(image)
+
+    def camera_info(self) -> CameraModel:
+        return _camera_info(self)
+
     def close(self) -> None:
         if self._cap is not None:
             self._cap.release()
@@ -177,3 +235,23 @@ def check_camera_matches(camera: CameraModel, image: np.ndarray) -> None:
         raise CameraSourceError(
             f'{camera.name}: image is {image.shape[1]}x{image.shape[0]} but its camera_info is '
             f'{camera.width}x{camera.height}; recalibrate or set width/height to match')
+
+
+def camera_from_files(name: str, camera_info_file: str, extrinsics_file: str = '') -> CameraModel:
+    """The camera model of a real camera: its camera_calibration_parsers YAML and, with an
+    extrinsics YAML (calibrate_extrinsics), its pose in the base frame."""
+    from stewart_vision.camera.model import load_camera_info
+    camera = load_camera_info(camera_info_file, name)
+    return with_extrinsics(camera, extrinsics_file)
+
+
+def with_extrinsics(camera: CameraModel, extrinsics_file: str) -> CameraModel:
+    """``camera`` with its pose from an extrinsics YAML (unchanged when the name is empty);
+    ValueError when the file has no pose for it."""
+    if not extrinsics_file:
+        return camera
+    from stewart_vision.camera.model import load_extrinsics
+    poses = load_extrinsics(extrinsics_file)
+    if camera.name not in poses:
+        raise ValueError(f'{extrinsics_file} has no pose for {camera.name}')
+    return camera.with_pose(poses[camera.name])

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+from stewart_vision.camera.model import CameraModel, camera_from_info_fields
+from stewart_vision.geometry.pose import Pose
 from stewart_vision.recording.bag_writer import bag_is_complete, typestore
 
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
@@ -59,7 +61,9 @@ def _find_topic(connections, camera: str, leaf: str, msgtype: str, namespace: st
 
 
 class BagSource:
-    """One camera's recorded frames from a bag (rosbags reader; no rclpy).
+    """One camera's recorded frames from a bag (rosbags reader; no rclpy): a
+    :class:`~stewart_vision.camera.sources.Source` whose frames are :class:`RecordedFrame`
+    (the messages as recorded, to publish as they are).
 
     Args:
         path: the bag directory (metadata.yaml + .mcap).
@@ -75,7 +79,7 @@ class BagSource:
         from rosbags.rosbag2 import Reader
         self.path = Path(path)
         if not str(path):
-            raise BagError('backend bag needs bag_path (a bag directory written by record)')
+            raise BagError('backend bag needs bag.path (a bag directory written by record)')
         if not self.path.exists():
             raise BagError(f'bag {self.path} does not exist')
         if self.path.is_dir() and not bag_is_complete(self.path) and any(
@@ -106,6 +110,8 @@ class BagSource:
         for _, _, raw in self._reader.messages(connections=poses):
             self.pose_cdr = bytes(raw)
         self.origin_ns = self._origin_ns(conns)
+        self._camera: CameraModel | None = None
+        self._next = None
 
     def _origin_ns(self, conns) -> int:
         """The earliest image stamp over every camera in the bag (shared by all cameras)."""
@@ -135,7 +141,37 @@ class BagSource:
         if pending is not None and last_info is not None:
             yield RecordedFrame(pending[0], pending[1], last_info)
 
+    def next_frame(self) -> RecordedFrame | None:
+        """The next recorded frame (in recorded order; its ``stamp_ns`` as recorded), None at
+        the end of the bag."""
+        if self._next is None:
+            self._next = self.frames()
+        return next(self._next, None)
+
+    def camera_info(self) -> CameraModel:
+        """The camera of the bag's first camera_info, with the recorded camera_pose if any."""
+        if self._camera is None:
+            frames = self.frames()
+            first = next(frames)
+            frames.close()
+            info = self._store.deserialize_cdr(first.info_cdr, INFO_TYPE)
+            pose = None
+            if self.pose_cdr is not None:
+                p = self._store.deserialize_cdr(self.pose_cdr, POSE_TYPE).pose
+                pose = Pose([p.position.x, p.position.y, p.position.z],
+                            [p.orientation.x, p.orientation.y, p.orientation.z,
+                             p.orientation.w])
+            self._camera = camera_from_info_fields(self.camera, info.width, info.height,
+                                                   info.k, info.d, pose)
+        return self._camera
+
     def close(self) -> None:
+        frames, self._next = getattr(self, '_next', None), None
+        if frames is not None:
+            try:
+                frames.close()
+            except ValueError:      # running on the replay thread: closing the reader ends it
+                pass
         if getattr(self, '_reader', None) is not None:
             self._reader.close()
             self._reader = None

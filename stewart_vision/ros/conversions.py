@@ -7,7 +7,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose as PoseMsg
 from sensor_msgs.msg import CameraInfo, Image
 
-from stewart_vision.camera.model import CameraModel
+from stewart_vision.camera.model import CameraModel, camera_from_info_fields
 from stewart_vision.geometry.pose import Pose
 
 
@@ -68,9 +68,7 @@ def camera_info_msg(camera: CameraModel, header) -> CameraInfo:
 
 
 def camera_from_info(msg: CameraInfo, name: str, pose: Pose | None = None) -> CameraModel:
-    d = list(msg.d)[:5] if len(msg.d) else [0.0] * 5
-    return CameraModel(name, int(msg.width), int(msg.height),
-                       np.array(msg.k, dtype=float).reshape(3, 3), np.array(d), pose)
+    return camera_from_info_fields(name, msg.width, msg.height, msg.k, msg.d, pose)
 
 
 def pose_to_msg(pose: Pose) -> PoseMsg:

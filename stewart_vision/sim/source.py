@@ -15,6 +15,7 @@ import threading
 
 import numpy as np
 
+from stewart_vision.camera.model import CameraModel
 from stewart_vision.camera.sources import CameraSourceError
 from stewart_vision.geometry.platform import Platform
 from stewart_vision.geometry.pose import Pose
@@ -125,8 +126,14 @@ class MujocoSource:
         else:
             self.camera = simulation_lens(self.sim, name, self.distortion)
 
+    def camera_info(self) -> CameraModel:
+        """The simulated camera (its lens, its pose in the base frame)."""
+        return self.camera
+
     def render(self, pose: Pose) -> np.ndarray:
-        """The RGB uint8 image (H, W, 3) of the plate at ``pose``, as the webcam delivers it."""
+        """The RGB uint8 image (H, W, 3) of the plate at ``pose``, as the webcam delivers it.
+        (Not a :class:`~stewart_vision.camera.sources.Source`: what it shows is given, not
+        read; the camera node's mujoco backend renders at the sim's trigger or ticks.)"""
         return deliver(self._render(pose), self.encoding, self.jpeg_quality)
 
     def _render(self, pose: Pose) -> np.ndarray:
