@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """Free-running cameras: accuracy of the frame sets against the simulator's ground truth.
 
-The sim's demo trajectory at its default speed (demo_fraction 0.8, 10 ms physics ticks) is
-run once; three cameras at ``--rate`` Hz capture it at their own times, each image rendered
-at the plate state interpolated at its stamp (what the ``trigger: free_running`` camera node
-does), detected (MarkerTracker per camera), and fed in stamp order (5 ms latency) to the
-estimator's core: FrameSetSynchronizer + SkewCompensatedFusion + MultiviewEstimator. So the
+The sim's demo trajectory at its default speed (demo_fraction 0.8, 10 ms physics ticks) is run
+once; three cameras at ``--rate`` Hz capture it at their own times, each image rendered at the
+plate state interpolated at its stamp (what the camera node does with ``mujoco.trigger:
+free_running``), detected (MarkerTracker per camera), and fed in stamp order (5 ms latency) to
+the estimator's core: FrameSetSynchronizer + SkewCompensatedFusion + MultiviewEstimator. So the
 run drives the core directly rather than through DDS, which makes it deterministic (a seed
 picks the phases). The ground truth is the physics interpolated at each published stamp.
 

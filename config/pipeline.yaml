@@ -11,24 +11,21 @@
     width: 640
     height: 480
     rate_hz: 10.0
-    trigger: sync
-    phase_s: 0.0
-    jitter_s: 0.0
     qos: sensor_data
-    supersample: 1
-    encoding: rgb8
-    jpeg_quality: 80
-    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     platform_file: ''
-    device: /dev/video0
     camera_info_file: ''
     extrinsics_file: ''
-    file_path: ''
-    loop: true
-    bag_path: ''
-    replay_rate: 1.0
-    replay_start_s: 0.0
-    replay_delay_s: 2.0
+    mujoco:
+      trigger: sync
+      phase_s: 0.0
+      jitter_s: 0.0
+      supersample: 1
+      encoding: rgb8
+      jpeg_quality: 80
+      distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    v4l2: {device: /dev/video0}
+    file: {path: '', loop: true}
+    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
 /**/camera_b:
   ros__parameters:
     camera_name: camera_b
@@ -36,24 +33,21 @@
     width: 640
     height: 480
     rate_hz: 10.0
-    trigger: sync
-    phase_s: 0.0
-    jitter_s: 0.0
     qos: sensor_data
-    supersample: 1
-    encoding: rgb8
-    jpeg_quality: 80
-    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     platform_file: ''
-    device: /dev/video0
     camera_info_file: ''
     extrinsics_file: ''
-    file_path: ''
-    loop: true
-    bag_path: ''
-    replay_rate: 1.0
-    replay_start_s: 0.0
-    replay_delay_s: 2.0
+    mujoco:
+      trigger: sync
+      phase_s: 0.0
+      jitter_s: 0.0
+      supersample: 1
+      encoding: rgb8
+      jpeg_quality: 80
+      distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    v4l2: {device: /dev/video0}
+    file: {path: '', loop: true}
+    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
 /**/camera_c:
   ros__parameters:
     camera_name: camera_c
@@ -61,24 +55,21 @@
     width: 640
     height: 480
     rate_hz: 10.0
-    trigger: sync
-    phase_s: 0.0
-    jitter_s: 0.0
     qos: sensor_data
-    supersample: 1
-    encoding: rgb8
-    jpeg_quality: 80
-    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     platform_file: ''
-    device: /dev/video0
     camera_info_file: ''
     extrinsics_file: ''
-    file_path: ''
-    loop: true
-    bag_path: ''
-    replay_rate: 1.0
-    replay_start_s: 0.0
-    replay_delay_s: 2.0
+    mujoco:
+      trigger: sync
+      phase_s: 0.0
+      jitter_s: 0.0
+      supersample: 1
+      encoding: rgb8
+      jpeg_quality: 80
+      distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    v4l2: {device: /dev/video0}
+    file: {path: '', loop: true}
+    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
 /**/marker_detector:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]

@@ -27,10 +27,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CAMERAS = load_platform().cameras.names
 # The simulated cameras of the recorded session: triggered (identical stamps) until the
 # free-running sim cameras land (helper "sync"); then set FREE_RUNNING = True: the session runs
-# with trigger:=free_running, frame sets are counted per slowest camera and the truth is
+# with mujoco.trigger:=free_running, frame sets are counted per slowest camera and the truth is
 # interpolated at each published stamp.
 FREE_RUNNING = True
-SIM_CAMERA_PARAMS = ['-p', 'trigger:=free_running'] if FREE_RUNNING else []
+SIM_CAMERA_PARAMS = ['-p', 'mujoco.trigger:=free_running'] if FREE_RUNNING else []
 # Each camera at its own phase (10 Hz), as three webcams run (the issue's player: 0, 11 and
 # 23 ms): the sets are skewed, so the replay goes through the skew compensation, not only the
 # zero-skew case.
@@ -75,8 +75,8 @@ def session(tmp_path_factory):
     by ``record`` in another process, stopped with Ctrl-C (SIGINT)."""
     bag = tmp_path_factory.mktemp('bags') / 'session'
     phases = bag.parent / 'phases.yaml'
-    phases.write_text(yaml.safe_dump({f'/**/{c}': {'ros__parameters': {'phase_s': p}}
-                                      for c, p in PHASES_S.items()}))
+    phases.write_text(yaml.safe_dump({
+        f'/**/{c}': {'ros__parameters': {'mujoco': {'phase_s': p}}} for c, p in PHASES_S.items()}))
     phase_args = ['--params-file', str(phases)] if FREE_RUNNING else []
     rec = start(module('record', '--output', str(bag)))
     try:
@@ -153,7 +153,7 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     span_s = (max(max(s) for s in stamps.values()) - min(min(s) for s in stamps.values())) / 1e9
     params = tmp_path / 'replay.yaml'
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'backend': 'bag', 'bag_path': str(bag), 'replay_rate': rate}}}))
+        'backend': 'bag', 'bag': {'path': str(bag), 'replay_rate': rate}}}}))
     replayed = tmp_path / 'replayed'
     rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths', 'pose',
                        *[f'{c}/{t}' for c in CAMERAS for t in ('camera_info', 'marker')]))
@@ -255,8 +255,8 @@ def test_replay_keeps_the_recorded_timing(session, ros_context, rate):
     start_s = time.time() + 2.0
     cam = CameraNode(camera_name='camera_b', context=ros_context, parameter_overrides=[
         Parameter('camera_name', value='camera_b'), Parameter('backend', value='bag'),
-        Parameter('bag_path', value=str(bag)), Parameter('replay_rate', value=rate),
-        Parameter('replay_start_s', value=start_s)])
+        Parameter('bag.path', value=str(bag)), Parameter('bag.replay_rate', value=rate),
+        Parameter('bag.replay_start_s', value=start_s)])
     probe = Node('timing_probe', context=ros_context)
     got = []
     probe.create_subscription(Image, '/stewart/camera_b/image_raw',
@@ -293,14 +293,14 @@ def test_record_stops_after_its_duration_and_a_bag_without_the_camera_is_one_lin
                           (tmp_path / 'missing', 'does not exist'),
                           (tmp_path, 'cannot read bag')):
         cam = subprocess.run(module('camera', '--ros-args', '-p', 'backend:=bag',
-                                    '-p', f'bag_path:={path}'),
+                                    '-p', f'bag.path:={path}'),
                              cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert cam.returncode == 2, cam.stderr
         assert message in cam.stderr and 'Traceback' not in cam.stderr + cam.stdout
         assert len(cam.stderr.strip().splitlines()) == 1, cam.stderr
     # The pipeline stops the same way (its first camera cannot open the bag).
     pipe = subprocess.run(module('pipeline', '--no-sim', '--ros-args', '-p', 'backend:=bag',
-                                 '-p', f'bag_path:={tmp_path / "missing"}'),
+                                 '-p', f'bag.path:={tmp_path / "missing"}'),
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert pipe.returncode == 2 and 'does not exist' in pipe.stderr, pipe.stderr
     assert 'Traceback' not in pipe.stderr + pipe.stdout
@@ -350,7 +350,7 @@ def test_a_killed_recorder_leaves_a_readable_bag_that_record_repairs(ros_context
 
     # Replay refuses it with one line pointing at the repair; record --repair completes it.
     cam = subprocess.run(module('camera', '--ros-args', '-p', 'backend:=bag',
-                                '-p', f'bag_path:={bag}'),
+                                '-p', f'bag.path:={bag}'),
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert cam.returncode == 2 and 'record --repair' in cam.stderr, cam.stderr
     fix = subprocess.run(module('record', '--repair', str(bag)), cwd=ROOT,

@@ -1,6 +1,7 @@
 """Camera-publisher and sim nodes over real DDS (loopback only, this run's own domain)."""
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -25,9 +26,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def small_camera(ctx, name, ns='/stewart', **extra):
+    """A 160x120 camera node; ``extra`` are parameters, ``file__path`` for ``file.path``."""
     params = [Parameter('camera_name', value=name), Parameter('width', value=160),
               Parameter('height', value=120)]
-    params += [Parameter(k, value=v) for k, v in extra.items()]
+    params += [Parameter(k.replace('__', '.'), value=v) for k, v in extra.items()]
     return CameraNode(camera_name=name, namespace=ns, context=ctx, parameter_overrides=params)
 
 
@@ -98,11 +100,35 @@ def test_v4l2_backend_without_device_fails_with_one_clear_line(tmp_path):
     save_camera_info(nominal_cameras(load_platform(), 160, 120)['camera_a'], str(info))
     proc = subprocess.run(
         [sys.executable, '-m', 'stewart_vision.ros.camera', '--ros-args',
-         '-p', 'backend:=v4l2', '-p', 'device:=/dev/video97', '-p',
+         '-p', 'backend:=v4l2', '-p', 'v4l2.device:=/dev/video97', '-p',
          f'camera_info_file:={info}'], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2
     assert '/dev/video97 does not exist' in proc.stderr
     assert 'Traceback' not in proc.stderr + proc.stdout
+
+
+@pytest.mark.parametrize('old,value,new', [
+    ('bag_path', 'x', 'bag.path'), ('phase_s', 0.01, 'mujoco.phase_s'),
+    ('file_path', 'x', 'file.path'), ('device', '/dev/video1', 'v4l2.device')])
+def test_a_parameter_by_its_old_flat_name_is_refused_naming_the_new_one(ros_context, old, value,
+                                                                        new):
+    """Before the backends' parameters were scoped (``bag.path``), a params file with
+    ``bag_path`` would now be ignored without a word: it is refused, with the new name."""
+    with pytest.raises(ValueError, match=f'parameter {old} is now {re.escape(new)}') as err:
+        small_camera(ros_context, 'camera_a', **{old: value})
+    assert '\n' not in str(err.value)
+
+
+def test_the_renamed_table_names_no_parameter_of_another_node():
+    """An old name refused by the camera must not be one another node takes, or a pipeline's
+    plain ``-p name:=`` for that node would stop the cameras (so jpeg_quality, the viewer's,
+    is not refused)."""
+    from stewart_vision.ros.camera_backends import RENAMED, SPECS
+    from stewart_vision.ros.node_specs import all_specs
+    others = {p.name for node, specs in all_specs().items() if node != 'camera_a'
+              for p in specs}
+    assert set(RENAMED) & others == set()
+    assert set(RENAMED.values()) <= {p.name for p in SPECS}
 
 
 def test_file_backend_replays_a_folder(ros_context, tmp_path):
@@ -112,8 +138,8 @@ def test_file_backend_replays_a_folder(ros_context, tmp_path):
         cv2.imwrite(str(tmp_path / f'{i:03d}.png'), img)
     info = tmp_path / 'cam.yaml'
     save_camera_info(nominal_cameras(load_platform(), 160, 120)['camera_a'], str(info))
-    cam = small_camera(ros_context, 'camera_a', backend='file', file_path=str(tmp_path),
-                       camera_info_file=str(info), rate_hz=30.0, loop=True)
+    cam = small_camera(ros_context, 'camera_a', backend='file', file__path=str(tmp_path),
+                       camera_info_file=str(info), rate_hz=30.0, file__loop=True)
     probe = cam.__class__.__mro__[1]('probe3', context=ros_context)
     got = []
     probe.create_subscription(Image, '/stewart/camera_a/image_raw',
@@ -144,7 +170,7 @@ def test_image_conversion_round_trip():
 def test_distorted_sim_camera_publishes_its_lens_in_camera_info(ros_context):
     d = [-0.2, 0.05, 0.0, 0.0, 0.0]
     sim = SimNode(context=ros_context)
-    cam = small_camera(ros_context, 'camera_b', distortion=d)
+    cam = small_camera(ros_context, 'camera_b', mujoco__distortion=d)
     probe = cam.__class__.__mro__[1]('probe4', context=ros_context)
     infos, images = [], []
     probe.create_subscription(CameraInfo, '/stewart/camera_b/camera_info', infos.append,

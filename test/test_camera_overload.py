@@ -120,9 +120,10 @@ SMALL = {'width': 320, 'height': 240}
 
 
 @pytest.mark.parametrize('params', [
-    {'/**': {'ros__parameters': {**SMALL, 'trigger': 'free_running', 'rate_hz': RATE_HZ}},
-     '/**/camera_b': {'ros__parameters': {'phase_s': 0.011}},
-     '/**/camera_c': {'ros__parameters': {'phase_s': 0.023}}},
+    {'/**': {'ros__parameters': {**SMALL, 'mujoco': {'trigger': 'free_running'},
+                                 'rate_hz': RATE_HZ}},
+     '/**/camera_b': {'ros__parameters': {'mujoco': {'phase_s': 0.011}}},
+     '/**/camera_c': {'ros__parameters': {'mujoco': {'phase_s': 0.023}}}},
     {'/**': {'ros__parameters': {**SMALL, 'frame_rate_hz': RATE_HZ}}},
 ], ids=['free_running', 'sync'])
 def test_cameras_that_cannot_keep_their_rate_drop_frames_and_legs_keep_coming(

@@ -45,7 +45,7 @@ def test_one_marker_per_image_with_the_image_header(ros_context, tmp_path):
     platform, truth = recorded_session(tmp_path)
     cams = [CameraNode(camera_name=n, context=ros_context, parameter_overrides=[
         Parameter('camera_name', value=n), Parameter('backend', value='file'),
-        Parameter('file_path', value=str(tmp_path / n)), Parameter('rate_hz', value=5.0),
+        Parameter('file.path', value=str(tmp_path / n)), Parameter('rate_hz', value=5.0),
         Parameter('camera_info_file', value=str(tmp_path / f'{n}.yaml'))])
         for n in platform.cameras.names]
     detector = MarkerDetectorNode(context=ros_context)
@@ -103,7 +103,7 @@ def test_frames_without_a_marker_give_empty_polygons_and_nan_centroids(ros_conte
                      str(tmp_path / 'camera_a.yaml'))
     cam = CameraNode(camera_name='camera_a', context=ros_context, parameter_overrides=[
         Parameter('camera_name', value='camera_a'), Parameter('backend', value='file'),
-        Parameter('file_path', value=str(tmp_path / 'camera_a')),
+        Parameter('file.path', value=str(tmp_path / 'camera_a')),
         Parameter('camera_info_file', value=str(tmp_path / 'camera_a.yaml'))])
     detector = MarkerDetectorNode(context=ros_context, parameter_overrides=[
         Parameter('cameras', value=['camera_a'])])

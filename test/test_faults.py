@@ -399,6 +399,7 @@ def run_module(module, *ros_args, timeout=60):
 @pytest.mark.parametrize('module,args,expect', [
     ('marker_detector', ['-p', 'cameras:=[]'], 'at least one camera'),
     ('camera', ['-p', 'camera_name:=camera_z'], 'camera_z'),
+    ('camera', ['-p', 'trigger:=free_running'], 'parameter trigger is now mujoco.trigger'),
     ('inverse_kinematics', ['--params-file', '/nonexistent/params.yaml'], 'cannot read'),
     ('inverse_kinematics', ['--params-file', 'MALFORMED'], 'not YAML'),
     ('inverse_kinematics', ['--params-file', 'EMPTY'], 'is empty'),

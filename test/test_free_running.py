@@ -127,8 +127,9 @@ def free_running_graph(context):
     for cam, phase in PHASES.items():
         nodes.append(CameraNode(camera_name=cam, context=context, parameter_overrides=[
             *small, *sim_time, Parameter('camera_name', value=cam),
-            Parameter('trigger', value='free_running'), Parameter('rate_hz', value=RATE_HZ),
-            Parameter('phase_s', value=phase), Parameter('jitter_s', value=0.001)]))
+            Parameter('mujoco.trigger', value='free_running'),
+            Parameter('rate_hz', value=RATE_HZ), Parameter('mujoco.phase_s', value=phase),
+            Parameter('mujoco.jitter_s', value=0.001)]))
     # max_age_s: this shared 2-core test machine delays markers by up to 0.5 s of sim time.
     nodes.append(MarkerDetectorNode(context=context, parameter_overrides=sim_time))
     nodes.append(PoseEstimatorNode(context=context, parameter_overrides=[
@@ -229,7 +230,7 @@ def test_three_file_cameras_on_their_own_timers_give_leg_lengths(ros_context, tm
         extrinsics_to_yaml({c: m.pose for c, m in cameras.items()}))
     nodes = [CameraNode(camera_name=cam, context=ros_context, parameter_overrides=[
         Parameter('camera_name', value=cam), Parameter('backend', value='file'),
-        Parameter('file_path', value=str(tmp_path / cam)), Parameter('rate_hz', value=10.0),
+        Parameter('file.path', value=str(tmp_path / cam)), Parameter('rate_hz', value=10.0),
         Parameter('camera_info_file', value=str(tmp_path / f'{cam}.yaml')),
         Parameter('extrinsics_file', value=str(tmp_path / 'extrinsics.yaml'))])
         for cam in PHASES]

@@ -109,7 +109,8 @@ def test_mjpeg_sim_cameras_through_pipeline_give_leg_lengths_within_the_toleranc
     from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
                                       run_pipeline)
     observer, t0 = run_pipeline(ros_context, tmp_path, {'/**': {'ros__parameters': {
-        'width': 320, 'height': 240, 'encoding': 'mjpeg', 'jpeg_quality': 80}}}, run_s=8.0)
+        'width': 320, 'height': 240, 'mujoco': {'encoding': 'mjpeg', 'jpeg_quality': 80}}}},
+        run_s=8.0)
     errors = leg_errors(observer, t0, t0 + 8.0)
     assert len(errors) >= 20, len(errors)
     assert max(errors) < LEG_TOLERANCE_M, max(errors)

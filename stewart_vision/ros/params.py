@@ -55,6 +55,21 @@ def declare_parameters(node: Node, specs: tuple[Param, ...]) -> dict:
     return values
 
 
+def refuse_renamed(node: Node, renamed: dict[str, str]) -> None:
+    """Raise ParameterError naming the new name when a parameter was given (``-p``, a params
+    file, overrides) under a name it no longer has: a renamed parameter would otherwise be
+    ignored without a word. The old name is declared only for the look and undeclared."""
+    for old, new in renamed.items():
+        if node.has_parameter(old):
+            continue
+        value = node.declare_parameter(old, None, ParameterDescriptor(dynamic_typing=True)).value
+        node.undeclare_parameter(old)
+        if value is not None:
+            raise ParameterError(f'parameter {old} is now {new} (given: {old}:={value!r}); '
+                                 f'rename it, e.g. -p {new}:=..., or {new.split(".")[0]}: '
+                                 f'{{{new.split(".", 1)[1]}: ...}} in a params file')
+
+
 def check_value(spec: Param, value) -> str | None:
     """The spec's check plus what every numeric parameter needs: no NaN, a number where the
     default is one. None if allowed, else a sentence saying what is allowed."""

@@ -1,0 +1,43 @@
+"""What the timer-driven backends (``v4l2``, ``file``) share: the camera model from
+``camera_info_file`` (required) and ``extrinsics_file``, and a timer at ``rate_hz`` that
+publishes the source's next frame (stamped with its capture time, else the timer's)."""
+
+from __future__ import annotations
+
+from stewart_vision.camera.sources import (CameraSourceError, camera_from_files,
+                                           check_camera_matches)
+from stewart_vision.ros.conversions import ns_to_stamp
+
+
+def camera_of(node, backend: str):
+    if not node.p['camera_info_file']:
+        raise ValueError(f'backend {backend} needs camera_info_file (a '
+                         'camera_calibration_parsers YAML; see calibrate_intrinsics)')
+    return camera_from_files(node.name, node.p['camera_info_file'], node.p['extrinsics_file'])
+
+
+class TimedBackend:
+    """Publishes ``self.source.next_frame()`` at ``rate_hz``; a subclass opens the source."""
+
+    def __init__(self, node, source):
+        self.node, self.source = node, source
+        self.camera = source.camera_info()
+        node.create_timer(1.0 / node.p['rate_hz'], self._on_timer)
+
+    def _on_timer(self) -> None:
+        node = self.node
+        try:
+            frame = self.source.next_frame()
+            if frame is None:
+                return
+            check_camera_matches(self.camera, frame.image)
+        except CameraSourceError as exc:
+            node.get_logger().error(str(exc), throttle_duration_sec=5.0)
+            return
+        # v4l2: the driver's capture time on the node clock; file: the timer's time.
+        stamp = frame.stamp_ns
+        node.publish(frame.image,
+                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg())
+
+    def close(self) -> None:
+        self.source.close()
