@@ -15,7 +15,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, JointState
 
 from ros_helpers import Spinner
-from stewart_vision.monitoring.diagnostics import OK, WARN
+from stewart_vision.monitoring.status import OK, WARN
 from stewart_vision.monitoring.live_status import LiveStatus
 from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.ros.qos import SENSOR_QOS

@@ -17,8 +17,10 @@ from stewart_vision.yaml_files import read_yaml_mapping
 
 
 def plumb_bob(x: np.ndarray, y: np.ndarray, d: np.ndarray, jacobian: bool = False):
-    """OpenCV's plumb_bob distortion of normalised coordinates (x/z, y/z): the one place the
-    formula is written. ``d`` is (5,) or (N, 5) per point (k1, k2, p1, p2, k3).
+    """OpenCV's plumb_bob distortion of normalised coordinates (x/z, y/z): the reference
+    formula. ``d`` is (5,) or (N, 5) per point (k1, k2, p1, p2, k3). Its one other copy is
+    the numba kernel ``stewart_vision.estimation.multiview_kernels._pixel`` (per point, inside
+    the Levenberg-Marquardt loop); test/test_camera_model.py checks that the two agree.
 
     Returns (xd, yd), and with ``jacobian`` also d(xd, yd)/d(x, y) as an (N, 2, 2) array.
     """
@@ -221,6 +223,15 @@ def camera_info_to_yaml(camera: CameraModel) -> str:
         'projection_matrix': _matrix(3, 4, camera.projection_matrix()),
     }
     return yaml.safe_dump(doc, sort_keys=False)
+
+
+def camera_from_info_fields(name: str, width: int, height: int, k, d,
+                            pose: Pose | None = None) -> CameraModel:
+    """The CameraModel of a sensor_msgs/CameraInfo's fields (K row-major, D: its first five
+    coefficients, none: zeros), from rclpy's message or a bag's (rosbags) alike."""
+    d = list(d)[:5] if len(d) else [0.0] * 5
+    return CameraModel(name, int(width), int(height), np.array(k, dtype=float).reshape(3, 3),
+                       np.array(d, dtype=float), pose)
 
 
 def load_camera_info(path: str, name: str | None = None) -> CameraModel:

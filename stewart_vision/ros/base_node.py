@@ -34,7 +34,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSCompatibility, QoSProfile, qos_check_compatible
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
-from stewart_vision.monitoring.diagnostics import OK, WARN, Status
+from stewart_vision.monitoring.status import OK, WARN, Status
 
 # How often the graph is queried (s): the check counts each topic's endpoints and reads the
 # profiles of those whose counts changed; every FULL_CHECK_PERIOD_S it reads them all.

@@ -34,7 +34,7 @@ from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
 from stewart_vision.estimation.motion import WINDOW_SETS, SkewCompensatedFusion
-from stewart_vision.monitoring.diagnostics import FrequencyStatus, Status, TimestampStatus
+from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
                                             ns_to_stamp, pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, Updater
@@ -161,6 +161,9 @@ class PoseEstimatorNode(BaseNode):
                                     for c in self.cameras}
             if self.p['method'] == 'paper':
                 options = {'paper_calibration_file': self.p['paper_calibration_file'] or None}
+                if not options['paper_calibration_file']:
+                    from stewart_vision.calibration.paper import nominal_paper_calibration
+                    options['calibration'] = nominal_paper_calibration(self.platform, models)
             else:
                 options = {'min_markers': self.p['min_markers'],
                            'max_rms_residual_px': self.p['max_rms_residual_px'],
