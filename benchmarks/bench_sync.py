@@ -19,7 +19,12 @@ plus the motion fit for the twist, skewed ones the motion fit).
     python3 benchmarks/bench_sync.py                                   # 640x480 and 1280x960
     python3 benchmarks/bench_sync.py --width 320 --height 240 --duration 3   # CI size
 
-Targets: (b) leg RMS <= 1.5 x (a), >= 95 % of sets give legs; ``--check`` exits 1 if missed.
+Rows (d), with ``--readout-ms``: synchronised rolling-shutter cameras (each row rendered at its
+own instant, the stamp marking the first row, the estimator told each camera's readout); (e)
+a webcam: free-running, the longest readout, MJPEG at quality 80.
+
+Targets: (b) and (d) leg RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets give legs;
+``--check`` exits 1 if missed.
 """
 
 from __future__ import annotations
@@ -38,13 +43,14 @@ os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.detection.detector import DetectorConfig, MarkerTracker  # noqa: E402
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer  # noqa: E402
-from stewart_vision.estimation.motion import SkewCompensatedFusion  # noqa: E402
+from stewart_vision.estimation.motion import RowTiming, SkewCompensatedFusion  # noqa: E402
 from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402
 from stewart_vision.estimation.types import measurement_from_detection  # noqa: E402
 from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402
 from stewart_vision.geometry.platform import load_platform  # noqa: E402
 from stewart_vision.sim.interpolation import PoseHistory  # noqa: E402
 from stewart_vision.sim.simulation import PlatformSimulation, demo_pose  # noqa: E402
+from stewart_vision.sim.webcam import RollingShutter, deliver  # noqa: E402
 
 MS = 1_000_000
 TICK_S = 0.01
@@ -75,23 +81,37 @@ def twist_at(twists, t_ns):
             np.array([np.interp(t_ns, times, ang[:, i]) for i in range(3)]))
 
 
-def capture(platform, truth, width, height, times: dict):
-    """Detections of each camera at its capture times: [(stamp_ns, camera, measurement)]."""
+def capture(platform, truth, width, height, times: dict, readout_s: float = 0.0,
+            encoding: str = 'rgb8'):
+    """Detections of each camera at its capture times: [(stamp_ns, camera, measurement)];
+    with ``readout_s`` every row at its own instant (a rolling shutter, the stamp marking the
+    first row), through a webcam's ``encoding``."""
     events = []
+    shutter = RollingShutter(height, readout_s, max_step_s=0.008) if readout_s else None
     with PlatformSimulation(platform, width, height) as sim:
         cameras = sim.cameras()
         trackers = {c: MarkerTracker(DetectorConfig()) for c in cameras}
         for cam, stamps in times.items():
             for t in stamps:
-                sim.set_pose(truth.at(t))
-                det = trackers[cam].detect(sim.render(cam))
+                if shutter is None:
+                    sim.set_pose(truth.at(t))
+                    image = sim.render(cam)
+                else:
+                    renders = []
+                    for off in shutter.offsets_s:
+                        sim.set_pose(truth.at(t + int(round(off * 1e9))))
+                        renders.append(sim.render(cam))
+                    image = shutter.compose(renders)
+                det = trackers[cam].detect(deliver(image, encoding, 80))
                 events.append((t, cam, measurement_from_detection(cam, det)))
     events.sort(key=lambda e: (e[0], e[1]))
     return cameras, events
 
 
-def run_row(platform, cameras, events, truth, twists, compensate: bool, periods: int):
+def run_row(platform, cameras, events, truth, twists, compensate: bool, periods: int,
+            readout_s: float = 0.0):
     names = platform.cameras.names
+    rows = {c: RowTiming(readout_s, cameras[c].height) for c in names} if readout_s else None
     sync = FrameSetSynchronizer(names, 500 * MS)
     fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), compensate)
     legs, pos, rot, lin, ang, skews, fuse_s = [], [], [], [], [], [], []
@@ -101,7 +121,8 @@ def run_row(platform, cameras, events, truth, twists, compensate: bool, periods:
             continue
         skews.append(frame_set.skew_ns)
         t0 = time.perf_counter()
-        result, twist = fusion.fuse(frame_set.items, frame_set.stamps, frame_set.stamp_ns)
+        result, twist = fusion.fuse(frame_set.items, frame_set.stamps, frame_set.stamp_ns,
+                                    rows)
         fuse_s.append(time.perf_counter() - t0)
         if not result.valid:
             continue
@@ -127,7 +148,8 @@ def run_row(platform, cameras, events, truth, twists, compensate: bool, periods:
             'fuse_ms': float(np.median(fuse_s)) * 1e3 if fuse_s else float('nan')}
 
 
-def bench(width: int, height: int, duration: float, rate: float, seed: int) -> dict:
+def bench(width: int, height: int, duration: float, rate: float, seed: int,
+          readouts_ms=()) -> dict:
     platform = load_platform()
     truth, twists = physics(platform, WARM_UP_S + duration + 0.1)
     period = int(round(1e9 / rate))
@@ -146,6 +168,15 @@ def bench(width: int, height: int, duration: float, rate: float, seed: int) -> d
                                                     True, len(k))
     rows['(c) free-running, uncompensated'] = run_row(platform, cameras, events, truth,
                                                       twists, False, len(k))
+    for ms in readouts_ms:
+        cameras, events = capture(platform, truth, width, height, triggered, ms * 1e-3)
+        rows[f'(d) rolling shutter {ms:g} ms, synchronised'] = run_row(
+            platform, cameras, events, truth, twists, True, len(k), ms * 1e-3)
+    if readouts_ms:
+        ms = max(readouts_ms)
+        cameras, events = capture(platform, truth, width, height, free, ms * 1e-3, 'mjpeg')
+        rows[f'(e) webcam: free-running, rolling {ms:g} ms, mjpeg 80'] = run_row(
+            platform, cameras, events, truth, twists, True, len(k), ms * 1e-3)
     return {'rows': rows, 'phases_ms': {c: p / MS for c, p in phases.items()}}
 
 
@@ -156,8 +187,15 @@ def main(argv=None) -> int:
     ap.add_argument('--duration', type=float, default=10.0, help='seconds of camera time')
     ap.add_argument('--rate', type=float, default=30.0, help='camera frame rate (Hz)')
     ap.add_argument('--seed', type=int, default=1, help='picks the cameras\' phases')
+    ap.add_argument('--readout-ms', default='',
+                    help='rolling-shutter rows (d) for these readouts, comma-separated, and a '
+                    'webcam row (e) with the longest (default: none)')
     ap.add_argument('--check', action='store_true', help='exit 1 when a target is missed')
     args = ap.parse_args(argv)
+    try:
+        readouts = [float(v) for v in args.readout_ms.split(',') if v.strip()]
+    except ValueError:
+        ap.error(f'--readout-ms: numbers in ms, comma-separated, got {args.readout_ms!r}')
     sizes = [(args.width, args.height)] if args.width and args.height else \
         [(640, 480), (1280, 960)]
     print(f'Machine: {machine_line()}')
@@ -169,18 +207,19 @@ def main(argv=None) -> int:
     print('|---|---|---|---|---|---|---|---|---|---|---|')
     ok = True
     for w, h in sizes:
-        out = bench(w, h, args.duration, args.rate, args.seed)
+        out = bench(w, h, args.duration, args.rate, args.seed, readouts)
         for name, r in out['rows'].items():
             print(f'| {w}x{h} | {name} | {r["legs_rms_mm"]:.4f} | {r["legs_max_mm"]:.4f} | '
                   f'{r["pos_rms_mm"]:.4f} | {r["rot_rms_deg"]:.5f} | {r["vel_rms_mm_s"]:.2f} | '
                   f'{r["ang_rms_mrad_s"]:.2f} | {r["sets_pct"]:.1f} | {r["skew_max_ms"]:.1f} | '
                   f'{r["fuse_ms"]:.2f} |')
-        a, b = out['rows']['(a) triggered, synchronised'], \
-            out['rows']['(b) free-running, compensated']
-        ok &= b['legs_rms_mm'] <= 1.5 * a['legs_rms_mm'] and b['sets_pct'] >= 95.0
+        a = out['rows']['(a) triggered, synchronised']
+        ok &= all(r['legs_rms_mm'] <= (2.0 if n.startswith('(e)') else 1.5) * a['legs_rms_mm']
+                  and r['sets_pct'] >= 95.0 for n, r in out['rows'].items()
+                  if n[:3] in ('(b)', '(d)', '(e)'))
         phases = ', '.join(f'{c} {p:.1f}' for c, p in out['phases_ms'].items())
         print(f'|  | phases (ms): {phases} | | | | | | | | | |')
-    print(f'\ntargets ((b) legs RMS <= 1.5 x (a), >= 95 % of sets): '
+    print(f'\ntargets ((b), (d) legs RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets): '
           f'{"met" if ok else "MISSED"}')
     return 0 if ok or not args.check else 1
 

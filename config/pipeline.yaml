@@ -23,6 +23,8 @@
       supersample: 1
       encoding: rgb8
       jpeg_quality: 80
+      readout_s: 0.0
+      exposure_s: 0.0
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     v4l2: {device: /dev/video0}
     file: {path: '', loop: true}
@@ -45,6 +47,8 @@
       supersample: 1
       encoding: rgb8
       jpeg_quality: 80
+      readout_s: 0.0
+      exposure_s: 0.0
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     v4l2: {device: /dev/video0}
     file: {path: '', loop: true}
@@ -67,6 +71,8 @@
       supersample: 1
       encoding: rgb8
       jpeg_quality: 80
+      readout_s: 0.0
+      exposure_s: 0.0
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     v4l2: {device: /dev/video0}
     file: {path: '', loop: true}
@@ -96,6 +102,8 @@
     skew_compensation: true
     motion_window_sets: 8
     velocity_window_s: 1.0
+    readout_s: [0.0, 0.0, 0.0]
+    stamp_row: first
     extrinsics_file: ''
     paper_calibration_file: ''
     min_markers: 3

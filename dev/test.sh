@@ -30,6 +30,6 @@ step python benchmarks/profile_callbacks.py --width 320 --height 240 --frames 10
 step python benchmarks/bench_viewer.py --frames 20 --block 10 --width 320 --height 240
 step python benchmarks/bench_faults.py --fault-s 1 --sizes 320x240,640x480 --frames 10 \
     --soak-s 60 --width 320 --height 240
-step python benchmarks/bench_sync.py --width 320 --height 240 --duration 3 --check
+step python benchmarks/bench_sync.py --width 320 --height 240 --duration 3 --readout-ms 25 --check
 echo "== tests"
 python -m pytest -q --durations=10 test "$@"

@@ -7,6 +7,7 @@ polygons projected from a known plate pose (the independent truth)."""
 import time
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
 from rclpy.node import Node
@@ -150,3 +151,30 @@ def test_a_clock_jump_back_resets_the_synchroniser_and_fusing_resumes_at_once(ro
     # The poses after the jump are the projected truth.
     last = driver.poses[-1].pose.position
     assert np.allclose([last.x, last.y, last.z], driver.pose.position, atol=1e-6)
+
+
+# --- rolling-shutter parameters -------------------------------------------------------------
+@pytest.mark.parametrize('readout, row, message', [
+    ([0.01, 0.02], 'first', 'one entry per camera'),
+    ([0.01, -0.02, 0.0], 'first', 'below its minimum'),
+    ([0.01, float('inf'), 0.0], 'first', 'finite and >= 0'),
+    ([0.01, 0.01, 0.01], 'top', 'not one of'),
+])
+def test_bad_rolling_shutter_parameters_are_refused_at_start_and_at_run_time(
+        ros_context, readout, row, message):
+    from rclpy.parameter import Parameter
+    from stewart_vision.ros.params import ParameterError
+    from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    with pytest.raises((ValueError, ParameterError), match=message):
+        PoseEstimatorNode(context=ros_context, parameter_overrides=[
+            Parameter('readout_s', value=readout), Parameter('stamp_row', value=row)])
+    node = PoseEstimatorNode(context=ros_context)
+    try:
+        result = node.set_parameters_atomically([Parameter('readout_s', value=readout),
+                                                 Parameter('stamp_row', value=row)])
+        assert not result.successful and message.split()[0] in result.reason, result
+        assert node.p['readout_s'] == [0.0, 0.0, 0.0] and node.p['stamp_row'] == 'first'
+        good = node.set_parameters([Parameter('readout_s', value=[0.02, 0.02, 0.03])])
+        assert good[0].successful and node.p['readout_s'] == [0.02, 0.02, 0.03]
+    finally:
+        node.destroy_node()

@@ -115,3 +115,44 @@ def test_mjpeg_sim_cameras_through_pipeline_give_leg_lengths_within_the_toleranc
     assert len(errors) >= 20, len(errors)
     assert max(errors) < LEG_TOLERANCE_M, max(errors)
     assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M / 2, errors
+
+
+@pytest.mark.parametrize('exposure_s', [0.0, 0.008])
+def test_a_rolling_shutter_shows_each_row_at_its_own_instant(exposure_s):
+    """A vertical edge moving at 2000 px/s: in every row the (exactly area-sampled) edge sits
+    where it was at that row's instant, to the renders' 1/16 px supersampling and 8 bits."""
+    from stewart_vision.sim.webcam import RollingShutter
+    h, w, speed, x0 = 60, 100, 2000.0, 50.0
+    shutter = RollingShutter(h, readout_s=0.02, exposure_s=exposure_s, stamp_fraction=0.5)
+    renders = []
+    for t in shutter.offsets_s:
+        x = x0 + speed * t
+        img = sm.render(w, h, [(sm.Polygon([[x, -5], [w + 5, -5], [w + 5, h + 5], [x, h + 5]]),
+                                (200, 200, 200))], background=(0, 0, 0))
+        renders.append(img)
+    assert len(renders) >= 6
+    img = shutter.compose(renders).astype(float)[..., 1]
+    edge = w - 0.5 - img.sum(axis=1) / 200.0              # the covered width gives the edge
+    want = x0 + speed * 0.02 * (np.arange(h) / (h - 1) - 0.5)
+    assert np.abs(edge - want).max() < 0.05, np.abs(edge - want).max()
+    assert edge[-1] - edge[0] == pytest.approx(speed * 0.02, abs=0.1)   # 40 px of skew
+
+
+def test_rolling_shutter_sim_cameras_through_pipeline_give_leg_lengths_within_the_tolerance(
+        ros_context, tmp_path):
+    """Free-running 10 Hz cameras with a 25 ms rolling shutter (sim time at 0.3x wall time,
+    so that the renders of every row keep up), the estimator told each camera's readout."""
+    from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
+                                      run_pipeline)
+    readout = 0.025
+    observer, t0 = run_pipeline(ros_context, tmp_path, {
+        '/**': {'ros__parameters': {
+            'width': 320, 'height': 240, 'rate_hz': 10.0, 'real_time_factor': 0.3,
+            'mujoco': {'trigger': 'free_running', 'readout_s': readout},
+            'readout_s': [readout] * 3}},
+        '/**/camera_b': {'ros__parameters': {'mujoco': {'phase_s': 0.031}}},
+        '/**/camera_c': {'ros__parameters': {'mujoco': {'phase_s': 0.067}}}}, run_s=12.0)
+    errors = leg_errors(observer, t0, t0 + 12.0)
+    assert len(errors) >= 8, len(errors)
+    assert max(errors) < LEG_TOLERANCE_M, max(errors)
+    assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M, errors

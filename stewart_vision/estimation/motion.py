@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from collections import deque
 import copy
+import math
 import dataclasses
 from dataclasses import dataclass
 
@@ -72,6 +73,14 @@ class RowTiming:
     readout_s: float
     height: int
     stamp_fraction: float = 0.0
+
+    @staticmethod
+    def per_camera(cameras, readout_s, stamp_row: str, heights: dict) -> dict:
+        """{camera: RowTiming} of the cameras with a rolling shutter (readout > 0), from one
+        readout per camera in ``cameras`` order; raises ValueError with what is allowed."""
+        check_rolling_shutter(cameras, readout_s, stamp_row)
+        return {c: RowTiming(float(r), int(heights[c]), STAMP_ROWS[stamp_row])
+                for c, r in zip(cameras, readout_s) if r > 0 and c in heights}
 
     def offsets_s(self, pixels: np.ndarray) -> np.ndarray:
         """Exposure instant minus the stamp (s) of each pixel (N, 2) (x, y), by its row."""
@@ -126,6 +135,21 @@ def skew_motion(twist: Twist, centre: np.ndarray, dt_s: float) -> Pose:
 def predict(pose: Pose, twist: Twist, dt_s: float) -> Pose:
     """``pose`` moved by ``twist`` over ``dt_s``."""
     return skew_motion(twist, pose.position, dt_s).compose(pose)
+
+
+def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
+    """Raise ValueError unless ``readout_s`` holds one finite readout >= 0 (s) per camera (all
+    zeros, a global shutter, may have any length) and ``stamp_row`` is one of
+    :data:`STAMP_ROWS`."""
+    values = list(readout_s or [])
+    if len(values) != len(cameras) and any(values):
+        raise ValueError(f'readout_s needs one entry per camera ({len(cameras)}: '
+                         f'{list(cameras)}), got {values}')
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in values):
+        raise ValueError(f'readout_s entries must be finite and >= 0 s (0: a global '
+                         f'shutter), got {values}')
+    if stamp_row not in STAMP_ROWS:
+        raise ValueError(f'stamp_row = {stamp_row!r} is not one of {list(STAMP_ROWS)}')
 
 
 class SkewCompensatedFusion:

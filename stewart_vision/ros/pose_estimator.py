@@ -33,14 +33,15 @@ from std_msgs.msg import Header
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
-from stewart_vision.estimation.motion import WINDOW_SETS, SkewCompensatedFusion
+from stewart_vision.estimation.motion import (STAMP_ROWS, WINDOW_SETS, RowTiming,
+                                              SkewCompensatedFusion, check_rolling_shutter)
 from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
                                             ns_to_stamp, pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import intra_process
-from stewart_vision.ros.params import declare_parameters
+from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.geometry.platform import load_platform
@@ -73,6 +74,13 @@ SPECS = (
           min_value=3, max_value=30),
     Param('velocity_window_s', 1.0, 'Sets older than this before the newest leave the motion '
           'window (a longer gap starts it again)', min_value=0.01, max_value=10.0, unit='s'),
+    Param('readout_s', (0.0, 0.0, 0.0), 'Rolling shutter: per camera (cameras order) the '
+          'time from the first row\'s exposure to the last row\'s; 0: a global shutter. Each '
+          'corner is fitted at its own row\'s instant', min_value=0.0, read_only=False,
+          unit='s'),
+    Param('stamp_row', 'first', 'The row whose exposure instant the image stamp marks: '
+          'first (V4L2 UVC drivers stamp the start of the frame\'s exposure), middle or last',
+          choices=tuple(STAMP_ROWS), read_only=False),
     Param('extrinsics_file', '', 'Camera poses YAML (calibrate_extrinsics); empty: use the '
           '<camera>/camera_pose topics'),
     Param('paper_calibration_file', '', 'paper: gains and zero points YAML; empty: calibrate '
@@ -95,6 +103,10 @@ class PoseEstimatorNode(BaseNode):
         self.p = declare_parameters(self, SPECS)
         self.platform = load_platform(self.p['platform_file'] or None)
         self.cameras = check_camera_names(self.p['cameras'], self.platform, exact=True)
+        check_rolling_shutter(self.cameras, self.p['readout_s'], self.p['stamp_row'])
+        self.add_on_set_parameters_callback(on_dynamic_update(
+            SPECS, self.p, lambda candidate: None, lambda candidate: check_rolling_shutter(
+                self.cameras, candidate['readout_s'], candidate['stamp_row'])))
         self.fixed_poses = (load_extrinsics(self.p['extrinsics_file'])
                             if self.p['extrinsics_file'] else None)
         if self.fixed_poses is not None:
@@ -211,7 +223,10 @@ class PoseEstimatorNode(BaseNode):
             return
         measurements = {c: measurement_from_corners(c, corners, self.models[c])
                         for c, corners in frame_set.items.items()}
-        result, twist = self.fusion.fuse(measurements, frame_set.stamps, frame_set.stamp_ns)
+        rows = RowTiming.per_camera(self.cameras, self.p['readout_s'], self.p['stamp_row'],
+                                    {c: self.infos[c].height for c in self.cameras})
+        result, twist = self.fusion.fuse(measurements, frame_set.stamps, frame_set.stamp_ns,
+                                         rows)
         if not result.valid:
             self.rejected += 1
             self.last_reason = result.reason

@@ -136,6 +136,12 @@ class MujocoSource:
         read; the camera node's mujoco backend renders at the sim's trigger or ticks.)"""
         return deliver(self._render(pose), self.encoding, self.jpeg_quality)
 
+    def render_rolling(self, poses, shutter) -> np.ndarray:
+        """The image of a rolling shutter (:class:`~stewart_vision.sim.webcam.RollingShutter`)
+        from the plate's poses at its ``offsets_s``, as the webcam delivers it."""
+        return deliver(shutter.compose([self._render(p) for p in poses]), self.encoding,
+                       self.jpeg_quality)
+
     def _render(self, pose: Pose) -> np.ndarray:
         if self.scene is not None:
             return self.scene.render(pose, self.name)

@@ -66,3 +66,45 @@ def deliver(rgb: np.ndarray, encoding: str, jpeg_quality: int = 80) -> np.ndarra
     if encoding == 'mjpeg':
         return jpeg_round_trip(rgb, jpeg_quality)
     raise ValueError(f'encoding {encoding!r} is not one of {list(ENCODINGS)}')
+
+
+class RollingShutter:
+    """The rows of a rolling-shutter camera, each exposed at its own instant.
+
+    Row ``y`` of an ``height``-row image is centred on ``readout_s * (y / (height - 1) -
+    stamp_fraction)`` after the image stamp (the stamp marks the row ``stamp_fraction`` of the
+    way down: 0 the first row, as a V4L2 UVC driver's start-of-exposure stamp) and integrates
+    the scene over ``exposure_s`` about it. The scene is rendered at :attr:`offsets_s`, at most
+    ``max_step_s`` apart, and each row is the exposure average of the renders interpolated
+    linearly in time: the edge fit measures a blend of two renders as the edge between them, so
+    the rows move continuously, not in bands (error ~ acceleration x step^2 / 8: 0.6 um at
+    4 ms on the demo trajectory).
+    """
+
+    def __init__(self, height: int, readout_s: float, exposure_s: float = 0.0,
+                 stamp_fraction: float = 0.0, max_step_s: float = 0.004, samples: int = 16):
+        if not (readout_s >= 0 and exposure_s >= 0 and max_step_s > 0):
+            raise ValueError('readout_s and exposure_s must be >= 0, max_step_s > 0')
+        rows = readout_s * (np.arange(height) / max(height - 1, 1) - stamp_fraction)
+        within = (np.arange(samples) + 0.5) / samples - 0.5 if exposure_s > 0 else np.zeros(1)
+        t = rows[:, None] + exposure_s * within[None, :]        # (H, samples)
+        lo, hi = float(t.min()), float(t.max())
+        steps = max(1, int(np.ceil((hi - lo) / max_step_s - 1e-9)))
+        self.offsets_s = np.linspace(lo, hi, steps + 1) if hi > lo else np.array([lo])
+        weights = np.zeros((height, len(self.offsets_s)))
+        if len(self.offsets_s) == 1:
+            weights[:, 0] = 1.0
+        else:
+            step = self.offsets_s[1] - self.offsets_s[0]
+            k = np.clip(np.floor((t - lo) / step).astype(int), 0, len(self.offsets_s) - 2)
+            u = (t - self.offsets_s[k]) / step
+            for j in range(t.shape[1]):
+                np.add.at(weights, (np.arange(height), k[:, j]), (1 - u[:, j]) / t.shape[1])
+                np.add.at(weights, (np.arange(height), k[:, j] + 1), u[:, j] / t.shape[1])
+        self.weights = weights.astype(np.float32)               # (H, renders)
+
+    def compose(self, renders) -> np.ndarray:
+        """The image from the renders at :attr:`offsets_s` (each (H, W, 3) uint8)."""
+        stack = np.asarray(renders, dtype=np.float32)           # (K, H, W, 3)
+        out = np.einsum('hk,khwc->hwc', self.weights, stack)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
