@@ -42,7 +42,8 @@ class FakeCapture:
 
     def get(self, prop):
         import cv2
-        assert prop == cv2.CAP_PROP_POS_MSEC
+        if prop != cv2.CAP_PROP_POS_MSEC:
+            return -1.0                              # no such property (the read-backs)
         return self.capture_ms
 
     def release(self):

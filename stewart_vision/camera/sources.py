@@ -32,9 +32,11 @@ class CameraSourceError(RuntimeError):
 @dataclass(frozen=True)
 class Frame:
     """One frame: the RGB uint8 image (H, W, 3) and its capture stamp on the node's clock (ns),
-    None where the source has none (the node stamps it when it publishes)."""
+    None where the source has none (the node stamps it when it publishes); ``jpeg``: the
+    bytes of the JPEG the image was decoded from, where a device sent one (V4L2 MJPEG)."""
     image: np.ndarray
     stamp_ns: int | None = None
+    jpeg: bytes | None = None     # the JPEG the device sent, unchanged (V4L2 MJPEG), else None
 
 
 @runtime_checkable
@@ -102,56 +104,149 @@ class DriverClock:
 
 
 class V4l2Source:
-    """A real camera through OpenCV's V4L2 capture.
+    """A real camera through OpenCV's V4L2 capture, as a driver
+    (:mod:`stewart_vision.camera.v4l2_device`): the pixel format (``pixel_format``: auto |
+    mjpeg | yuyv) and the controls (``controls``: {name: value}, names of
+    ``v4l2_device.CONTROLS``) are set and read back (:attr:`report`).
 
     With ``node_clock_ns`` (a function returning the node clock in ns), :attr:`last_stamp_ns`
     is the frame's driver capture time mapped onto that clock (:class:`DriverClock`);
-    without it, None.
+    without it, None. On an MJPEG stream :attr:`last_jpeg` (and ``Frame.jpeg``) is the
+    frame's JPEG as the device sent it (OpenCV's raw buffer, CAP_PROP_CONVERT_RGB 0), which a
+    compressed image can carry unchanged; else None.
+
+    Without :meth:`start`, :meth:`read` and :meth:`next_frame` read the device on the
+    caller's thread. After it, a capture thread owns the device, keeps only the newest frame,
+    reopens a lost device with back-off (controls re-applied), and :meth:`next_frame` returns
+    the newest frame not taken yet or None at once. ``open_capture(device)`` makes a capture
+    object (cv2.VideoCapture's surface; default: ``cv2.VideoCapture(device, CAP_V4L2)``);
+    ``capture`` is an already open one.
     """
 
     def __init__(self, device: str, width: int, height: int, fps: float,
-                 node_clock_ns=None, capture=None, camera: CameraModel | None = None):
-        import cv2
+                 node_clock_ns=None, capture=None, camera: CameraModel | None = None,
+                 pixel_format: str = 'auto', controls: dict | None = None, open_capture=None):
+        from stewart_vision.camera import v4l2_device
         self.camera = camera
+        if isinstance(device, str) and device.isdigit():
+            device = f'/dev/video{device}'
+        self.device = device
+        self.size, self.fps = (width, height), fps
+        self.pixel_format, self.controls = pixel_format, dict(controls or {})
+        self._default_open = open_capture is None
+        self._open_capture = open_capture or _open_v4l2
         if capture is None:
-            if isinstance(device, str) and device.isdigit():
-                device = f'/dev/video{device}'
-            if not os.path.exists(device):
+            if self._default_open and not os.path.exists(device):
                 present = sorted(glob.glob('/dev/video*'))
                 raise CameraSourceError(
                     f'camera device {device} does not exist (present: {present or "none"}); '
                     'plug the camera in or set the device parameter')
-            capture = cv2.VideoCapture(device, cv2.CAP_V4L2)
+            capture = self._open_capture(device)
         cap = capture
-        if not cap.isOpened():
+        if cap is None or not cap.isOpened():
             raise CameraSourceError(f'cannot open {device}: busy (used by another program) or '
                                     'not a video capture device')
-        cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
-        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
-        cap.set(cv2.CAP_PROP_FPS, fps)
-        self.device, self.cap = device, cap
+        try:
+            self.report = v4l2_device.configure_capture(cap, width, height, fps, pixel_format,
+                                                        self.controls)
+        except ValueError as exc:
+            cap.release()
+            raise CameraSourceError(str(exc)) from None
+        self.cap = cap
         self.clock = DriverClock(node_clock_ns) if node_clock_ns is not None else None
         self.last_stamp_ns: int | None = None
+        self.last_jpeg: bytes | None = None
+        self.capture_thread = None
+
+    def _grab(self) -> Frame | None:
+        """One read of the device: the frame, None when it delivered none; BadFrame for one
+        that cannot be decoded."""
+        import cv2
+        from stewart_vision.camera.v4l2_device import decode_frame
+        ok, raw = self.cap.read()
+        if not ok or raw is None:
+            return None
+        stamp = None
+        if self.clock is not None:
+            stamp = self.clock.stamp_ns(float(self.cap.get(cv2.CAP_PROP_POS_MSEC)))
+        image, jpeg = decode_frame(raw)
+        return Frame(image, stamp, jpeg)
+
+    def _reopen(self) -> bool:
+        from stewart_vision.camera import v4l2_device
+        if self._default_open and not os.path.exists(self.device):
+            return False
+        cap = self._open_capture(self.device)
+        if cap is None or not cap.isOpened():
+            if cap is not None:
+                cap.release()
+            return False
+        self.report = v4l2_device.configure_capture(cap, *self.size, self.fps,
+                                                    self.pixel_format, self.controls)
+        self.cap = cap
+        return True
+
+    def _release(self) -> None:
+        if self.cap is not None:
+            cap, self.cap = self.cap, None
+            cap.release()
+
+    def _took(self, frame: Frame) -> Frame:
+        self.last_stamp_ns, self.last_jpeg = frame.stamp_ns, frame.jpeg
+        return frame
 
     def read(self) -> np.ndarray:
-        import cv2
-        ok, frame = self.cap.read()
-        if not ok or frame is None:
+        """The next frame's RGB image, read on this thread (not after :meth:`start`)."""
+        from stewart_vision.camera.v4l2_device import BadFrame
+        if self.cap is None:
+            raise CameraSourceError(f'{self.device} is closed')
+        try:
+            frame = self._grab()
+        except BadFrame as exc:
+            raise CameraSourceError(f'{self.device}: {exc}') from None
+        if frame is None:
             raise CameraSourceError(f'{self.device} returned no frame (unplugged?)')
-        if self.clock is not None:
-            self.last_stamp_ns = self.clock.stamp_ns(float(self.cap.get(cv2.CAP_PROP_POS_MSEC)))
-        return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+        return self._took(frame).image
 
-    def next_frame(self) -> Frame:
-        """The next frame, stamped with its driver capture time (None without a node clock)."""
+    def start(self, on_frame=None, log=None, **retry) -> None:
+        """Hand the device to a capture thread (see the class doc); ``on_frame()`` is called
+        on it after each new frame, ``log(message)`` when the device is lost or back;
+        ``retry``: ``retry_first_s``, ``retry_max_s``, ``silent_s`` of NewestFrameThread."""
+        from stewart_vision.camera.v4l2_device import NewestFrameThread
+        if self.capture_thread is None:
+            silent = min(0.5, max(0.2, 3.0 / self.fps)) if self.fps else 0.5
+            retry.setdefault('silent_s', silent)
+            self.capture_thread = NewestFrameThread(
+                self._grab, self._reopen, self._release, name=f'v4l2 {self.device}',
+                on_frame=on_frame, log=log, **retry)
+
+    def next_frame(self) -> Frame | None:
+        """The next frame, stamped with its driver capture time (None without a node clock);
+        after :meth:`start` the newest one not taken yet, None when there is none."""
+        if self.capture_thread is not None:
+            frame = self.capture_thread.take()
+            return None if frame is None else self._took(frame)
         image = self.read()
-        return Frame(image, self.last_stamp_ns)
+        return Frame(image, self.last_stamp_ns, self.last_jpeg)
+
+    def health(self, now: float | None = None):
+        """The capture thread's :class:`~stewart_vision.camera.v4l2_device.Health` (None
+        before :meth:`start`)."""
+        return None if self.capture_thread is None else self.capture_thread.health(now)
 
     def camera_info(self) -> CameraModel:
         return _camera_info(self)
 
     def close(self) -> None:
-        self.cap.release()
+        if self.capture_thread is not None:
+            self.capture_thread.stop()       # the thread releases the device
+        else:
+            self._release()
+
+
+def _open_v4l2(device: str):
+    import cv2
+    return cv2.VideoCapture(device, cv2.CAP_V4L2)
 
 
 def list_image_files(folder: str) -> list[str]:
