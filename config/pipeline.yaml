@@ -24,7 +24,9 @@
       encoding: rgb8
       jpeg_quality: 80
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
-    v4l2: {device: /dev/video0}
+    v4l2: {device: /dev/video0, pixel_format: auto, exposure_auto: keep, exposure_time_us: -1,
+      focus_auto: keep, focus_absolute: -1, white_balance_auto: keep, white_balance_temperature: -1,
+      gain: -1}
     file: {path: '', loop: true}
     bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
 /**/camera_b:
@@ -46,7 +48,9 @@
       encoding: rgb8
       jpeg_quality: 80
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
-    v4l2: {device: /dev/video0}
+    v4l2: {device: /dev/video0, pixel_format: auto, exposure_auto: keep, exposure_time_us: -1,
+      focus_auto: keep, focus_absolute: -1, white_balance_auto: keep, white_balance_temperature: -1,
+      gain: -1}
     file: {path: '', loop: true}
     bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
 /**/camera_c:
@@ -68,7 +72,9 @@
       encoding: rgb8
       jpeg_quality: 80
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
-    v4l2: {device: /dev/video0}
+    v4l2: {device: /dev/video0, pixel_format: auto, exposure_auto: keep, exposure_time_us: -1,
+      focus_auto: keep, focus_absolute: -1, white_balance_auto: keep, white_balance_temperature: -1,
+      gain: -1}
     file: {path: '', loop: true}
     bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
 /**/marker_detector:

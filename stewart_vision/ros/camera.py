@@ -25,7 +25,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from stewart_vision.ros.base_node import BaseNode
-from stewart_vision.monitoring.status import WARN, FrequencyStatus, Status
+from stewart_vision.monitoring.status import WARN, FrequencyStatus, Status, worst
 from stewart_vision.ros.camera_backends import BACKENDS, RENAMED, SPECS as BACKEND_SPECS
 from stewart_vision.ros.conversions import camera_info_msg, pose_to_msg
 from stewart_vision.ros.diagnostics import Updater
@@ -109,9 +109,11 @@ class CameraNode(BaseNode):
             level = max(level, WARN)
             message += (f'; dropping {dropping:.1f} frames/s ({self.dropped} dropped in all): '
                         'the renderer cannot keep the frame rate')
-        return Status(level, message, {**s.values, 'frames': self.frames,
-                                       'frames_dropped': self.dropped,
-                                       'backend': self.p['backend']})
+        status = Status(level, message, {**s.values, 'frames': self.frames,
+                                         'frames_dropped': self.dropped,
+                                         'backend': self.p['backend']})
+        device = getattr(getattr(self, 'backend', None), 'status', None)   # v4l2: the device
+        return worst([status, device(now)]) if device else status
 
     def drop(self, count: int = 1) -> None:
         """Count frames the camera did not deliver (captures or triggers it was too late for)."""
