@@ -13,8 +13,8 @@ from fake_v4l2 import MJPG, YUYV, FakeDevice, frame_number
 from stewart_vision.camera.sources import CameraSourceError, V4l2Source
 from stewart_vision.camera.v4l2_device import decode_frame, fourcc_text
 
-MANUAL = {'exposure_auto': 'off', 'exposure_time_us': 10000, 'focus_auto': 'off',
-          'focus_absolute': 30, 'white_balance_auto': 'off',
+MANUAL = {'exposure_auto': 'manual', 'exposure_time_us': 10000, 'focus_auto': 'manual',
+          'focus_absolute': 30, 'white_balance_auto': 'manual',
           'white_balance_temperature': 5000, 'gain': 12}
 
 
@@ -49,15 +49,15 @@ def test_controls_are_set_in_device_units_read_back_and_reported():
     report = source.report
     assert report.warnings == ()
     values = report.values()
-    assert values['exposure_auto'] == 'off (1)' and values['exposure_time_us'] == '10000'
-    assert values['focus_auto'] == 'off (0)' and values['gain'] == '12'
+    assert values['exposure_auto'] == 'manual (1)' and values['exposure_time_us'] == '10000'
+    assert values['focus_auto'] == 'manual (0)' and values['gain'] == '12'
     assert values['buffer_size'] == 1 and values['device_size'] == '160x120'
     source.close()
 
 
 def test_keep_leaves_a_control_alone_and_still_reports_it():
     device = FakeDevice()
-    source = source_on(device, controls={'exposure_auto': 'off', 'focus_auto': 'off'})
+    source = source_on(device, controls={'exposure_auto': 'manual', 'focus_auto': 'manual'})
     cap = device.captures[-1]
     touched = {p for p, _ in cap.sets}
     assert cv2.CAP_PROP_GAIN not in touched and cv2.CAP_PROP_EXPOSURE not in touched
@@ -84,16 +84,16 @@ def test_a_control_the_device_lacks_or_clamps_is_a_warning_naming_it_not_a_crash
 
 
 @pytest.mark.parametrize('controls,named', [
-    ({}, ('exposure_auto is on', 'focus_auto is on')),               # the device's own: auto
-    ({'exposure_auto': 'on', 'focus_auto': 'off'}, ('exposure_auto is on',)),
-    ({'exposure_auto': 'off', 'focus_auto': 'on'}, ('focus_auto is on',))])
+    ({}, ('exposure_auto is auto', 'focus_auto is auto')),               # the device's own: auto
+    ({'exposure_auto': 'auto', 'focus_auto': 'manual'}, ('exposure_auto is auto',)),
+    ({'exposure_auto': 'manual', 'focus_auto': 'auto'}, ('focus_auto is auto',))])
 def test_auto_exposure_or_autofocus_on_is_a_warning_that_the_calibration_does_not_hold(
         controls, named):
     device = FakeDevice()
     source = source_on(device, controls=controls)
     calibration = [w for w in source.report.warnings if 'calibration does not hold' in w]
     assert [w.split(':')[0] for w in calibration] == list(named)
-    if controls.get('exposure_auto') == 'on':
+    if controls.get('exposure_auto') == 'auto':
         assert device.captures[-1].controls[cv2.CAP_PROP_AUTO_EXPOSURE] == 3
     source.close()
 

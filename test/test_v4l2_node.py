@@ -19,7 +19,7 @@ from stewart_vision.ros.camera import CameraNode
 from stewart_vision.ros.qos import SENSOR_QOS
 
 OK, WARN, ERROR = 0, 1, 2
-MANUAL = {'exposure_auto': 'off', 'exposure_time_us': 10000, 'focus_auto': 'off',
+MANUAL = {'exposure_auto': 'manual', 'exposure_time_us': 10000, 'focus_auto': 'manual',
           'focus_absolute': 30, 'gain': 12}
 
 
@@ -64,7 +64,7 @@ def test_an_unplug_is_an_error_within_a_second_and_a_replug_resumes_by_itself(
     try:
         assert g.spin.wait_for(lambda: len(g.images) >= 10 and g.first_status(0, OK), 10.0)
         ok = g.first_status(0, OK)
-        assert ok[3]['exposure_auto'] == 'off (1)' and ok[3]['gain'] == '12'
+        assert ok[3]['exposure_auto'] == 'manual (1)' and ok[3]['gain'] == '12'
         assert ok[3]['pixel_format'] == 'YUYV'
 
         device.unplug()
@@ -97,13 +97,13 @@ def test_a_missing_control_and_auto_exposure_are_warnings_naming_them(
         ros_context, tmp_path, monkeypatch):
     device = FakeDevice(formats=(YUYV,), controls={cv2.CAP_PROP_AUTO_EXPOSURE: 3,
                                                    cv2.CAP_PROP_EXPOSURE: 100})
-    g = Graph(ros_context, tmp_path, monkeypatch, device, gain=12, focus_auto='off')
+    g = Graph(ros_context, tmp_path, monkeypatch, device, gain=12, focus_auto='manual')
     try:
         assert g.spin.wait_for(lambda: len(g.images) >= 5 and g.first_status(0, WARN), 10.0)
         warn = g.first_status(0, WARN)
         assert 'v4l2.gain: the device has no such control (CAP_PROP_GAIN)' in warn[2]
         assert 'v4l2.focus_auto: the device has no such control' in warn[2]
-        assert 'exposure_auto is on' in warn[2]
-        assert warn[3]['gain'] == 'n/a' and warn[3]['exposure_auto'] == 'on (3)'
+        assert 'exposure_auto is auto' in warn[2]
+        assert warn[3]['gain'] == 'n/a' and warn[3]['exposure_auto'] == 'auto (3)'
     finally:
         g.spin.stop()

@@ -28,14 +28,15 @@ import time
 import numpy as np
 
 PIXEL_FORMATS = {'auto': None, 'mjpeg': 'MJPG', 'yuyv': 'YUYV'}
-SWITCH = ('keep', 'on', 'off')
+# auto | manual, not on | off: YAML (a params file, -p x:=off) reads those as booleans
+SWITCH = ('keep', 'auto', 'manual')
 KEEP_VALUE = -1
 RETRY_FIRST_S, RETRY_MAX_S = 0.5, 5.0
 
 
 @dataclass(frozen=True)
 class Control:
-    """One camera control, parameter ``v4l2.<name>``: a switch (keep | on | off) or a value
+    """One camera control, parameter ``v4l2.<name>``: a switch (keep | auto | manual) or a value
     (an int; -1 keeps the device's), set as ``prop`` in device units (``scale`` device units
     per parameter unit)."""
     name: str
@@ -54,7 +55,7 @@ class Control:
 
     def device_value(self, value) -> float:
         if self.switch:
-            return float(self.on if value == 'on' else self.off)
+            return float(self.on if value == 'auto' else self.off)
         return float(value) * self.scale
 
     def shown(self, device) -> str:
@@ -62,26 +63,27 @@ class Control:
         if device is None:
             return 'n/a'
         if self.switch:
-            return f'{"off" if round(device) == self.off else "on"} ({device:g})'
+            return f'{"manual" if round(device) == self.off else "auto"} ({device:g})'
         return f'{device / self.scale:g}'
 
 
 # Auto modes before the values they govern (a driver refuses an exposure time while auto).
 CONTROLS = (
-    Control('exposure_auto', 'CAP_PROP_AUTO_EXPOSURE', 'Auto exposure (V4L2 exposure_auto: '
-            'off = 1 manual, on = 3 aperture priority); keep: the device\'s', switch=True,
+    Control('exposure_auto', 'CAP_PROP_AUTO_EXPOSURE', 'Exposure mode (V4L2 exposure_auto: '
+            'manual = 1, auto = 3 aperture priority); keep: the device\'s', switch=True,
             on=3, off=1, invalidates_calibration='the brightness, and so the edges the '
             'detector fits, change from frame to frame'),
     Control('exposure_time_us', 'CAP_PROP_EXPOSURE', 'Exposure time (V4L2 exposure_absolute, '
-            'in 100 us steps; needs exposure_auto off); -1: keep', scale=0.01, unit='us'),
-    Control('focus_auto', 'CAP_PROP_AUTOFOCUS', 'Autofocus; keep: the device\'s', switch=True,
+            'in 100 us steps; needs exposure_auto manual); -1: keep', scale=0.01, unit='us'),
+    Control('focus_auto', 'CAP_PROP_AUTOFOCUS', 'Focus mode (autofocus); keep: the device\'s',
+            switch=True,
             invalidates_calibration='the focal length and distortion move with the focus'),
     Control('focus_absolute', 'CAP_PROP_FOCUS', 'Focus position (device units; needs '
-            'focus_auto off); -1: keep'),
-    Control('white_balance_auto', 'CAP_PROP_AUTO_WB', 'Auto white balance; keep: the '
+            'focus_auto manual); -1: keep'),
+    Control('white_balance_auto', 'CAP_PROP_AUTO_WB', 'White balance mode; keep: the '
             'device\'s', switch=True),
     Control('white_balance_temperature', 'CAP_PROP_WB_TEMPERATURE', 'White balance '
-            'temperature (needs white_balance_auto off); -1: keep', unit='K'),
+            'temperature (needs white_balance_auto manual); -1: keep', unit='K'),
     Control('gain', 'CAP_PROP_GAIN', 'Gain (device units); -1: keep'),
 )
 CONTROL_NAMES = tuple(c.name for c in CONTROLS)
@@ -207,9 +209,9 @@ def configure_capture(cap, width: int, height: int, fps: float, pixel_format: st
         if s.problem:
             warnings.append(s.problem)
         if s.auto_on and s.control.invalidates_calibration:
-            warnings.append(f'{s.control.name} is on: {s.control.invalidates_calibration}, '
+            warnings.append(f'{s.control.name} is auto: {s.control.invalidates_calibration}, '
                             f'so the calibration does not hold; set v4l2.{s.control.name}: '
-                            'off')
+                            'manual')
     read_w, read_h = _read(cap, cv2.CAP_PROP_FRAME_WIDTH), _read(cap, cv2.CAP_PROP_FRAME_HEIGHT)
     read_fps = _read(cap, cv2.CAP_PROP_FPS)
     return DeviceReport(got, int(read_w or 0), int(read_h or 0), float(read_fps or 0.0),
