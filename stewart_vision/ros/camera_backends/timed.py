@@ -1,6 +1,7 @@
-"""What the timer-driven backends (``v4l2``, ``file``) share: the camera model from
-``camera_info_file`` (required) and ``extrinsics_file``, and a timer at ``rate_hz`` that
-publishes the source's next frame (stamped with its capture time, else the timer's)."""
+"""What the ``file`` and ``v4l2`` backends share: the camera model from ``camera_info_file``
+(required) and ``extrinsics_file``; and the timer of ``file``, at ``rate_hz``, that publishes
+the source's next frame (stamped with its capture time, else the timer's). ``v4l2`` is woken
+by its capture thread instead (camera_backends/v4l2.py)."""
 
 from __future__ import annotations
 
