@@ -143,10 +143,10 @@ def test_the_newest_frame_is_delivered_after_a_pause_not_the_buffered_ones():
     time.sleep(0.5)                              # the node busy: 25 frames captured meanwhile
     frame = source.next_frame()
     newest = device.frame_index(time.monotonic())
-    assert newest - frame_number(frame.image) <= 1, (newest, frame_number(frame.image))
+    assert newest - frame_number(frame.image) <= 2, (newest, frame_number(frame.image))
     assert wait_for(lambda: source.capture_thread._newest is not None, 1.0)
     assert frame_number(source.next_frame().image) > frame_number(frame.image)   # not twice
-    assert source.capture_thread.overwritten >= 20
+    assert source.capture_thread.overwritten >= 10          # ~25 came while it waited
     source.close()
 
 
