@@ -14,7 +14,10 @@
     rate_hz: 10.0
     qos: sensor_data
     platform_file: ''
+    frame_id: ''
+    camera_info_url: ''
     camera_info_file: ''
+    compressed: {jpeg_quality: 80}
     extrinsics_file: ''
     mujoco:
       trigger: sync
@@ -36,7 +39,10 @@
     rate_hz: 10.0
     qos: sensor_data
     platform_file: ''
+    frame_id: ''
+    camera_info_url: ''
     camera_info_file: ''
+    compressed: {jpeg_quality: 80}
     extrinsics_file: ''
     mujoco:
       trigger: sync
@@ -58,7 +64,10 @@
     rate_hz: 10.0
     qos: sensor_data
     platform_file: ''
+    frame_id: ''
+    camera_info_url: ''
     camera_info_file: ''
+    compressed: {jpeg_quality: 80}
     extrinsics_file: ''
     mujoco:
       trigger: sync

@@ -1,19 +1,22 @@
 """What the timer-driven backends (``v4l2``, ``file``) share: the camera model from
-``camera_info_file`` (required) and ``extrinsics_file``, and a timer at ``rate_hz`` that
-publishes the source's next frame (stamped with its capture time, else the timer's)."""
+``camera_info_url`` / ``camera_info_file`` (one of them required) and ``extrinsics_file``, and a
+timer at ``rate_hz`` that publishes the source's next frame (stamped with its capture time,
+else the timer's; a frame with ``jpeg`` bytes, a device's own JPEG, goes onto
+image_raw/compressed unchanged)."""
 
 from __future__ import annotations
 
-from stewart_vision.camera.sources import (CameraSourceError, camera_from_files,
-                                           check_camera_matches)
+from stewart_vision.camera.sources import CameraSourceError, check_camera_matches, with_extrinsics
 from stewart_vision.ros.conversions import ns_to_stamp
 
 
 def camera_of(node, backend: str):
-    if not node.p['camera_info_file']:
-        raise ValueError(f'backend {backend} needs camera_info_file (a '
+    camera, _ = node.calibration()
+    if camera is None:
+        raise ValueError(f'backend {backend} needs a calibration: camera_info_url, '
+                         f'{node.calibration_url.path} or camera_info_file (a '
                          'camera_calibration_parsers YAML; see calibrate_intrinsics)')
-    return camera_from_files(node.name, node.p['camera_info_file'], node.p['extrinsics_file'])
+    return with_extrinsics(camera, node.p['extrinsics_file'])
 
 
 class TimedBackend:
@@ -30,14 +33,15 @@ class TimedBackend:
             frame = self.source.next_frame()
             if frame is None:
                 return
-            check_camera_matches(self.camera, frame.image)
+            check_camera_matches(node.camera, frame.image)
         except CameraSourceError as exc:
             node.get_logger().error(str(exc), throttle_duration_sec=5.0)
             return
         # v4l2: the driver's capture time on the node clock; file: the timer's time.
         stamp = frame.stamp_ns
         node.publish(frame.image,
-                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg())
+                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg(),
+                     jpeg=getattr(frame, 'jpeg', None))
 
     def close(self) -> None:
         self.source.close()
