@@ -29,7 +29,8 @@
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     v4l2: {device: /dev/video0}
     file: {path: '', loop: true}
-    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
+    bag: {path: '', topic: '', camera_info_topic: '', replay_rate: 1.0, replay_start_s: 0.0,
+      replay_delay_s: 2.0}
 /**/camera_b:
   ros__parameters:
     camera_name: camera_b
@@ -54,7 +55,8 @@
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     v4l2: {device: /dev/video0}
     file: {path: '', loop: true}
-    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
+    bag: {path: '', topic: '', camera_info_topic: '', replay_rate: 1.0, replay_start_s: 0.0,
+      replay_delay_s: 2.0}
 /**/camera_c:
   ros__parameters:
     camera_name: camera_c
@@ -79,7 +81,8 @@
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
     v4l2: {device: /dev/video0}
     file: {path: '', loop: true}
-    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
+    bag: {path: '', topic: '', camera_info_topic: '', replay_rate: 1.0, replay_start_s: 0.0,
+      replay_delay_s: 2.0}
 /**/marker_detector:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]

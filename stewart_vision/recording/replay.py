@@ -19,6 +19,13 @@ Compressed images. A bag recorded with ``record --compressed`` holds
 rgb8 sensor_msgs/Image with the recorded header, so what replays it sees a raw image either
 way. The raw topic is used when the bag has both. A recorded image that does not decode is
 skipped and counted (``undecodable``).
+
+Bags from other drivers. ``topic`` names the image topic to replay whatever its name
+(``/usb_cam/image_raw/compressed``, ``/camera1/image_raw``), and ``info_topic`` its
+camera_info (default: ``camera_info`` beside it, as camera_info_manager publishes it). A bag
+without camera_info replays too: its frames carry none (``info_cdr`` None) and
+:meth:`BagSource.camera_info` is None, so the caller supplies the lens (the camera node's
+camera_info_url / camera_info_file).
 """
 
 from __future__ import annotations
@@ -46,15 +53,36 @@ class BagError(ValueError):
 @dataclass(frozen=True)
 class RecordedFrame:
     """One recorded frame: its header stamp (ns, as recorded) and the CDR of its
-    sensor_msgs/Image and of the camera_info that goes with it."""
+    sensor_msgs/Image and of the camera_info that goes with it (None: the bag has none)."""
     stamp_ns: int
     image_cdr: bytes
-    info_cdr: bytes
+    info_cdr: bytes | None
 
 
 def _header_stamp_ns(store, raw: bytes, msgtype: str) -> int:
     msg = store.deserialize_cdr(raw, msgtype)
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _named_topic(connections, topic: str, msgtypes: tuple[str, ...], path, what: str):
+    """The connections of ``topic`` (a leading slash optional) whose type is one of
+    ``msgtypes``; BagError listing the bag's topics of those types when there is none."""
+    want = '/' + topic.strip().lstrip('/')
+    matches = [c for c in connections if c.topic == want and c.msgtype in msgtypes]
+    if not matches:
+        have = sorted({c.topic for c in connections if c.msgtype in msgtypes})
+        raise BagError(f'bag {path} has no {what} topic {want} (its {what} topics: '
+                       f'{", ".join(have) or "none"})')
+    return matches
+
+
+def camera_info_beside(image_topic: str) -> str:
+    """The camera_info topic a driver publishes beside ``image_topic``:
+    ``/usb_cam/image_raw/compressed`` and ``/usb_cam/image_raw`` -> ``/usb_cam/camera_info``."""
+    topic = '/' + image_topic.strip().lstrip('/')
+    if topic.endswith(f'/{COMPRESSED_LEAF}'):
+        topic = topic[:-len('/compressed')]
+    return topic.rsplit('/', 1)[0] + '/camera_info'
 
 
 def _find_topic(connections, camera: str, leaf: str, msgtype: str, namespace: str):
@@ -79,12 +107,18 @@ class BagSource:
         camera: camera name; its topics are ``<namespace>/<camera>/image_raw`` and
             ``.../camera_info`` (else the bag's only ``*/<camera>/image_raw``).
         namespace: the namespace the camera was recorded in.
+        topic: the image topic to replay instead (Image or CompressedImage; another
+            driver's name), '' for the camera's own.
+        info_topic: its CameraInfo topic; '' for the one beside ``topic`` (when the bag has
+            it), or the camera's own.
 
     Raises:
-        BagError: missing or unreadable bag, or no images or camera_info for this camera.
+        BagError: missing or unreadable bag, no images for this camera, or a ``topic`` or
+        ``info_topic`` the bag does not have.
     """
 
-    def __init__(self, path: str | os.PathLike, camera: str, namespace: str = '/stewart'):
+    def __init__(self, path: str | os.PathLike, camera: str, namespace: str = '/stewart',
+                 topic: str = '', info_topic: str = ''):
         from rosbags.rosbag2 import Reader
         self.path = Path(path)
         if not str(path):
@@ -103,30 +137,49 @@ class BagSource:
         except Exception as exc:  # noqa: BLE001 - rosbags raises several kinds
             raise BagError(f'cannot read bag {self.path}: {exc}') from None
         conns = self._reader.connections
-        self._images = _find_topic(conns, camera, 'image_raw', IMAGE_TYPE, namespace)
-        self._image_type = IMAGE_TYPE
         self.undecodable = 0
-        if not sum(c.msgcount for c in self._images):
-            compressed = _find_topic(conns, camera, COMPRESSED_LEAF, COMPRESSED_TYPE, namespace)
-            if sum(c.msgcount for c in compressed):
-                self._images, self._image_type = compressed, COMPRESSED_TYPE
-        self._infos = _find_topic(conns, camera, 'camera_info', INFO_TYPE, namespace)
+        try:
+            self._pick_topics(conns, camera, namespace, topic, info_topic)
+        except BagError:
+            self.close()
+            raise
         self.frame_count = sum(c.msgcount for c in self._images)
         if not self.frame_count:
             topics = sorted({c.topic for c in conns})
             self.close()
             raise BagError(f'bag {self.path} has no images of {camera} (topics: {topics})')
-        if not sum(c.msgcount for c in self._infos):
-            self.close()
-            raise BagError(f'bag {self.path} has no camera_info of {camera}')
         self.image_topic = self._images[0].topic
         poses = _find_topic(conns, camera, 'camera_pose', POSE_TYPE, namespace)
         self.pose_cdr = None      # the recorded camera_pose (PoseStamped CDR), if any
-        for _, _, raw in self._reader.messages(connections=poses):
-            self.pose_cdr = bytes(raw)
+        for _, _, raw in (self._reader.messages(connections=poses) if poses else ()):
+            self.pose_cdr = bytes(raw)      # (no connections would read every topic)
         self.origin_ns = self._origin_ns(conns)
         self._camera: CameraModel | None = None
         self._next = None
+
+    def _pick_topics(self, conns, camera, namespace, topic, info_topic) -> None:
+        if topic:
+            self._images = _named_topic(conns, topic, (IMAGE_TYPE, COMPRESSED_TYPE),
+                                        self.path, 'image')
+            self._image_type = self._images[0].msgtype
+        else:
+            self._images = _find_topic(conns, camera, 'image_raw', IMAGE_TYPE, namespace)
+            self._image_type = IMAGE_TYPE
+            if not sum(c.msgcount for c in self._images):
+                compressed = _find_topic(conns, camera, COMPRESSED_LEAF, COMPRESSED_TYPE,
+                                         namespace)
+                if sum(c.msgcount for c in compressed):
+                    self._images, self._image_type = compressed, COMPRESSED_TYPE
+        if info_topic:
+            self._infos = _named_topic(conns, info_topic, (INFO_TYPE,), self.path,
+                                       'camera_info')
+        elif topic:
+            beside = camera_info_beside(topic)
+            self._infos = [c for c in conns if c.topic == beside and c.msgtype == INFO_TYPE]
+        else:
+            self._infos = _find_topic(conns, camera, 'camera_info', INFO_TYPE, namespace)
+        # The topic camera_info is read from ('' when the bag has none for this camera).
+        self.info_topic = self._infos[0].topic if sum(c.msgcount for c in self._infos) else ''
 
     def _origin_ns(self, conns) -> int:
         """The earliest image stamp over every camera in the bag (shared by all cameras)."""
@@ -157,7 +210,15 @@ class BagSource:
 
     def frames(self) -> Iterator[RecordedFrame]:
         """The camera's frames in recorded order, each with the camera_info of its stamp (or
-        the latest one before it)."""
+        the latest one before it); without camera_info in the bag, each with ``info_cdr``
+        None."""
+        if not self.info_topic:
+            for conn, _, raw in self._reader.messages(connections=self._images):
+                cdr = self._image_cdr(bytes(raw))
+                if cdr is not None:
+                    yield RecordedFrame(_header_stamp_ns(self._store, raw, self._image_type),
+                                        cdr, None)
+            return
         info_ids = {c.id for c in self._infos}
         pending, last_info = None, None
         for conn, _, raw in self._reader.messages(connections=self._images + self._infos):
@@ -183,21 +244,26 @@ class BagSource:
             self._next = self.frames()
         return next(self._next, None)
 
-    def camera_info(self) -> CameraModel:
-        """The camera of the bag's first camera_info, with the recorded camera_pose if any."""
-        if self._camera is None:
+    def recorded_pose(self) -> Pose | None:
+        """The recorded camera_pose (T_base_optical), None when the bag has none."""
+        if self.pose_cdr is None:
+            return None
+        p = self._store.deserialize_cdr(self.pose_cdr, POSE_TYPE).pose
+        return Pose([p.position.x, p.position.y, p.position.z],
+                    [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
+
+    def camera_info(self) -> CameraModel | None:
+        """The camera of the bag's first camera_info, with the recorded camera_pose if any;
+        None when the bag has no camera_info for this camera."""
+        if self._camera is None and self.info_topic:
             frames = self.frames()
-            first = next(frames)
+            first = next(frames, None)
             frames.close()
+            if first is None:
+                return None
             info = self._store.deserialize_cdr(first.info_cdr, INFO_TYPE)
-            pose = None
-            if self.pose_cdr is not None:
-                p = self._store.deserialize_cdr(self.pose_cdr, POSE_TYPE).pose
-                pose = Pose([p.position.x, p.position.y, p.position.z],
-                            [p.orientation.x, p.orientation.y, p.orientation.z,
-                             p.orientation.w])
             self._camera = camera_from_info_fields(self.camera, info.width, info.height,
-                                                   info.k, info.d, pose)
+                                                   info.k, info.d, self.recorded_pose())
         return self._camera
 
     def close(self) -> None:

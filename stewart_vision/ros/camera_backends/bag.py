@@ -1,6 +1,13 @@
 """Backend ``bag``: replays this camera's images and camera_info (and its camera_pose) from a
 bag written by ``record`` (stewart_vision.recording.replay.BagSource), on a thread of its own,
-re-stamped onto the node's clock: recorded order and timing, at ``bag.replay_rate``."""
+re-stamped onto the node's clock: recorded order and timing, at ``bag.replay_rate``.
+
+A bag of another driver: ``bag.topic`` names the image topic (``/usb_cam/image_raw/compressed``)
+and ``bag.camera_info_topic`` its camera_info (default: the one beside it). The lens published
+is the recorded camera_info unless the node has its own (an explicit camera_info_url or
+camera_info_file, or one set with set_camera_info); a bag without camera_info needs one (the
+default ``~/.ros/camera_info/<camera_name>.yaml`` counts then). The camera pose: extrinsics_file,
+else the recorded camera_pose."""
 
 from __future__ import annotations
 
@@ -12,11 +19,18 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from stewart_vision.camera.sources import with_extrinsics
 from stewart_vision.recording.replay import BagError, BagSource, ReplayTimeline, shared_start_ns
-from stewart_vision.ros.conversions import ns_to_stamp
+from stewart_vision.ros.conversions import camera_info_msg, msg_to_image, ns_to_stamp
 from stewart_vision.ros.parameter_spec import Param
 
 SPECS = (
-    Param('bag.path', '', 'The bag directory (written by record) to replay'),
+    Param('bag.path', '', 'The bag directory (written by record, or a rosbag2 MCAP bag of '
+          'another driver) to replay'),
+    Param('bag.topic', '', 'The image topic to replay (sensor_msgs/Image or CompressedImage), '
+          'e.g. /usb_cam/image_raw/compressed; empty: this camera\'s own, '
+          '<namespace>/<camera_name>/image_raw (else image_raw/compressed)'),
+    Param('bag.camera_info_topic', '', 'Its sensor_msgs/CameraInfo topic; empty: camera_info '
+          'beside bag.topic (/usb_cam/camera_info), or this camera\'s own; none in the bag: '
+          'camera_info_url / camera_info_file'),
     Param('bag.replay_rate', 1.0, 'Replay speed factor (2: twice as fast; stamps follow)',
           min_value=0.01, max_value=100.0),
     Param('bag.replay_start_s', 0.0, 'Node-clock time (s since the epoch) at which the '
@@ -34,20 +48,41 @@ class BagBackend:
         if node.get_parameter('use_sim_time').value:
             raise ValueError('backend bag replays on the system clock (it re-stamps the '
                              'recording onto now): set use_sim_time false (pipeline --no-sim)')
+        p = node.p
         try:
-            self.source = BagSource(node.p['bag.path'], node.name, node.get_namespace())
+            self.source = BagSource(p['bag.path'], node.name, node.get_namespace(),
+                                    topic=p['bag.topic'], info_topic=p['bag.camera_info_topic'])
         except BagError as exc:
             raise ValueError(f'{node.name}: {exc}') from None
-        camera = self.source.camera_info()
-        if node.p['extrinsics_file']:
-            camera = with_extrinsics(camera, node.p['extrinsics_file'])
-        self.camera = camera
+        try:
+            self.camera = with_extrinsics(self._lens(), p['extrinsics_file'])
+        except ValueError:
+            self.source.close()
+            raise
+        self.skipped_size = 0
+
         self.timeline = None
         self.replay_skipped = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._replay, name=f'{node.name}_bag',
                                         daemon=True)
         self._thread.start()
+
+    def _lens(self):
+        """The recorded camera_info's camera, or the node's own calibration where it has one
+        it was given (or the bag has none)."""
+        node, source = self.node, self.source
+        recorded = source.camera_info()
+        own, origin = node.calibration()
+        if own is not None and (origin in ('url', 'file') or recorded is None):
+            node.camera_overridden = True
+            pose = source.recorded_pose()
+            return own if pose is None else own.with_pose(pose)
+        if recorded is None:
+            raise ValueError(f'{node.name}: bag {node.p["bag.path"]} has no camera_info for '
+                             f'{source.image_topic}: set camera_info_file or camera_info_url '
+                             '(or bag.camera_info_topic)')
+        return recorded
 
     def _timeline(self):
         """The replay's timeline: from replay_start_s, else replay_delay_s after the first
@@ -85,11 +120,29 @@ class BagBackend:
                 self.replay_skipped += 1
                 continue
             image = deserialize_message(frame.image_cdr, Image)
-            info = deserialize_message(frame.info_cdr, CameraInfo)
-            image.header.stamp = info.header.stamp = ns_to_stamp(due)
-            info.header.frame_id = image.header.frame_id = node.frame_id
+            image.header.stamp = ns_to_stamp(due)
+            image.header.frame_id = node.frame_id
+            camera = node.camera
+            if (image.width, image.height) != (camera.width, camera.height):
+                self.skipped_size += 1
+                node.get_logger().error(
+                    f'{node.name}: bag image is {image.width}x{image.height} but the '
+                    f'calibration is {camera.width}x{camera.height}: frame not replayed '
+                    f'({self.skipped_size} so far)', throttle_duration_sec=5.0)
+                continue
+            if node.camera_overridden or frame.info_cdr is None:
+                info = camera_info_msg(camera, image.header)
+            else:
+                info = deserialize_message(frame.info_cdr, CameraInfo)
+                info.header = image.header
             node.image_pub.publish(image)
             node.info_pub.publish(info)
+            if node.compressed_pub.get_subscription_count():
+                try:
+                    node.publish_compressed(image.header, msg_to_image(image))
+                except ValueError as exc:     # an encoding msg_to_image does not read
+                    node.get_logger().error(f'{node.name}: image_raw/compressed: {exc}',
+                                            throttle_duration_sec=5.0)
             node.frames += 1
             node.frame_rate.tick(time.monotonic())
         node.get_logger().info(f'{node.name}: end of bag ({node.frames} frames replayed, '
