@@ -381,22 +381,23 @@ def test_replay_timeline_is_one_offset_at_1x_and_scaled_at_2x():
 
 
 def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_truth(tmp_path):
-    """``record --compressed`` of a short triggered session (nobody publishes
-    image_raw/compressed: record encodes the raw images as JPEG), replayed by ``pipeline
-    --no-sim`` (the bag source decodes them): the leg lengths at the recorded truth."""
+    """``record --compressed`` of a short triggered session (the cameras publish
+    image_raw/compressed, JPEG at compressed.jpeg_quality, encoded because record subscribes
+    it; record writes it as published), replayed by ``pipeline --no-sim`` (the bag source
+    decodes them): the leg lengths at the recorded truth."""
     from sensor_msgs.msg import CompressedImage
     from stewart_vision.recording.image_codec import decode
     bag = tmp_path / 'compressed'
     rec = start(module('record', '--output', str(bag), '--compressed'))
     try:
         pipe = subprocess.run(module('pipeline', '--duration', '5', '--quiet', '--ros-args',
-                                     *SMALL), cwd=ROOT, capture_output=True, text=True,
-                              timeout=240)
+                                     *SMALL, '-p', 'compressed.jpeg_quality:=90'),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
     finally:
         rc, out, err = stop(rec)
     assert rc == 0, err[-2000:]
-    assert 'images encoded as JPEG here' in out, out[-500:]
+    assert 'images encoded as JPEG here' not in out, out[-500:]   # the cameras' own
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     topics = {t['topic_metadata']['name']: t['topic_metadata']['type']
               for t in meta['topics_with_message_count']}
@@ -405,7 +406,7 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
             'sensor_msgs/msg/CompressedImage'
         assert f'/stewart/{cam}/image_raw' not in topics
     frames = read_topic(bag, '/stewart/camera_a/image_raw/compressed', CompressedImage)
-    assert len(frames) >= 15 and 'jpeg' in frames[0][1].format
+    assert len(frames) >= 15 and frames[0][1].format == 'rgb8; jpeg compressed bgr8'
     assert decode(frames[0][1].format, frames[0][1].data).shape == (240, 320, 3)
     truth = {stamp_ns(m.header): np.array(m.position) for _, m in
              read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
