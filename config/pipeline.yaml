@@ -14,7 +14,10 @@
     rate_hz: 10.0
     qos: sensor_data
     platform_file: ''
+    frame_id: ''
+    camera_info_url: ''
     camera_info_file: ''
+    compressed: {jpeg_quality: 80}
     extrinsics_file: ''
     mujoco:
       trigger: sync
@@ -30,7 +33,8 @@
       focus_auto: keep, focus_absolute: -1, white_balance_auto: keep, white_balance_temperature: -1,
       gain: -1}
     file: {path: '', loop: true}
-    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
+    bag: {path: '', topic: '', camera_info_topic: '', replay_rate: 1.0, replay_start_s: 0.0,
+      replay_delay_s: 2.0}
 /**/camera_b:
   ros__parameters:
     camera_name: camera_b
@@ -40,7 +44,10 @@
     rate_hz: 10.0
     qos: sensor_data
     platform_file: ''
+    frame_id: ''
+    camera_info_url: ''
     camera_info_file: ''
+    compressed: {jpeg_quality: 80}
     extrinsics_file: ''
     mujoco:
       trigger: sync
@@ -56,7 +63,8 @@
       focus_auto: keep, focus_absolute: -1, white_balance_auto: keep, white_balance_temperature: -1,
       gain: -1}
     file: {path: '', loop: true}
-    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
+    bag: {path: '', topic: '', camera_info_topic: '', replay_rate: 1.0, replay_start_s: 0.0,
+      replay_delay_s: 2.0}
 /**/camera_c:
   ros__parameters:
     camera_name: camera_c
@@ -66,7 +74,10 @@
     rate_hz: 10.0
     qos: sensor_data
     platform_file: ''
+    frame_id: ''
+    camera_info_url: ''
     camera_info_file: ''
+    compressed: {jpeg_quality: 80}
     extrinsics_file: ''
     mujoco:
       trigger: sync
@@ -82,7 +93,8 @@
       focus_auto: keep, focus_absolute: -1, white_balance_auto: keep, white_balance_temperature: -1,
       gain: -1}
     file: {path: '', loop: true}
-    bag: {path: '', replay_rate: 1.0, replay_start_s: 0.0, replay_delay_s: 2.0}
+    bag: {path: '', topic: '', camera_info_topic: '', replay_rate: 1.0, replay_start_s: 0.0,
+      replay_delay_s: 2.0}
 /**/marker_detector:
   ros__parameters:
     cameras: [camera_a, camera_b, camera_c]

@@ -73,7 +73,8 @@ class V4l2Backend:
             return
         stamp = frame.stamp_ns
         node.publish(frame.image,
-                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg())
+                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg(),
+                     jpeg=frame.jpeg)           # an MJPEG device's own JPEG, unchanged
 
     def status(self, now: float) -> Status:
         """The device: ERROR while it is lost or silent, WARN for a control or format that did
