@@ -120,6 +120,7 @@ class PoseEstimatorNode(BaseNode):
             self.cameras, int(self.p['max_age_s'] * 1e9),
             int(window * 1e9) if window > 0 else None, int(self.p['future_tolerance_s'] * 1e9))
         self.fusion = None
+        self._rows, self._rows_key = {}, None
         if self.p['method'] == 'multiview':
             # Compile now, not inside the first set's callback (one line first when cold).
             multiview_kernels.warm_up(log=self.get_logger().warning)
@@ -223,10 +224,8 @@ class PoseEstimatorNode(BaseNode):
             return
         measurements = {c: measurement_from_corners(c, corners, self.models[c])
                         for c, corners in frame_set.items.items()}
-        rows = RowTiming.per_camera(self.cameras, self.p['readout_s'], self.p['stamp_row'],
-                                    {c: self.infos[c].height for c in self.cameras})
         result, twist = self.fusion.fuse(measurements, frame_set.stamps, frame_set.stamp_ns,
-                                         rows)
+                                         self._row_timing())
         if not result.valid:
             self.rejected += 1
             self.last_reason = result.reason
@@ -256,6 +255,17 @@ class PoseEstimatorNode(BaseNode):
             self.cov_pub.publish(cov)
         self.pose_rate.tick(time.monotonic())
         self.pose_stamps.tick(frame_set.stamp_ns * 1e-9, self.get_clock().now().nanoseconds * 1e-9)
+
+    def _row_timing(self) -> dict:
+        """The rolling-shutter cameras' RowTiming, rebuilt only when a readout, the stamp row
+        or an image height changed."""
+        key = (tuple(self.p['readout_s']), self.p['stamp_row'],
+               tuple(self.infos[c].height for c in self.cameras))
+        if key != self._rows_key:
+            self._rows = RowTiming.per_camera(self.cameras, key[0], key[1],
+                                              dict(zip(self.cameras, key[2])))
+            self._rows_key = key
+        return self._rows
 
     def _pose_status(self, now_s: float) -> Status:
         """The published pose stream (ERROR when nothing is published) and its stamps."""
