@@ -28,7 +28,8 @@ EXECUTABLES = {
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    # benchmarks/ is a package of the checkout (python -m benchmarks.<name>), not of the wheel.
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks', 'benchmarks.*']),
     # The core finds its platform description as package data; ROS users find it (and the
     # params, transport and layout files) in share/stewart_vision/config.
     package_data={package_name: ['data/*.yaml']},

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Accuracy of the pose estimators on rendered images: MuJoCo -> detector -> estimate -> IK.
 
 For N random poses of the motion envelope the three cameras are rendered
@@ -8,10 +7,10 @@ the same run). Prints per method position / rotation / leg-extension errors (leg
 against the IK of the ground-truth pose) and the detector's corner error against the projected
 true corners.
 
-    python3 benchmarks/bench_accuracy.py --poses 100                 # full size, 1280x960
-    python3 benchmarks/bench_accuracy.py --poses 8 --check           # CI
-    python3 benchmarks/bench_accuracy.py --save-frames /tmp/frames   # keep the renders
-    python3 benchmarks/bench_accuracy.py --frames /tmp/frames        # replay them, no renderer
+    python -m benchmarks.bench_accuracy --poses 100                 # full size, 1280x960
+    python -m benchmarks.bench_accuracy --poses 8 --check           # CI
+    python -m benchmarks.bench_accuracy --save-frames /tmp/frames   # keep the renders
+    python -m benchmarks.bench_accuracy --frames /tmp/frames        # replay them, no renderer
 
 ``--check`` exits 1 when the multiview method misses its targets (position <= 0.02 mm RMS,
 rotation <= 0.01 deg RMS, legs <= 0.02 mm RMS, nothing rejected). Exit 2: no marker detector.
@@ -22,15 +21,13 @@ from __future__ import annotations
 import argparse
 import glob
 import os
-import platform as platform_module
 import sys
 import time
 
 import numpy as np
 
-from machine_info import cpu_model  # noqa: E402 (benchmarks/ is on sys.path)
+from benchmarks.common import add_results_args, machine_info, run
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.camera.model import CameraModel  # noqa: E402
@@ -44,13 +41,6 @@ from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402
 from stewart_vision.estimation.types import measurement_from_detection  # noqa: E402
 
 TARGETS = {'position_rms_mm': 0.02, 'rotation_rms_deg': 0.01, 'legs_rms_mm': 0.02}
-
-
-def machine_info() -> str:
-    import mujoco
-    return (f'CPU: {cpu_model()} ({os.cpu_count()} logical cores); {platform_module.platform()}; '
-            f'Python {platform_module.python_version()}, numpy {np.__version__}, '
-            f'MuJoCo {mujoco.__version__}')
 
 
 # --- frames: rendered live or replayed from disk -------------------------------------------------
@@ -142,6 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument('--save-frames', metavar='DIR', help='save renders + ground truth (.npz)')
     ap.add_argument('--frames', metavar='DIR', help='replay frames saved with --save-frames')
     ap.add_argument('--check', action='store_true', help='exit 1 if multiview misses targets')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     if args.frames and args.save_frames:
         ap.error('--frames and --save-frames exclude each other')
@@ -252,4 +243,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run('bench_accuracy', main))

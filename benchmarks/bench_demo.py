@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """The demo's cost: MuJoCo render time per camera, and the ``pipeline``'s frame rate and
 status-line latency, before and after the issue-12 changes, in one run.
 
@@ -25,9 +24,7 @@ import time
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchmarks.common import ROOT, add_results_args, run  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -106,8 +103,9 @@ def main(argv=None) -> int:
     parser.add_argument('--duration', type=float, default=30.0, help='seconds per demo run')
     parser.add_argument('--warmup', type=float, default=5, help='status lines skipped')
     parser.add_argument('--renders', type=int, default=15, help='renders timed per row')
+    add_results_args(parser)
     args = parser.parse_args(argv)
-    from machine_info import machine_line
+    from benchmarks.common import machine_line
     costs = render_costs(args.width, args.height, args.renders)
     print(f'\nRender cost at {args.width}x{args.height} (MUJOCO_GL='
           f'{os.environ.get("MUJOCO_GL")}); {machine_line()}\n')
@@ -130,4 +128,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(run('bench_demo', main))

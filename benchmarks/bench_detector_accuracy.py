@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Accuracy of the marker detector on frames rendered by the project's MuJoCo scene.
 
 For N random poses of the motion envelope the three cameras are rendered; the truth is the
@@ -8,9 +7,9 @@ quadrilateral, so its true area and area centroid follow from the projected corn
 form. Every image is measured as rendered and with added Gaussian noise (sigma 2 grey levels,
 rounded and clipped to uint8), by ``detect_marker`` (a fresh coarse-to-fine scan).
 
-    python3 benchmarks/bench_detector_accuracy.py --poses 50            # full size, 1280x960
-    python3 benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
-    python3 benchmarks/bench_detector_accuracy.py --frames /tmp/frames  # bench_accuracy's saves
+    python -m benchmarks.bench_detector_accuracy --poses 50            # full size, 1280x960
+    python -m benchmarks.bench_detector_accuracy --poses 4 --width 640 --height 480 --check
+    python -m benchmarks.bench_detector_accuracy --frames /tmp/frames  # bench_accuracy's saves
 
 ``--check`` exits 1 when a target is missed: as rendered, corner error <= 0.05 px RMS over all
 corners, centroid error <= 0.05 px RMS, area error <= 0.1 % for every marker, no marker missed;
@@ -27,9 +26,9 @@ import time
 
 import numpy as np
 
-from bench_accuracy import FrameSource, amax, corner_errors, machine_info, rms  # noqa: E402
+from benchmarks.bench_accuracy import FrameSource, amax, corner_errors, rms
+from benchmarks.common import add_results_args, machine_info, run
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.detection.detector import DetectorConfig, detect_marker  # noqa: E402
@@ -56,6 +55,7 @@ def main(argv=None) -> int:
     ap.add_argument('--frames', metavar='DIR',
                     help='replay the pose frames bench_accuracy.py --save-frames wrote')
     ap.add_argument('--check', action='store_true', help='exit 1 if a target is missed')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     if args.poses < 1:
         ap.error('--poses must be >= 1')
@@ -123,4 +123,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run('bench_detector_accuracy', main))

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Speed of the coarse-to-fine marker detector (paper section 2.2) against baselines.
 
 Single-threaded OpenCV (cv2.setNumThreads(1)).  Rows: the detector with a fresh coarse scan per
@@ -8,8 +7,8 @@ and RGB input), and one full-frame ``img.copy()`` for scale.  Each method runs o
 consecutive frames, the blocks of all methods alternating so that machine load affects them
 alike; the table gives the median and the 90th percentile per frame.
 
-    python3 benchmarks/bench_detector_speed.py --frames 200
-    python3 benchmarks/bench_detector_speed.py --frames-dir bench_frames/ --check
+    python -m benchmarks.bench_detector_speed --frames 200
+    python -m benchmarks.bench_detector_speed --frames-dir bench_frames/ --check
 
 Without --frames-dir the frames are synthesised (exact-coverage renderer) along a slow random
 trajectory (about 1 px and 0.2 deg per frame), so the corner accuracy against the truth is
@@ -19,16 +18,14 @@ one is missed (at any size).
 
 import argparse
 import math
-import os
 import sys
 import time
 
 import cv2
 import numpy as np
 
-from machine_info import cpu_model  # noqa: E402 (benchmarks/ is on sys.path)
+from benchmarks.common import add_results_args, cpu_model, run
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from stewart_vision.detection import synthetic as sm  # noqa: E402
 from stewart_vision.detection.detector import (  # noqa: E402
@@ -106,6 +103,7 @@ def main(argv=None):
     ap.add_argument('--full-res-frames', type=int, default=None,
                     help='frames for the (slow) full-resolution row; default min(frames, 50)')
     ap.add_argument('--check', action='store_true', help='exit 1 if a speed target is missed')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error('--frames must be >= 1')
@@ -239,4 +237,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run('bench_detector_speed', main))

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """What one executor wake costs each node, with rclpy's default QoS event handlers on every
 endpoint (stock rclpy) and without them (``stewart_vision.ros.base_node.BaseNode``).
 
@@ -9,7 +8,7 @@ nothing), so the table is the executor's own CPU cost of one delivery to that no
 wakes the detector about six times per frame set (three images, three camera_info), the
 estimator three to six times, the IK node once.
 
-    python3 benchmarks/bench_executor.py --wakes 500
+    python -m benchmarks.bench_executor --wakes 500
 """
 
 from __future__ import annotations
@@ -21,11 +20,10 @@ import time
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from machine_info import machine_line  # noqa: E402
+from benchmarks.common import add_results_args, machine_line, run  # noqa: E402
 
 
 def wake_ms(node, wakes: int) -> tuple[float, float]:
@@ -55,6 +53,7 @@ def wake_ms(node, wakes: int) -> tuple[float, float]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--wakes', type=int, default=500)
+    add_results_args(parser)
     args = parser.parse_args(argv)
     import rclpy
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
@@ -86,4 +85,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run('bench_executor', main))

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Faults, transport and soak: how the graph answers bad input, how many frames survive the
 trip between processes, and whether a long pipeline run stays flat.
 
@@ -29,9 +28,7 @@ import time
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchmarks.common import ROOT, add_results_args, run  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -368,7 +365,7 @@ def soak(seconds: float, width: int, height: int) -> str:
 
 
 def main(argv=None) -> int:
-    from machine_info import machine_line
+    from benchmarks.common import machine_line
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--fault-s', type=float, default=2.0, help='how long each fault lasts')
     ap.add_argument('--sizes', default='320x240,640x480,1280x960',
@@ -378,6 +375,7 @@ def main(argv=None) -> int:
     ap.add_argument('--soak-s', type=float, default=600.0, help='soak duration; 0: no soak')
     ap.add_argument('--width', type=int, default=640, help='soak image width (>= 320)')
     ap.add_argument('--height', type=int, default=480, help='soak image height (>= 240)')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     sizes = [tuple(int(v) for v in s.split('x')) for s in args.sizes.split(',') if s]
     print(f'Machine: {machine_line()}\n')
@@ -394,7 +392,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    code = main()
+    code = run('bench_faults', main)
     # The fault runs leave DDS and GL threads of rclpy/MuJoCo in this process; letting the
     # interpreter's teardown race them ended in std::terminate (exit 134) once in CI. The
     # tables are printed: flush and leave without the C++ static destructors.

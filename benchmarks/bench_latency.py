@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Latency from a frame set's publish to the leg lengths, per stage (wall time), side by side
 for the graph's delivery modes (benchmarks/graph_runner.py):
 
@@ -21,18 +20,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
-from graph_runner import (MODES, finish_child, load_frames, render_frames,  # noqa: E402
-                          run_child, run_graph, stage_rows, stats_ms)
+from benchmarks.common import add_results_args, run  # noqa: E402
+from benchmarks.graph_runner import (MODES, finish_child, load_frames,  # noqa: E402
+                                     render_frames, run_child, run_graph, stage_rows, stats_ms)
 
 # Re-exported for the other benchmarks that replay frames.
 __all__ = ['load_frames', 'render_frames', 'main']
@@ -75,11 +72,12 @@ def main(argv=None) -> int:
                              'graph (pipeline --foxglove) and a Foxglove client, in a process '
                              'of its own, watching every channel')
     parser.add_argument('--child', default='', help=argparse.SUPPRESS)
+    add_results_args(parser)
     args = parser.parse_args(argv)
     if args.child:
         return child(args)
 
-    from machine_info import machine_line
+    from benchmarks.common import machine_line
     passthrough = ['--frames', str(args.frames), '--width', str(args.width), '--height',
                    str(args.height), '--rate', str(args.rate), '--seed', str(args.seed),
                    '--render-sets', str(args.render_sets)]
@@ -90,7 +88,7 @@ def main(argv=None) -> int:
         modes.append(m)
         if args.foxglove and m != 'processes':
             modes.append(f'{m}+foxglove')
-    results = {m: run_child(os.path.abspath(__file__), ['--child', m, *passthrough])
+    results = {m: run_child('benchmarks.bench_latency', ['--child', m, *passthrough])
                for m in modes}
     first = next(iter(results.values()))
     print(f'\nLatency, {first["size"]} frames x 3 cameras, {args.rate:g} sets/s, '
@@ -118,4 +116,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(run('bench_latency', main))

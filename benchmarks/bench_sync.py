@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Free-running cameras: accuracy of the frame sets against the simulator's ground truth.
 
 The sim's demo trajectory at its default speed (demo_fraction 0.8, 10 ms physics ticks) is run
@@ -16,8 +15,8 @@ against the sim's, % of frame sets (capture periods) that gave a leg length, and
 time of one ``fuse`` call (the estimator's core per set: synchronised sets are one plain fit
 plus the motion fit for the twist, skewed ones the motion fit).
 
-    python3 benchmarks/bench_sync.py                                   # 640x480 and 1280x960
-    python3 benchmarks/bench_sync.py --width 320 --height 240 --duration 3   # CI size
+    python -m benchmarks.bench_sync                                   # 640x480 and 1280x960
+    python -m benchmarks.bench_sync --width 320 --height 240 --duration 3   # CI size
 
 Targets: (b) leg RMS <= 1.5 x (a), >= 95 % of sets give legs; ``--check`` exits 1 if missed.
 """
@@ -26,14 +25,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 import numpy as np
 
-from machine_info import machine_line  # noqa: E402 (benchmarks/ is on sys.path)
+from benchmarks.common import add_results_args, machine_line, run
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.detection.detector import DetectorConfig, MarkerTracker  # noqa: E402
@@ -157,6 +154,7 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=30.0, help='camera frame rate (Hz)')
     ap.add_argument('--seed', type=int, default=1, help='picks the cameras\' phases')
     ap.add_argument('--check', action='store_true', help='exit 1 when a target is missed')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     sizes = [(args.width, args.height)] if args.width and args.height else \
         [(640, 480), (1280, 960)]
@@ -186,4 +184,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(run('bench_sync', main))

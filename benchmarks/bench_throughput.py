@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Throughput: replay --duration s of 3 x WxH frame sets at --rate Hz, from frames saved
 beforehand, through the detector -> estimator -> IK graph; count sets fused (leg lengths
 received) and dropped, latency (last image published to leg_lengths received) and CPU as a
@@ -15,19 +14,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
-from graph_runner import (MODES, finish_child, load_frames, render_frames,  # noqa: E402
-                          run_child, run_graph, save_frames, stats_ms)
+from benchmarks.common import add_results_args, run  # noqa: E402
+from benchmarks.graph_runner import (MODES, finish_child, load_frames,  # noqa: E402
+                                     render_frames, run_child, run_graph, save_frames, stats_ms)
 
 
 def child(args) -> int:
@@ -65,11 +62,12 @@ def main(argv=None) -> int:
                         help='sets to render and save first when no --frames-dir')
     parser.add_argument('--child', default='', help=argparse.SUPPRESS)
     parser.add_argument('--child-platforms', type=int, default=1, help=argparse.SUPPRESS)
+    add_results_args(parser)
     args = parser.parse_args(argv)
     if args.child:
         return child(args)
 
-    from machine_info import machine_line
+    from benchmarks.common import machine_line
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.frames_dir
         if not folder:
@@ -80,7 +78,7 @@ def main(argv=None) -> int:
         rows = []
         for mode in args.mode:
             for n in args.platforms:
-                rows.append((mode, n, run_child(os.path.abspath(__file__), [
+                rows.append((mode, n, run_child('benchmarks.bench_throughput', [
                     '--child', mode, '--child-platforms', str(n), '--frames-dir', folder,
                     '--duration', str(args.duration), '--rate', str(args.rate)])))
     size = rows[0][2]['size']
@@ -97,4 +95,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(run('bench_throughput', main))

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Does the view slow the loop? End-to-end latency (last image published -> leg lengths
 received, wall time) without the viewer, with the viewer and no client, and with the viewer
 and a Foxglove WebSocket client subscribed to every channel (scene, images, series).
@@ -25,12 +24,11 @@ import time
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
-from graph_runner import FoxgloveClient as Client  # noqa: E402
+from benchmarks.common import add_results_args, run  # noqa: E402
+from benchmarks.graph_runner import FoxgloveClient as Client  # noqa: E402
 
 MODES = ('without viewer', 'viewer, no client', 'viewer + Foxglove client (all channels)')
 IDLE = '... the same runs, the client watching nothing'
@@ -151,11 +149,12 @@ def main(argv=None) -> int:
     parser.add_argument('--settle', type=float, default=0.5,
                         help='seconds left out at the start of each block (the viewer '
                              'subscribes and unsubscribes the images within 0.25 s)')
+    add_results_args(parser)
     args = parser.parse_args(argv)
     if args.block <= round(args.settle * args.rate):
         parser.error(f'--block {args.block} leaves no set after --settle {args.settle:g} s at '
                      f'{args.rate:g} Hz ({round(args.settle * args.rate)} sets)')
-    from bench_latency import render_frames
+    from benchmarks.bench_latency import render_frames
     platform, cameras, sets = render_frames(min(args.frames, 20), args.width, args.height,
                                             args.seed)
     names = platform.cameras.names
@@ -177,7 +176,7 @@ def main(argv=None) -> int:
         rows.append((mode, r['e2e_ms'], r['complete'], r['published'], r))
         if r['idle_ms'] is not None:
             rows.append((IDLE, r['idle_ms'], r['idle_ms'].size, r['idle_published'], None))
-    from machine_info import cpu_model
+    from benchmarks.common import cpu_model
     print(f'\nEnd-to-end latency with and without the viewer, {args.width}x{args.height} '
           f'frames, {args.rate:g} sets/s, {args.frames} sets per run, '
           f'{order.count(MODES[0])} run(s) per mode'
@@ -201,7 +200,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    code = main()
+    code = run('bench_viewer', main)
     # As in bench_faults: leave without racing the server's and DDS's threads at teardown.
     sys.stdout.flush()
     sys.stderr.flush()

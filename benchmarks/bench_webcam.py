@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Accuracy of the multiview pipeline on frames degraded the way webcams degrade them.
 
 For N random envelope poses the project's MuJoCo scene renders the three cameras once; each
@@ -12,8 +11,8 @@ a 5 px box motion blur along the rows; a warm white-balance cast; vignetting (35
 the corners); and "webcam": mjpeg 80 with the cast, the vignetting and the blur at once.
 Rolling shutter and free-running cameras at 10 Hz are not simulated yet (issue #20).
 
-    python3 benchmarks/bench_webcam.py                          # 640x480 and 1280x960, 20 poses
-    python3 benchmarks/bench_webcam.py --sizes 320x240 --poses 3 --check    # CI size
+    python -m benchmarks.bench_webcam                          # 640x480 and 1280x960, 20 poses
+    python -m benchmarks.bench_webcam --sizes 320x240 --poses 3 --check    # CI size
 
 ``--check`` exits 1 when a row misses its target: every single-effect row within 1.5x the
 plain row's legs RMS and the webcam row within 2x, with at least 95 % of the poses fitted.
@@ -29,9 +28,9 @@ import time
 import cv2
 import numpy as np
 
-from bench_accuracy import amax, machine_info, rms  # noqa: E402 (benchmarks/ is on sys.path)
+from benchmarks.bench_accuracy import amax, rms
+from benchmarks.common import add_results_args, machine_info, run
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.detection.detector import DetectorConfig, detect_marker  # noqa: E402
@@ -114,6 +113,7 @@ def main(argv=None) -> int:
     ap.add_argument('--poses', type=int, default=20, help='random envelope poses (default 20)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--check', action='store_true', help='exit 1 if a row misses its target')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     try:
         sizes = [tuple(int(v) for v in s.lower().split('x')) for s in args.sizes.split(',')]
@@ -159,4 +159,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(run('bench_webcam', main))

@@ -29,7 +29,8 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from benchmarks.common import ROOT
+
 MODES = ('dds', 'inprocess', 'processes')
 
 SHM_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
@@ -408,14 +409,15 @@ def finish_child(result: dict) -> None:
     os._exit(0)
 
 
-def run_child(script: str, args: list[str]) -> dict:
-    """Run a benchmark's single-mode child (a fresh process: rclpy and the intra-process
-    switch start clean) and return the JSON it printed last."""
+def run_child(module: str, args: list[str]) -> dict:
+    """Run a benchmark's single-mode child, ``python -m <module> --child ...`` from the
+    repository root (a fresh process: rclpy and the intra-process switch start clean), and
+    return the JSON it printed last."""
     import json
-    out = subprocess.run([sys.executable, script, *args], stdout=subprocess.PIPE, text=True,
-                         check=False)
+    out = subprocess.run([sys.executable, '-m', module, *args], cwd=ROOT,
+                         stdout=subprocess.PIPE, text=True, check=False)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith('{')]
     if not lines:
-        raise SystemExit(f'{os.path.basename(script)} {" ".join(args)} failed '
+        raise SystemExit(f'{module} {" ".join(args)} failed '
                          f'(exit {out.returncode})')
     return json.loads(lines[-1])

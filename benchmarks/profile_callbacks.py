@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Where the pipeline's time goes: the detector, estimator and IK callbacks called directly
 (no executor, no DDS) on rendered frames, plus what DDS would add per image (serialising and
 deserialising a sensor_msgs/Image), then a cProfile listing of the callbacks.
@@ -13,16 +12,15 @@ import argparse
 import cProfile
 import os
 import pstats
-import sys
 import time
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
+
+from benchmarks.common import add_results_args, run  # noqa: E402
 
 
 class _Sink:
@@ -44,14 +42,15 @@ def main(argv=None) -> int:
     parser.add_argument('--height', type=int, default=960)
     parser.add_argument('--frames', type=int, default=60, help='frame sets to run')
     parser.add_argument('--top', type=int, default=25, help='cProfile rows to print')
+    add_results_args(parser)
     args = parser.parse_args(argv)
 
     import rclpy
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Image
     from std_msgs.msg import Header
-    from graph_runner import render_frames
-    from machine_info import machine_line
+    from benchmarks.graph_runner import render_frames
+    from benchmarks.common import machine_line
     from stewart_vision.ros.conversions import camera_info_msg, image_to_msg, ns_to_stamp
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
     from stewart_vision.ros.marker_detector import MarkerDetectorNode
@@ -119,4 +118,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(run('profile_callbacks', main))

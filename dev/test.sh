@@ -14,22 +14,28 @@ echo "== benchmarks (small size)"
 step() {
     local t0=$SECONDS
     "$@"
-    echo "-- $2: $((SECONDS - t0)) s"
+    echo "-- $3: $((SECONDS - t0)) s"
 }
-step python benchmarks/bench_detector_speed.py --width 640 --height 480 --frames 20
-step python benchmarks/bench_detector_accuracy.py --poses 4 --width 640 --height 480 --check
-step python benchmarks/bench_accuracy.py --poses 6 --width 640 --height 480
-step python benchmarks/bench_webcam.py --sizes 320x240 --poses 3
-step python benchmarks/bench_executor.py --wakes 100
-step python benchmarks/bench_latency.py --frames 20 --width 320 --height 240 --render-sets 5 \
-    --foxglove
-step python benchmarks/bench_throughput.py --duration 2 --width 320 --height 240 --render-sets 4 \
-    --platforms 1 2
-step python benchmarks/bench_demo.py --width 160 --height 120 --duration 8 --warmup 2 --renders 4
-step python benchmarks/profile_callbacks.py --width 320 --height 240 --frames 10 --top 0
-step python benchmarks/bench_viewer.py --frames 20 --block 10 --width 320 --height 240
-step python benchmarks/bench_faults.py --fault-s 1 --sizes 320x240,640x480 --frames 10 \
-    --soak-s 60 --width 320 --height 240
-step python benchmarks/bench_sync.py --width 320 --height 240 --duration 3 --check
+# --no-results: these small runs must not overwrite benchmarks/results/ (the full-size runs
+# docs/performance.md is generated from).
+step python -m benchmarks.bench_detector_speed --no-results --width 640 --height 480 --frames 20
+step python -m benchmarks.bench_detector_accuracy --no-results --poses 4 --width 640 \
+    --height 480 --check
+step python -m benchmarks.bench_accuracy --no-results --poses 6 --width 640 --height 480
+step python -m benchmarks.bench_webcam --no-results --sizes 320x240 --poses 3
+step python -m benchmarks.bench_executor --no-results --wakes 100
+step python -m benchmarks.bench_latency --no-results --frames 20 --width 320 --height 240 \
+    --render-sets 5 --foxglove
+step python -m benchmarks.bench_throughput --no-results --duration 2 --width 320 --height 240 \
+    --render-sets 4 --platforms 1 2
+step python -m benchmarks.bench_demo --no-results --width 160 --height 120 --duration 8 \
+    --warmup 2 --renders 4
+step python -m benchmarks.profile_callbacks --no-results --width 320 --height 240 --frames 10 \
+    --top 0
+step python -m benchmarks.bench_viewer --no-results --frames 20 --block 10 --width 320 \
+    --height 240
+step python -m benchmarks.bench_faults --no-results --fault-s 1 --sizes 320x240,640x480 \
+    --frames 10 --soak-s 60 --width 320 --height 240
+step python -m benchmarks.bench_sync --no-results --width 320 --height 240 --duration 3 --check
 echo "== tests"
 python -m pytest -q --durations=10 test "$@"

@@ -509,10 +509,9 @@ def test_speed_benchmark_runs():
     import subprocess
     import sys
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    out = subprocess.run([sys.executable, os.path.join(root, 'benchmarks',
-                                                       'bench_detector_speed.py'),
+    out = subprocess.run([sys.executable, '-m', 'benchmarks.bench_detector_speed', '--no-results',
                           '--frames', '3', '--width', '640', '--height', '480', '--side', '120'],
-                         capture_output=True, text=True, timeout=120)
+                         cwd=root, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert '| coarse-to-fine (fresh scan each frame) |' in out.stdout
     assert 'Detection rate: coarse-to-fine 3/3' in out.stdout
