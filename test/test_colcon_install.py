@@ -63,3 +63,11 @@ def test_each_executable_is_installed_and_runs_help(colcon_install, exe):
                          text=True, timeout=120, cwd=str(ws))
     assert out.returncode == 0, out.stdout + out.stderr
     assert 'usage' in (out.stdout + out.stderr).lower()
+
+
+def test_the_benchmarks_do_not_ship(colcon_install):
+    # benchmarks/ is a package of the checkout (python -m benchmarks.<name>), not of the wheel.
+    ws, _ = colcon_install
+    site = next((ws / 'install' / 'stewart_vision' / 'lib').glob('python3*/site-packages'))
+    assert (site / 'stewart_vision').is_dir()
+    assert not (site / 'benchmarks').exists()
