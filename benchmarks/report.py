@@ -25,6 +25,7 @@ import glob
 import os
 import re
 import sys
+import textwrap
 
 from benchmarks.common import RESULTS_DIR, ROOT, markdown_table, read_results
 
@@ -42,7 +43,12 @@ def load_all(results_dir: str = RESULTS_DIR) -> dict[str, dict]:
 
 
 def how_measured(record: dict) -> str:
-    """One line: the command, and when, where and under what load it ran."""
+    """A paragraph: the command, and when, where and under what load it ran."""
+    return textwrap.fill(_how_measured(record), 99, break_long_words=False,
+                         break_on_hyphens=False)
+
+
+def _how_measured(record: dict) -> str:
     if record.get('source'):
         return f"*{record['note']}* `{record['command']}`"
     m = record['machine']
