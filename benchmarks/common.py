@@ -73,16 +73,22 @@ def machine() -> dict:
             'mujoco': mujoco_version}
 
 
+def _git(*args) -> str:
+    return subprocess.run(['git', *args], cwd=ROOT, capture_output=True, text=True,
+                          check=False).stdout.strip()
+
+
+def changed_files() -> list[str]:
+    """The tracked files that differ from HEAD (the results files and the page made from them
+    do not count: they do not change what is measured)."""
+    out = _git('status', '--porcelain', '--untracked-files=no', '--', '.',
+               ':!benchmarks/results', ':!docs/performance.md')
+    return [line[3:] for line in out.splitlines() if line.strip()]
+
+
 def commit() -> str:
-    """git rev-parse HEAD, '-dirty' when a tracked file differs (the results files and the page
-    made from them do not count: they do not change what is measured)."""
-    def git(*args):
-        return subprocess.run(['git', *args], cwd=ROOT, capture_output=True, text=True,
-                              check=False).stdout.strip()
-    head = git('rev-parse', 'HEAD') or 'unknown'
-    changes = git('status', '--porcelain', '--untracked-files=no', '--', '.',
-                  ':!benchmarks/results', ':!docs/performance.md')
-    return head + ('-dirty' if changes else '')
+    """git rev-parse HEAD, '-dirty' when a tracked file differs (:func:`changed_files`)."""
+    return (_git('rev-parse', 'HEAD') or 'unknown') + ('-dirty' if changed_files() else '')
 
 
 # --- tables --------------------------------------------------------------------------------------
@@ -178,6 +184,7 @@ def run(name: str, main, argv: list[str] | None = None) -> int:
         return main(argv)
     started = datetime.datetime.now(datetime.timezone.utc)
     record = {'benchmark': name, 'machine': machine(), 'commit': commit(),
+              'changed_files': changed_files(),
               'date': started.replace(microsecond=0).isoformat(),
               'command': ' '.join(['python', '-m', f'benchmarks.{name}',
                                    *map(shlex.quote, argv)])}
