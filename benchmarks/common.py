@@ -81,9 +81,9 @@ def _git(*args) -> str:
 def changed_files() -> list[str]:
     """The tracked files that differ from HEAD (the results files and the page made from them
     do not count: they do not change what is measured)."""
-    out = _git('status', '--porcelain', '--untracked-files=no', '--', '.',
-               ':!benchmarks/results', ':!docs/performance.md')
-    return [line[3:] for line in out.splitlines() if line.strip()]
+    out = _git('diff', '--name-only', 'HEAD', '--', '.', ':!benchmarks/results',
+               ':!docs/performance.md')
+    return out.splitlines()
 
 
 def commit() -> str:
