@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--noise', type=float, default=2.0, help='noise sigma, grey levels')
     ap.add_argument('--frames', metavar='DIR',
-                    help='replay the pose frames bench_accuracy.py --save-frames wrote')
+                    help='replay the pose frames benchmarks.bench_accuracy --save-frames wrote')
     ap.add_argument('--check', action='store_true', help='exit 1 if a target is missed')
     add_results_args(ap)
     args = ap.parse_args(argv)

@@ -12,8 +12,8 @@ beside the graph, as ``pipeline --foxglove`` runs it, and a Foxglove client in a
 its own watching every channel (scene, images, series).
 
 Frames are rendered once by the MuJoCo scene along a smooth trajectory (or replayed from
---frames-dir saved by bench_accuracy.py --save-frames), then published at --rate Hz. Each mode
-runs in a fresh process, one after the other. DDS stays on loopback, in its own domain.
+--frames-dir saved by benchmarks.bench_accuracy --save-frames), then published at --rate Hz. Each
+mode runs in a fresh process, one after the other. DDS stays on loopback, in its own domain.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     parser.add_argument('--mode', nargs='+', default=list(MODES), choices=MODES,
                         help='delivery modes to compare (each in a fresh process)')
     parser.add_argument('--frames-dir', default='',
-                        help='replay frame sets saved by bench_accuracy.py --save-frames')
+                        help='replay frame sets saved by benchmarks.bench_accuracy --save-frames')
     parser.add_argument('--render-sets', type=int, default=20,
                         help='frame sets to render when no --frames-dir (replayed in a loop)')
     parser.add_argument('--seed', type=int, default=7)

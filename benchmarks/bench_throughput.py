@@ -5,9 +5,9 @@ percentage of one core (/proc utime + stime of the benchmark and any node proces
 
 ``--platforms 1 2 3 4`` gives the scaling table: that many platforms (namespaces
 /stewart_1 ... /stewart_N) side by side, each with its own three cameras' frames, detector,
-estimator and IK. ``--mode`` compares delivery modes (graph_runner.py); every run is a fresh
-process. Frames come from --frames-dir (bench_accuracy.py --save-frames DIR), else a few sets
-are rendered and saved to a temporary folder first, then loaded as saved frames.
+estimator and IK. ``--mode`` compares delivery modes (benchmarks.graph_runner); every run is a
+fresh process. Frames come from --frames-dir (benchmarks.bench_accuracy --save-frames DIR), else a
+few sets are rendered and saved to a temporary folder first, then loaded as saved frames.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
                         help='platforms side by side, one row each (e.g. 1 2 3 4)')
     parser.add_argument('--mode', nargs='+', default=['inprocess'], choices=MODES)
     parser.add_argument('--frames-dir', default='',
-                        help='frame sets saved by bench_accuracy.py --save-frames')
+                        help='frame sets saved by benchmarks.bench_accuracy --save-frames')
     parser.add_argument('--render-sets', type=int, default=30,
                         help='sets to render and save first when no --frames-dir')
     parser.add_argument('--child', default='', help=argparse.SUPPRESS)

@@ -94,7 +94,7 @@ def render_frames(n, width, height, seed, rate=30.0):
 
 
 def save_frames(folder, cameras, sets) -> None:
-    """Frame sets in the layout of ``bench_accuracy.py --save-frames``."""
+    """Frame sets in the layout of ``benchmarks.bench_accuracy --save-frames``."""
     os.makedirs(folder, exist_ok=True)
     names = list(cameras)
     cam0 = cameras[names[0]]
@@ -109,8 +109,8 @@ def save_frames(folder, cameras, sets) -> None:
 
 
 def load_frames(folder):
-    """Frame sets saved by ``bench_accuracy.py --save-frames DIR`` (or save_frames): meta.npz
-    holds the cameras, every other .npz one frame set (an image per camera)."""
+    """Frame sets saved by ``benchmarks.bench_accuracy --save-frames DIR`` (or save_frames):
+    meta.npz holds the cameras, every other .npz one frame set (an image per camera)."""
     from stewart_vision.camera.model import CameraModel
     from stewart_vision.geometry.platform import load_platform
     from stewart_vision.geometry.pose import Pose
@@ -119,7 +119,8 @@ def load_frames(folder):
     meta_path = os.path.join(folder, 'meta.npz')
     files = sorted(f for f in glob.glob(os.path.join(folder, '*.npz')) if f != meta_path)
     if not os.path.exists(meta_path) or not files:
-        raise SystemExit(f'{folder} holds no frames saved by bench_accuracy.py --save-frames')
+        raise SystemExit(f'{folder} holds no frames saved by benchmarks.bench_accuracy '
+                         '--save-frames')
     meta = np.load(meta_path)
     w, h = int(meta['width']), int(meta['height'])
     cameras = {n: CameraModel(n, w, h, meta[f'{n}_k'], None,

@@ -1,6 +1,7 @@
 """The documentation: the shipped YAML and the parameter tables of docs/parameters.md follow
-the nodes' specs; the README stays a short user's document whose relative links (and those of
-docs/) lead to files that exist; CI runs the README's test command."""
+the nodes' specs; docs/performance.md is what the benchmarks' results files give; the README
+stays a short user's document whose relative links (and those of docs/) lead to files that
+exist; CI runs the README's test command."""
 
 import glob
 import os
@@ -70,6 +71,24 @@ def test_parameter_page_tables_follow_the_specs():
         'run: python -m stewart_vision.ros.node_specs --write'
     for node in node_specs.all_specs():
         assert node in text
+
+
+def test_performance_page_is_generated_from_the_results():
+    from benchmarks import report
+    assert read('docs', 'performance.md') == report.page_from_files(), \
+        'run: python -m benchmarks.report'
+
+
+def test_every_results_file_is_on_the_performance_page():
+    from benchmarks import report
+    with open(report.TEMPLATE, encoding='utf-8') as f:
+        named = {m.group(2) for m in map(report.DIRECTIVE.match, f.read().splitlines()) if m}
+    results = report.load_all()
+    assert results and set(results) == named
+    for name, record in results.items():
+        assert record['tables'], name
+        # A file not written by a run says where its numbers come from.
+        assert record.get('source') or record['commit'] and record['machine']['cpu'], name
 
 
 def test_readme_links_the_parameter_page():
