@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Free-running cameras: accuracy of the frame sets against the simulator's ground truth.
 
 The sim's demo trajectory at its default speed (demo_fraction 0.8, 10 ms physics ticks) is run
@@ -16,8 +15,8 @@ against the sim's, % of frame sets (capture periods) that gave a leg length, and
 time of one ``fuse`` call (the estimator's core per set: synchronised sets are one plain fit
 plus the motion fit for the twist, skewed ones the motion fit).
 
-    python3 benchmarks/bench_sync.py                                   # 640x480 and 1280x960
-    python3 benchmarks/bench_sync.py --width 320 --height 240 --duration 3   # CI size
+    python -m benchmarks.bench_sync                                   # 640x480 and 1280x960
+    python -m benchmarks.bench_sync --width 320 --height 240 --duration 3   # CI size
 
 Rows (d), with ``--readout-ms``: synchronised rolling-shutter cameras (each row rendered at its
 own instant, the stamp marking the first row, the estimator told each camera's readout); (e)
@@ -31,14 +30,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 import numpy as np
 
-from machine_info import machine_line  # noqa: E402 (benchmarks/ is on sys.path)
+from benchmarks.common import add_results_args, machine_line, run
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
 from stewart_vision.detection.detector import DetectorConfig, MarkerTracker  # noqa: E402
@@ -191,6 +188,7 @@ def main(argv=None) -> int:
                     help='rolling-shutter rows (d) for these readouts, comma-separated, and a '
                     'webcam row (e) with the longest (default: none)')
     ap.add_argument('--check', action='store_true', help='exit 1 when a target is missed')
+    add_results_args(ap)
     args = ap.parse_args(argv)
     try:
         readouts = [float(v) for v in args.readout_ms.split(',') if v.strip()]
@@ -225,4 +223,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(run('bench_sync', main))

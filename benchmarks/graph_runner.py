@@ -29,7 +29,8 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from benchmarks.common import ROOT
+
 MODES = ('dds', 'inprocess', 'processes')
 
 SHM_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
@@ -93,7 +94,7 @@ def render_frames(n, width, height, seed, rate=30.0):
 
 
 def save_frames(folder, cameras, sets) -> None:
-    """Frame sets in the layout of ``bench_accuracy.py --save-frames``."""
+    """Frame sets in the layout of ``benchmarks.bench_accuracy --save-frames``."""
     os.makedirs(folder, exist_ok=True)
     names = list(cameras)
     cam0 = cameras[names[0]]
@@ -108,8 +109,8 @@ def save_frames(folder, cameras, sets) -> None:
 
 
 def load_frames(folder):
-    """Frame sets saved by ``bench_accuracy.py --save-frames DIR`` (or save_frames): meta.npz
-    holds the cameras, every other .npz one frame set (an image per camera)."""
+    """Frame sets saved by ``benchmarks.bench_accuracy --save-frames DIR`` (or save_frames):
+    meta.npz holds the cameras, every other .npz one frame set (an image per camera)."""
     from stewart_vision.camera.model import CameraModel
     from stewart_vision.geometry.platform import load_platform
     from stewart_vision.geometry.pose import Pose
@@ -118,7 +119,8 @@ def load_frames(folder):
     meta_path = os.path.join(folder, 'meta.npz')
     files = sorted(f for f in glob.glob(os.path.join(folder, '*.npz')) if f != meta_path)
     if not os.path.exists(meta_path) or not files:
-        raise SystemExit(f'{folder} holds no frames saved by bench_accuracy.py --save-frames')
+        raise SystemExit(f'{folder} holds no frames saved by benchmarks.bench_accuracy '
+                         '--save-frames')
     meta = np.load(meta_path)
     w, h = int(meta['width']), int(meta['height'])
     cameras = {n: CameraModel(n, w, h, meta[f'{n}_k'], None,
@@ -408,14 +410,15 @@ def finish_child(result: dict) -> None:
     os._exit(0)
 
 
-def run_child(script: str, args: list[str]) -> dict:
-    """Run a benchmark's single-mode child (a fresh process: rclpy and the intra-process
-    switch start clean) and return the JSON it printed last."""
+def run_child(module: str, args: list[str]) -> dict:
+    """Run a benchmark's single-mode child, ``python -m <module> --child ...`` from the
+    repository root (a fresh process: rclpy and the intra-process switch start clean), and
+    return the JSON it printed last."""
     import json
-    out = subprocess.run([sys.executable, script, *args], stdout=subprocess.PIPE, text=True,
-                         check=False)
+    out = subprocess.run([sys.executable, '-m', module, *args], cwd=ROOT,
+                         stdout=subprocess.PIPE, text=True, check=False)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith('{')]
     if not lines:
-        raise SystemExit(f'{os.path.basename(script)} {" ".join(args)} failed '
+        raise SystemExit(f'{module} {" ".join(args)} failed '
                          f'(exit {out.returncode})')
     return json.loads(lines[-1])
