@@ -9,7 +9,7 @@ Gaussian noise (sigma 2 grey levels) after the effect, as a sensor adds it.
 Rows: plain; yuyv (4:2:2 chroma); mjpeg at quality 95, 80 and 60 (4:2:0 chroma, libjpeg);
 a 5 px box motion blur along the rows; a warm white-balance cast; vignetting (35 % darker in
 the corners); and "webcam": mjpeg 80 with the cast, the vignetting and the blur at once.
-Rolling shutter and free-running cameras at 10 Hz are not simulated yet (issue #20).
+A plate at rest shows no rolling shutter and no skew: bench_sync has those rows.
 
     python -m benchmarks.bench_webcam                          # 640x480 and 1280x960, 20 poses
     python -m benchmarks.bench_webcam --sizes 320x240 --poses 3 --check    # CI size

@@ -434,9 +434,11 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
     legs = [(timeline.recorded_ns(stamp_ns(m.header)), np.array(m.position)) for m in msgs]
     errors = [lg - truth[s] for s, lg in legs if s in truth]
     assert len(errors) >= 0.8 * len(frames), (len(errors), len(legs), len(frames))
-    # The motion window's first two sets have no twist, hence no leg velocity; then all do.
-    assert [len(m.velocity) for m in msgs[:3]] == [0, 0, 6], [m.velocity for m in msgs[:3]]
-    assert all(len(m.velocity) == 6 for m in msgs[2:])
+    # The motion window's first two sets have no twist, hence no leg velocity; then all do
+    # (the recorder, which connects while the replay starts, may not see those two).
+    sizes = [len(m.velocity) for m in msgs]
+    first = sizes.index(6)
+    assert first <= 2 and set(sizes[:first]) <= {0} and set(sizes[first:]) == {6}, sizes
     rms_mm = 1e3 * float(np.sqrt(np.mean(np.square(errors))))
     max_mm = 1e3 * float(np.abs(errors).max())
     print(f'compressed replay: {len(errors)} legs, RMS {rms_mm:.4f} mm, max {max_mm:.4f} mm')
