@@ -390,7 +390,9 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
     bag = tmp_path / 'compressed'
     rec = start(module('record', '--output', str(bag), '--compressed'))
     try:
-        pipe = subprocess.run(module('pipeline', '--duration', '5', '--quiet', '--ros-args',
+        # 8 s, so that the sets a loaded machine loses at the start of the replay (the graph
+        # connecting) stay a small part of the session.
+        pipe = subprocess.run(module('pipeline', '--duration', '8', '--quiet', '--ros-args',
                                      *SMALL, '-p', 'compressed.jpeg_quality:=90'),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
@@ -481,8 +483,9 @@ def test_a_published_compressed_topic_is_recorded_as_published_and_replays_decod
     spin = Spinner(ros_context, [node])
     bag = tmp_path / 'published'
     try:
+        # 6 s: record's own start (imports, discovery) takes seconds on a loaded machine.
         rec = subprocess.run(module('record', '--output', str(bag), '--compressed',
-                                    '--duration', '4', 'camera_a/image_raw',
+                                    '--duration', '6', 'camera_a/image_raw',
                                     'camera_a/camera_info'),
                              cwd=ROOT, capture_output=True, text=True, timeout=60)
     finally:
