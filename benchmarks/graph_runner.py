@@ -146,10 +146,13 @@ def _timed(obj, name, log, key_fn):
 
 
 def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart',),
-              warmup=10, foxglove=False):
+              warmup=10, foxglove=False, barrier=None):
     """Publish ``n_sets`` frame sets (after ``warmup``) at ``rate`` to each namespace's graph.
     ``foxglove``: a viewer node beside each graph (as ``pipeline --foxglove`` runs it) and a
-    Foxglove client, in a process of its own, watching every channel of each.
+    Foxglove client, in a process of its own, watching every channel of each. ``barrier``:
+    called once a set period after the warm-up is done (every graph has produced leg lengths);
+    warm-up sets go on until it returns True (graphs in several processes start their measured
+    sets together, :class:`FileBarrier`).
 
     Returns {'ns': {namespace: {'published': {stamp: t}, 'received': {stamp: t},
     'detect': [...], 'fuse': [...], 'ik': [...]}}, 'cpu_s', 'wall_s', 'mode',
@@ -251,7 +254,8 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
         end = time.monotonic() + 90
         i = 0
         while i < warmup or (time.monotonic() < end and not all(
-                rec['received'] for rec in per_ns.values())):
+                rec['received'] for rec in per_ns.values())) or (
+                barrier is not None and not barrier()):
             publish_set(i, False)
             i += 1
             time.sleep(period)
@@ -408,6 +412,48 @@ def finish_child(result: dict) -> None:
     print(json.dumps(result), flush=True)
     sys.stderr.flush()
     os._exit(0)
+
+
+class FileBarrier:
+    """A start line for benchmark children in separate processes: calling it marks this
+    child ready (``<folder>/ready_<name>``) and is True once the parent has written
+    ``<folder>/go`` (:func:`run_children`), or ``timeout_s`` after the first call."""
+
+    def __init__(self, folder: str, name: str, timeout_s: float = 120.0):
+        self.folder, self.name, self.timeout_s, self._since = folder, name, timeout_s, None
+
+    def __call__(self) -> bool:
+        if self._since is None:
+            self._since = time.monotonic()
+            open(os.path.join(self.folder, f'ready_{self.name}'), 'w').close()
+        return (os.path.exists(os.path.join(self.folder, 'go'))
+                or time.monotonic() - self._since > self.timeout_s)
+
+
+def run_children(module: str, arg_lists: list[list[str]], timeout_s: float = 150.0) -> list:
+    """Run several of a benchmark's children at once, each ``python -m <module> --child ...
+    --child-barrier DIR --child-name <k>`` (k = 0, 1, ...): they warm up side by side, and when
+    every one is ready (:class:`FileBarrier`), or ``timeout_s`` passed, ``DIR/go`` starts their
+    measured sets together. Returns the JSON each printed last, in order."""
+    import json
+    with tempfile.TemporaryDirectory() as folder:
+        procs = [subprocess.Popen([sys.executable, '-m', module, *args, '--child-barrier',
+                                   folder, '--child-name', str(k)], cwd=ROOT,
+                                  stdout=subprocess.PIPE, text=True)
+                 for k, args in enumerate(arg_lists)]
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and all(p.poll() is None for p in procs) and not all(
+                os.path.exists(os.path.join(folder, f'ready_{k}')) for k in range(len(procs))):
+            time.sleep(0.05)
+        open(os.path.join(folder, 'go'), 'w').close()
+        outs = [p.communicate()[0] for p in procs]
+    results = []
+    for p, args, out in zip(procs, arg_lists, outs):
+        lines = [ln for ln in out.splitlines() if ln.startswith('{')]
+        if not lines:
+            raise SystemExit(f'{module} {" ".join(args)} failed (exit {p.returncode})')
+        results.append(json.loads(lines[-1]))
+    return results
 
 
 def run_child(module: str, args: list[str]) -> dict:
