@@ -27,7 +27,7 @@ step python -m benchmarks.bench_executor --no-results --wakes 100
 step python -m benchmarks.bench_latency --no-results --frames 20 --width 320 --height 240 \
     --render-sets 5 --foxglove
 step python -m benchmarks.bench_throughput --no-results --duration 2 --width 320 --height 240 \
-    --render-sets 4 --platforms 1 2
+    --render-sets 4 --platforms 1 2 --processes 2
 step python -m benchmarks.bench_demo --no-results --width 160 --height 120 --duration 8 \
     --warmup 2 --renders 4
 step python -m benchmarks.profile_callbacks --no-results --width 320 --height 240 --frames 10 \
