@@ -20,6 +20,20 @@ def camera_of(node, backend: str):
     return with_extrinsics(camera, node.p['extrinsics_file'])
 
 
+def publish_frame(node, camera, frame) -> None:
+    """Publish a source's frame through the node: its size checked against ``camera``'s
+    camera_info, stamped with its capture time (else the node's now), a device's own JPEG
+    (``frame.jpeg``) passed on to image_raw/compressed unchanged."""
+    try:
+        check_camera_matches(camera, frame.image)
+    except CameraSourceError as exc:
+        node.get_logger().error(str(exc), throttle_duration_sec=5.0)
+        return
+    stamp = frame.stamp_ns
+    node.publish(frame.image, ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg(),
+                 jpeg=getattr(frame, 'jpeg', None))
+
+
 class TimedBackend:
     """Publishes ``self.source.next_frame()`` at ``rate_hz``; a subclass opens the source."""
 
@@ -32,17 +46,11 @@ class TimedBackend:
         node = self.node
         try:
             frame = self.source.next_frame()
-            if frame is None:
-                return
-            check_camera_matches(node.camera, frame.image)
         except CameraSourceError as exc:
             node.get_logger().error(str(exc), throttle_duration_sec=5.0)
             return
-        # v4l2: the driver's capture time on the node clock; file: the timer's time.
-        stamp = frame.stamp_ns
-        node.publish(frame.image,
-                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg(),
-                     jpeg=getattr(frame, 'jpeg', None))
+        if frame is not None:
+            publish_frame(node, node.camera, frame)
 
     def close(self) -> None:
         self.source.close()

@@ -14,11 +14,10 @@ not look like a camera that will come.
 
 from __future__ import annotations
 
-from stewart_vision.camera.sources import CameraSourceError, V4l2Source, check_camera_matches
+from stewart_vision.camera.sources import CameraSourceError, V4l2Source
 from stewart_vision.camera.v4l2_device import CONTROLS, PIXEL_FORMATS, SWITCH
 from stewart_vision.monitoring.status import ERROR, OK, WARN, Status
-from stewart_vision.ros.camera_backends.timed import camera_of
-from stewart_vision.ros.conversions import ns_to_stamp
+from stewart_vision.ros.camera_backends.timed import camera_of, publish_frame
 from stewart_vision.ros.parameter_spec import Param
 
 
@@ -64,17 +63,8 @@ class V4l2Backend:
         """On the executor: publish the newest frame the capture thread has (if any)."""
         node = self.node
         frame = self.source.next_frame()
-        if frame is None:
-            return
-        try:
-            check_camera_matches(self.camera, frame.image)
-        except CameraSourceError as exc:
-            node.get_logger().error(str(exc), throttle_duration_sec=5.0)
-            return
-        stamp = frame.stamp_ns
-        node.publish(frame.image,
-                     ns_to_stamp(stamp) if stamp else node.get_clock().now().to_msg(),
-                     jpeg=frame.jpeg)           # an MJPEG device's own JPEG, unchanged
+        if frame is not None:
+            publish_frame(node, self.camera, frame)
 
     def status(self, now: float) -> Status:
         """The device: ERROR while it is lost or silent, WARN for a control or format that did
