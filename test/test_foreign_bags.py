@@ -93,7 +93,9 @@ def replay_params(path, bag, infos, extrinsics):
     doc = {'/**': {'ros__parameters': {'backend': 'bag', 'bag': {'path': str(bag)},
                                        'extrinsics_file': str(extrinsics)}}}
     for cam in CAMERAS:
-        doc[f'/**/{cam}'] = {'ros__parameters': {'bag': {'topic': driver_topic(cam)},
+        # replay_delay_s 4: the recorder, started beside the pipeline, is listening by then.
+        doc[f'/**/{cam}'] = {'ros__parameters': {'bag': {'topic': driver_topic(cam),
+                                                         'replay_delay_s': 4.0},
                                                  'camera_info_file': str(infos[cam])}}
     path.write_text(yaml.safe_dump(doc))
     return path
@@ -111,7 +113,7 @@ def test_another_drivers_compressed_bag_replays_to_its_truth(foreign_bag, tmp_pa
                            stderr=subprocess.PIPE, text=True)
     try:
         pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
-                                     str(SETS * PERIOD_NS / 1e9 + 8.0), '--ros-args',
+                                     str(SETS * PERIOD_NS / 1e9 + 10.0), '--ros-args',
                                      '--params-file', str(params)),
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
