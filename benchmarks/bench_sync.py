@@ -46,7 +46,8 @@ from stewart_vision.estimation.types import measurement_from_detection  # noqa: 
 from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402
 from stewart_vision.geometry.platform import load_platform  # noqa: E402
 from stewart_vision.sim.interpolation import PoseHistory  # noqa: E402
-from stewart_vision.sim.simulation import PlatformSimulation, demo_pose  # noqa: E402
+from stewart_vision.sim.simulation import (  # noqa: E402
+    DEMO_FREQUENCIES_HZ, PlatformSimulation, demo_pose)
 from stewart_vision.sim.webcam import RollingShutter, deliver  # noqa: E402
 
 MS = 1_000_000
@@ -55,19 +56,35 @@ WARM_UP_S = 1.0          # the start-up transient of the physics is skipped
 LATENCY_NS = 5 * MS
 
 
-def physics(platform, seconds: float):
-    """Per-tick (stamp_ns, pose) and (stamp_ns, linear, angular) of the demo trajectory."""
+def physics(platform, seconds: float, speed: float = 1.0, fraction: float = 0.8):
+    """Per-tick (stamp_ns, pose) and (stamp_ns, linear, angular) of the demo trajectory at
+    ``speed`` x its frequencies inside ``fraction`` of the envelope. Raises ValueError when a
+    command was clipped at the stroke (the truth would no longer be the demo's motion)."""
     poses, twists = PoseHistory(maxlen=1_000_000), []
     with PlatformSimulation(platform, 16, 12) as sim:
-        sim.set_pose(demo_pose(platform, 0.0))
+        sim.set_pose(demo_pose(platform, 0.0, fraction, speed))
         while sim.time < seconds:
-            target = demo_pose(platform, sim.time + TICK_S)
-            sim.set_leg_targets(inverse_kinematics(platform, target).extensions_m[0])
+            target = demo_pose(platform, sim.time + TICK_S, fraction, speed)
+            if not sim.set_leg_targets(inverse_kinematics(platform, target).extensions_m[0]):
+                raise ValueError(f'speed {speed:g}, fraction {fraction:g}: a leg command was '
+                                 f'clipped at the stroke at t = {sim.time:.2f} s')
             sim.step(TICK_S)
             t = int(round(sim.time * 1e9))
             poses.add(t, sim.plate_pose())
             twists.append((t, *sim.plate_twist()))
     return poses, twists
+
+
+def trajectory_line(platform, speed: float, fraction: float) -> str:
+    """The demo trajectory's highest frequency and peak linear speed (of the plate's origin,
+    sampled every ms over the slowest component's period)."""
+    f_max = float(DEMO_FREQUENCIES_HZ.max()) * speed
+    t = np.arange(0.0, 1.0 / (float(DEMO_FREQUENCIES_HZ.min()) * speed), 1e-3)
+    p = np.array([demo_pose(platform, x, fraction, speed).position for x in t])
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1).max() / 1e-3
+    return (f'demo trajectory x{speed:g} speed, fraction {fraction:g}: components '
+            f'{DEMO_FREQUENCIES_HZ.min() * speed:.2f}-{f_max:.2f} Hz, peak linear speed '
+            f'{v * 1e3:.0f} mm/s')
 
 
 def twist_at(twists, t_ns):
@@ -146,9 +163,9 @@ def run_row(platform, cameras, events, truth, twists, compensate: bool, periods:
 
 
 def bench(width: int, height: int, duration: float, rate: float, seed: int,
-          readouts_ms=()) -> dict:
+          readouts_ms=(), speed: float = 1.0, fraction: float = 0.8) -> dict:
     platform = load_platform()
-    truth, twists = physics(platform, WARM_UP_S + duration + 0.1)
+    truth, twists = physics(platform, WARM_UP_S + duration + 0.1, speed, fraction)
     period = int(round(1e9 / rate))
     start = int(WARM_UP_S * 1e9)
     k = np.arange(int(duration * rate))
@@ -187,6 +204,10 @@ def main(argv=None) -> int:
     ap.add_argument('--readout-ms', default='',
                     help='rolling-shutter rows (d) for these readouts, comma-separated, and a '
                     'webcam row (e) with the longest (default: none)')
+    ap.add_argument('--speed', type=float, default=1.0,
+                    help='multiplies the demo trajectory\'s frequencies (default 1)')
+    ap.add_argument('--fraction', type=float, default=0.8,
+                    help='the demo trajectory\'s fraction of the envelope (default 0.8)')
     ap.add_argument('--check', action='store_true', help='exit 1 when a target is missed')
     add_results_args(ap)
     args = ap.parse_args(argv)
@@ -198,14 +219,16 @@ def main(argv=None) -> int:
         [(640, 480), (1280, 960)]
     print(f'Machine: {machine_line()}')
     print(f'{len(sizes)} size(s), {args.duration:g} s of the demo trajectory, three cameras at '
-          f'{args.rate:g} Hz\n')
+          f'{args.rate:g} Hz')
+    print(trajectory_line(load_platform(), args.speed, args.fraction) + '\n')
     print('| size | row | legs RMS (mm) | legs max (mm) | position RMS (mm) | rotation RMS (deg) '
           '| velocity RMS (mm/s) | angular RMS (mrad/s) | sets with legs (%) | max skew (ms) '
           '| fuse median (ms) |')
     print('|---|---|---|---|---|---|---|---|---|---|---|')
     ok = True
     for w, h in sizes:
-        out = bench(w, h, args.duration, args.rate, args.seed, readouts)
+        out = bench(w, h, args.duration, args.rate, args.seed, readouts, args.speed,
+                    args.fraction)
         for name, r in out['rows'].items():
             print(f'| {w}x{h} | {name} | {r["legs_rms_mm"]:.4f} | {r["legs_max_mm"]:.4f} | '
                   f'{r["pos_rms_mm"]:.4f} | {r["rot_rms_deg"]:.5f} | {r["vel_rms_mm_s"]:.2f} | '

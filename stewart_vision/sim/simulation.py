@@ -69,10 +69,14 @@ def average_blocks(img: np.ndarray, s: int) -> np.ndarray:
     return np.rint(img.reshape(h, s, w, s, 3).mean(axis=(1, 3))).astype(np.uint8)
 
 
-def demo_pose(platform: Platform, t: float, fraction: float = 0.8) -> Pose:
-    """A smooth multi-axis trajectory inside ``fraction`` of the envelope (t in seconds)."""
+DEMO_FREQUENCIES_HZ = np.array([0.11, 0.13, 0.17, 0.07, 0.09, 0.05])
+
+
+def demo_pose(platform: Platform, t: float, fraction: float = 0.8, speed: float = 1.0) -> Pose:
+    """A smooth multi-axis trajectory inside ``fraction`` of the envelope (t in seconds);
+    ``speed`` multiplies its frequencies (``DEMO_FREQUENCIES_HZ``, x, y, z, roll, pitch, yaw)."""
     tr, rot = platform.envelope.translation_m * fraction, platform.envelope.rotation_rad * fraction
-    w = 2 * np.pi * np.array([0.11, 0.13, 0.17, 0.07, 0.09, 0.05])
+    w = 2 * np.pi * DEMO_FREQUENCIES_HZ * speed
     phase = np.array([0.0, 1.1, 2.3, 0.7, 1.9, 2.9])
     s = np.sin(w * t + phase)
     home = platform.home_pose.position
