@@ -142,7 +142,8 @@ def test_constant_acceleration_is_followed_exactly(platform, cameras):
 
 def test_a_jolt_restarts_the_window_and_is_never_published(platform, cameras):
     """A 2 mm jump between two sets does not fit the motion model: that set is refused and
-    the window starts again from it; publishing resumes once it holds three sets."""
+    the window starts again from it; publishing resumes once its motion has predicted a set
+    (the fourth: the third is the first full window's fit)."""
     fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
     valid = []
     for k in range(12):
@@ -159,7 +160,7 @@ def test_a_jolt_restarts_the_window_and_is_never_published(platform, cameras):
             assert 'restarted' in result.reason and 'rms residual' in result.reason, \
                 result.reason
     assert valid == [False, False, True, True, True, True,
-                     False, False, True, True, True, True], valid
+                     False, False, False, True, True, True], valid
 
 
 def test_moving_plate_jacobian_matches_finite_differences(platform, cameras):

@@ -22,7 +22,11 @@ their own times:
   stamp (a triggered rig) is the plain fit of its own corners, with no motion model in its
   pose; the window then only gives the twist. A window that the motion model does not fit
   (an observation's residual above ``max_rms_residual_px``: a jolt, a misdetection) is cut
-  back to the newest set.
+  back to the newest set. A skewed set whose fitted pose the previous full window's motion
+  did not predict (``max_prediction_m`` on a leg) is refused, and after a restart so is every
+  set until one is predicted: a cubic over the window that does not follow the plate (motion
+  faster than the camera rate supports) can still fit the corners within the residual limit
+  with a pose a millimetre off.
 * Estimators without a corner model (the paper method) fuse every set uncompensated, and
   their twist comes from :class:`ConstantVelocityModel`: a least-squares line through the
   positions and rotation vectors of the last ``samples`` estimates.
@@ -44,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stewart_vision.estimation.types import PoseEstimate, rejected
+from stewart_vision.geometry.kinematics import inverse_kinematics_arrays
 from stewart_vision.geometry.pose import (Pose, matrix_to_rotation_vector,
                                           rotation_vector_to_matrix)
 
@@ -60,6 +65,10 @@ ZERO_TWIST = Twist(np.zeros(3), np.zeros(3))
 
 # Frame sets in the joint fit: within 1.5x of synchronised cameras at 10, 30 and 60 Hz.
 WINDOW_SETS = 8
+# A cubic that follows the plate predicts the next set to within this (at the demo speed at
+# 10 Hz, 0.05 mm of leg median, 0.34 mm at most: the first set after the window filled);
+# one that does not misses it by 1.5 mm and more (docs/performance.md#motion-bandwidth).
+MAX_PREDICTION_M = 0.5e-3
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 
@@ -162,10 +171,15 @@ class SkewCompensatedFusion:
         horizon_s: sets older than this before the newest leave the window.
         min_sets: fewest sets a skewed set is published from (the constant-acceleration
             model needs three distinct instants per camera).
+        max_prediction_m: a skewed set is refused when the previous full window's motion,
+            carried to this set's time, misses its fitted pose by more than this on any leg
+            length (m): the model does not follow the motion (faster than the camera rate
+            supports), and its pose may be wrong however well it fits the corners.
     """
 
     def __init__(self, estimator, compensate: bool = True, window_sets: int = WINDOW_SETS,
-                 horizon_s: float = 1.0, min_sets: int = 3):
+                 horizon_s: float = 1.0, min_sets: int = 3,
+                 max_prediction_m: float = MAX_PREDICTION_M):
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
         if not horizon_s > 0:
@@ -174,15 +188,18 @@ class SkewCompensatedFusion:
         self.compensate = bool(compensate)
         self.horizon_ns = int(horizon_s * 1e9)
         self.min_sets = int(min_sets)
+        self.max_prediction_m = float(max_prediction_m)
+        self.prediction_miss_m = float('nan')   # the last skewed set's (module doc)
         self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
-        self._state: tuple | None = None   # (ref_ns, rot, t, [v, w, a, alpha] at its origin)
+        self._state: tuple | None = None   # (ref_ns, rot, t, motion at its origin, full window)
+        self._restarted = False            # the model failed since the last checked set
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
 
     def reset(self) -> None:
         self._window.clear()
-        self._state = None
+        self._state, self._restarted = None, False
         self.model.reset()
         reset = getattr(self.estimator, 'reset', None)
         if reset is not None:
@@ -206,6 +223,7 @@ class SkewCompensatedFusion:
         if not (skewed and self.compensate) or not self._window:
             plain = self.estimator.estimate(measurements)
         start = self._predicted(ref_ns)
+        predicted = start if self._state is not None and self._state[4] else None
         if start is None:
             if plain is None or not plain.valid:
                 if not skewed or not self.compensate:
@@ -232,6 +250,7 @@ class SkewCompensatedFusion:
                 motion[:6 * min(len(self._window) - 1, 3)])
             if not fit.estimate.valid:        # the model does not fit: start over
                 restarted, fit = fit.estimate.reason, None
+                self._restarted = True
                 while len(self._window) > 1:
                     self._window.popleft()
                 self._state = None
@@ -242,13 +261,24 @@ class SkewCompensatedFusion:
             higher = np.zeros(12)
             higher[:len(fit.motion) - 6] = fit.motion[6:]
             pose = fit.estimate.pose
-            self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, higher]))
+            self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, higher]),
+                           full)
             twist = Twist(v, w) if full else None
         if skewed and self.compensate:
             if fit is None or not full:
                 why = (f'motion window restarted ({restarted})' if restarted else
                        f'motion window filling ({len(self._window)} of {self.min_sets} sets)')
                 return rejected(f'skewed set not published: {why}'), None
+            if predicted is None and self._restarted:
+                return rejected('skewed set not published: the motion model failed and has '
+                                'not predicted a set since'), None
+            self.prediction_miss_m = self._miss(predicted, fit.estimate.pose)
+            if self.prediction_miss_m > self.max_prediction_m:
+                return rejected(
+                    'skewed set not published: the motion model does not follow the plate '
+                    f'(its prediction missed a leg by {self.prediction_miss_m * 1e3:.2f} mm > '
+                    f'{self.max_prediction_m * 1e3:g} mm)'), None
+            self._restarted = False
             self.compensated = True
             return fit.estimate, twist
         return plain, twist
@@ -265,13 +295,23 @@ class SkewCompensatedFusion:
         a recent one."""
         if self._state is None or ref_ns - self._state[0] > self.horizon_ns:
             return None
-        t0, rot, pos, motion = self._state
+        t0, rot, pos, motion, _ = self._state
         dt = (ref_ns - t0) * 1e-9
         v, w, a, alpha, j, beta = (motion[i:i + 3] for i in range(0, 18, 3))
         turn = rotation_vector_to_matrix((w + (alpha / 2 + beta * dt / 6) * dt) * dt)
         return (turn @ rot, pos + (v + (a / 2 + j * dt / 6) * dt) * dt,
                 np.concatenate([v + (a + j * dt / 2) * dt, w + (alpha + beta * dt / 2) * dt,
                                 a + j * dt, alpha + beta * dt, j, beta]))
+
+    def _miss(self, predicted, pose: Pose) -> float:
+        """The largest leg-length difference (m) between the predicted (rot, t) and ``pose``;
+        0 without a prediction (the first set of a window that fills after a start)."""
+        if predicted is None:
+            return 0.0
+        rot = np.stack([predicted[0], pose.rotation])
+        t = np.stack([predicted[1], pose.position])
+        legs = inverse_kinematics_arrays(self.estimator.platform, t, rot).extensions_m
+        return float(np.abs(legs[0] - legs[1]).max())
 
     def _relaxed_fit(self, measurements: dict) -> PoseEstimate:
         """The plain fit without the residual limit: a moving plate's skewed set fails the
