@@ -248,3 +248,34 @@ def test_a_rolling_shutter_plate_at_constant_velocity_is_followed_to_the_static_
         assert errors[10:].max() < 1e-6, (stamp_row, errors)
         assert min(plain) > 2e-5, (stamp_row, plain)
         np.testing.assert_allclose(twist.linear, V, atol=1e-4)
+
+
+def test_motion_faster_than_the_window_follows_is_refused_not_published(platform):
+    """At 10 Hz the demo trajectory at 6x its speed (up to 1 Hz) is no cubic over the 0.8 s
+    window: fits still meet the residual limit with poses millimetres off. The prediction
+    check refuses nearly all of them (not every one: the first set of a window that filled
+    from a start has no prediction to meet, and a bias the previous window shares passes)."""
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.sim.simulation import demo_pose
+    cameras = nominal_cameras(platform, 640, 480)
+    phases = {'camera_a': 0, 'camera_b': 40 * MS, 'camera_c': 80 * MS}
+
+    def errors(max_prediction_m):
+        fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
+                                       max_prediction_m=max_prediction_m)
+        out = []
+        for k in range(40):
+            stamps = {c: 1000 * MS + k * 100 * MS + ph for c, ph in phases.items()}
+            meas = {c: synthetic_measurements(platform, {c: cameras[c]},
+                                              demo_pose(platform, t * 1e-9, 0.32, 6.0), 0.1,
+                                              np.random.default_rng(k))[c]
+                    for c, t in stamps.items()}
+            ref = max(stamps.values())
+            result, _ = fusion.fuse(meas, stamps, ref)
+            out.append(leg_error(platform, result.pose, demo_pose(platform, ref * 1e-9, 0.32, 6.0))
+                       if result.valid else np.nan)
+        return np.array(out)
+
+    unchecked, checked = errors(float('inf')), errors(0.5e-3)
+    assert np.isfinite(unchecked).sum() >= 10 and np.nanmax(unchecked) > 2e-3, unchecked
+    assert np.isfinite(checked).sum() <= 2 and np.nanmax(checked) < 1e-3, checked

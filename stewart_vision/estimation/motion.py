@@ -65,9 +65,10 @@ ZERO_TWIST = Twist(np.zeros(3), np.zeros(3))
 
 # Frame sets in the joint fit: within 1.5x of synchronised cameras at 10, 30 and 60 Hz.
 WINDOW_SETS = 8
-# A cubic that follows the plate predicts the next set to within this (at the demo speed at
-# 10 Hz, 0.05 mm of leg median, 0.34 mm at most: the first set after the window filled);
-# one that does not misses it by 1.5 mm and more (docs/performance.md#motion-bandwidth).
+# A cubic that follows the plate predicts the next set to within this (at the demo speed,
+# 0.05 mm of leg median and 0.13 mm at most at 10 Hz, 0.15 mm at 30 Hz; 0.27 mm at 30 Hz on
+# the 1 Hz trajectory); one that does not misses it by 1.5 mm median (10 Hz, 0.68 Hz and up:
+# docs/performance.md#motion-bandwidth).
 MAX_PREDICTION_M = 0.5e-3
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
