@@ -36,7 +36,7 @@ step python -m benchmarks.bench_viewer --no-results --frames 20 --block 10 --wid
     --height 240
 step python -m benchmarks.bench_faults --no-results --fault-s 1 --sizes 320x240,640x480 \
     --frames 10 --soak-s 60 --width 320 --height 240
-step python -m benchmarks.bench_sync --no-results --width 320 --height 240 --duration 3 \
+step python -m benchmarks.bench_sync --no-results --width 320 --height 240 --duration 4 \
     --readout-ms 25 --check
 echo "== tests"
 python -m pytest -q --durations=10 test "$@"
