@@ -157,15 +157,19 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
              read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
     span_s = (max(max(s) for s in stamps.values()) - min(min(s) for s in stamps.values())) / 1e9
     params = tmp_path / 'replay.yaml'
+    # A lead time long enough for the whole graph to start on a loaded machine: frames the
+    # replay finds more than 0.25 s overdue are skipped, which the coverage checks would count.
+    lead_s = 4.0
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'backend': 'bag', 'bag': {'path': str(bag), 'replay_rate': rate}}}}))
+        'backend': 'bag', 'bag': {'path': str(bag), 'replay_rate': rate,
+                                  'replay_delay_s': lead_s}}}}))
     replayed = tmp_path / 'replayed'
     rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths', 'pose',
                        *[f'{c}/{t}' for c in CAMERAS for t in ('camera_info', 'marker')]))
     try:
         pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
-                                     str(span_s / rate + 5.0), '--ros-args', '--params-file',
-                                     str(params)),
+                                     str(span_s / rate + lead_s + 3.0), '--ros-args',
+                                     '--params-file', str(params)),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert pipe.returncode == 0, pipe.stderr[-2000:]
     finally:
