@@ -138,7 +138,8 @@ def main(argv=None) -> int:
         ap.error('--frames and --save-frames exclude each other')
 
     try:
-        from stewart_vision.detection.detector import DetectorConfig, detect_marker
+        from stewart_vision.detection.config import DetectorConfig
+        from stewart_vision.detection.detector import detect_marker
     except ImportError as exc:
         print(f'bench_accuracy: no marker detector (stewart_vision.detection.detector): {exc}',
               file=sys.stderr)

@@ -31,7 +31,8 @@ from benchmarks.common import add_results_args, machine_info, run
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
-from stewart_vision.detection.detector import DetectorConfig, detect_marker  # noqa: E402
+from stewart_vision.detection.config import DetectorConfig  # noqa: E402
+from stewart_vision.detection.detector import detect_marker  # noqa: E402
 from stewart_vision.geometry.platform import load_platform  # noqa: E402
 from stewart_vision.geometry.polygon import polygon_area_centroid  # noqa: E402
 

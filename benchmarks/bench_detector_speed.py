@@ -28,8 +28,9 @@ from benchmarks.common import add_results_args, cpu_model, run
 
 
 from stewart_vision.detection import synthetic as sm  # noqa: E402
-from stewart_vision.detection.detector import (  # noqa: E402
-    DetectorConfig, MarkerTracker, detect_marker)
+from stewart_vision.detection.config import DetectorConfig  # noqa: E402
+from stewart_vision.detection.detector import detect_marker  # noqa: E402
+from stewart_vision.detection.tracker import MarkerTracker  # noqa: E402
 
 TARGET_FULL_RES = 20.0     # coarse-to-fine at least this many times faster than full-res scan
 TARGET_ARUCO = 10.0        # ... than cv2.aruco

@@ -38,7 +38,8 @@ from benchmarks.common import add_results_args, machine_line, run
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
-from stewart_vision.detection.detector import DetectorConfig, MarkerTracker  # noqa: E402
+from stewart_vision.detection.config import DetectorConfig  # noqa: E402
+from stewart_vision.detection.tracker import MarkerTracker  # noqa: E402
 from stewart_vision.estimation.frame_sync import FrameSetSynchronizer  # noqa: E402
 from stewart_vision.estimation.motion import RowTiming, SkewCompensatedFusion  # noqa: E402
 from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402

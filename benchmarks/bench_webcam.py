@@ -33,7 +33,8 @@ from benchmarks.common import add_results_args, machine_info, run
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
-from stewart_vision.detection.detector import DetectorConfig, detect_marker  # noqa: E402
+from stewart_vision.detection.config import DetectorConfig  # noqa: E402
+from stewart_vision.detection.detector import detect_marker  # noqa: E402
 from stewart_vision.estimation.multiview import MultiviewEstimator  # noqa: E402
 from stewart_vision.estimation.types import measurement_from_detection  # noqa: E402
 from stewart_vision.geometry.kinematics import inverse_kinematics  # noqa: E402

@@ -214,10 +214,12 @@ def compile_notice(what: str, seconds: float) -> str:
 
 
 # The kernel groups: the sources their cached code depends on (the kernel module, and the
-# module whose warm-up picks the signatures), what the notice calls them, and their rough cold
-# compile time on a 2-core machine (said before compiling).
+# modules that call its kernels and whose warm-up picks the signatures), what the notice calls
+# them, and their rough cold compile time on a 2-core machine (said before compiling).
 GROUPS = {
-    'detector': (('detection/edge_kernels.py', 'detection/detector.py'),
+    'detector': (('detection/edge_kernels.py', 'detection/detector.py', 'detection/config.py',
+                  'detection/coarse.py', 'detection/outline.py', 'detection/edge_fit.py',
+                  'detection/tracker.py'),
                  'the detector kernels', 10.0),
     'estimator': (('estimation/multiview_kernels.py',), 'the estimator kernels', 30.0),
 }

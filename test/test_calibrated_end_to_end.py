@@ -18,7 +18,8 @@ from stewart_vision.camera.sources import FileSource
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.sim.lens import (DistortedSimulationCameras, DistortingRenderer,
                                      WEBCAM_DISTORTION)
-from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.detector import detect_marker
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.estimation.methods import make_estimator
 from stewart_vision.estimation.types import measurement_from_detection

@@ -5,7 +5,7 @@ import dataclasses
 
 import pytest
 
-from stewart_vision.detection.detector import DetectorConfig
+from stewart_vision.detection.config import DetectorConfig
 from stewart_vision.estimation.multiview import MultiviewConfig
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.ros import marker_detector, monitor, pose_estimator

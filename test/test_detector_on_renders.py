@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.detector import detect_marker
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.geometry.polygon import polygon_area_centroid
 from stewart_vision.sim.simulation import PlatformSimulation

@@ -28,7 +28,8 @@ from std_msgs.msg import Header
 from ros_helpers import Spinner
 from stewart_vision.camera.model import CameraModel, camera_info_problem
 from stewart_vision.camera.rig import nominal_cameras
-from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.detector import detect_marker
 from stewart_vision.detection.synthetic import render_marker
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import LEG_NAMES, load_platform, platform_from_dict
@@ -623,6 +624,8 @@ import sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 from stewart_vision.detection import detector as D
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.tracker import MarkerTracker
 from stewart_vision.detection.synthetic import render_marker
 img = render_marker(160, 120, [[58, 42], [103, 38], [107, 83], [62, 87]])
 D.warm_up()
@@ -632,12 +635,12 @@ padded[:] = img                                    # a padded-step message
 times = []
 for im in (bgr, padded):
     t = time.perf_counter()
-    ok = D.MarkerTracker(D.DetectorConfig()).detect(im).found
+    ok = MarkerTracker(DetectorConfig()).detect(im).found
     times.append((time.perf_counter() - t, ok))
 if sys.argv[2] == 'unfixed':                       # the old path: kernels see the raw layout
-    D._kernel_layout = lambda image: image
+    D.kernel_layout = lambda image: image
     t = time.perf_counter()
-    D.detect_marker(padded, D.DetectorConfig())
+    D.detect_marker(padded, DetectorConfig())
     times.append((time.perf_counter() - t, True))
 print(repr(times))
 '''

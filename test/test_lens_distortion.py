@@ -10,7 +10,8 @@ from stewart_vision.calibration.board_scene import BoardScene, ChessboardSpec, s
 from stewart_vision.calibration.intrinsics import find_chessboard
 from stewart_vision.sim.lens import (DistortedSimulationCameras, DistortingRenderer,
                                      WEBCAM_DISTORTION, ideal_rays)
-from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.detector import detect_marker
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.sim.simulation import PlatformSimulation
 

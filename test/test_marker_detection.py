@@ -14,8 +14,9 @@ import pytest
 
 from stewart_vision.detection import edge_kernels
 from stewart_vision.detection import synthetic as sm
-from stewart_vision.detection.detector import (DetectionStatus, DetectorConfig, MarkerDetection,
-                                               MarkerTracker, detect_marker, draw_overlay)
+from stewart_vision.detection.config import DetectionStatus, DetectorConfig, MarkerDetection
+from stewart_vision.detection.detector import detect_marker, draw_overlay
+from stewart_vision.detection.tracker import MarkerTracker
 
 CFG = DetectorConfig()
 

@@ -173,7 +173,8 @@ def test_rejections_never_raise(platform, cameras, estimator):
 
 def test_rendered_sweep_and_estimate(platform):
     """Calibrate in the simulator (rendered, detected) and estimate two rendered poses."""
-    from stewart_vision.detection import detector as detection
+    from stewart_vision.detection.config import DetectorConfig
+    from stewart_vision.detection.detector import detect_marker
     from stewart_vision.calibration.paper import simulation_measure_fn
     from stewart_vision.sim.simulation import PlatformSimulation
     with PlatformSimulation(platform, 320, 240) as sim:
@@ -184,7 +185,7 @@ def test_rendered_sweep_and_estimate(platform):
                       Pose.from_rpy(-0.01, 0.01, 0.24, -0.05, 0.06, -0.02)):
             sim.set_pose(truth)
             meas = {n: measurement_from_detection(
-                n, detection.detect_marker(sim.render(n), detection.DetectorConfig()))
+                n, detect_marker(sim.render(n), DetectorConfig()))
                 for n in platform.cameras.names}
             r = est.estimate(meas)
             assert r.valid, r.reason

@@ -233,7 +233,8 @@ def test_measurement_helpers():
 
 def test_rendered_images(platform):
     """A few poses rendered by MuJoCo and measured by the marker detector."""
-    from stewart_vision.detection import detector as detection
+    from stewart_vision.detection.config import DetectorConfig
+    from stewart_vision.detection.detector import detect_marker
     from stewart_vision.sim.simulation import PlatformSimulation
     rng = np.random.default_rng(6)
     with PlatformSimulation(platform, 320, 240) as sim:
@@ -243,7 +244,7 @@ def test_rendered_images(platform):
             sim.set_pose(truth)
             gt = sim.plate_pose()
             meas = {n: measurement_from_detection(
-                n, detection.detect_marker(sim.render(n), detection.DetectorConfig()))
+                n, detect_marker(sim.render(n), DetectorConfig()))
                 for n in platform.cameras.names}
             r = est.estimate(meas)
             assert r.valid, r.reason

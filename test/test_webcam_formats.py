@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from stewart_vision.detection import synthetic as sm
-from stewart_vision.detection.detector import DetectorConfig, detect_marker
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.detector import detect_marker
 from stewart_vision.sim.webcam import deliver, yuyv_pack
 
 

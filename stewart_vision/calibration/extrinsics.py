@@ -297,7 +297,8 @@ def estimate_camera_pose(camera: CameraModel, observations: list[Observation],
 # --- images to observations --------------------------------------------------------------------
 def detect_marker_corners(image_rgb: np.ndarray, camera: CameraModel, config=None):
     """(4, 2) marker corners (raw px) in an RGB image, or None; uses marker_detection."""
-    from stewart_vision.detection.detector import DetectorConfig, detect_marker
+    from stewart_vision.detection.config import DetectorConfig
+    from stewart_vision.detection.detector import detect_marker
     det = detect_marker(image_rgb, config or DetectorConfig(),
                         lens=camera if camera.has_distortion else None)
     return np.asarray(det.corners, dtype=float) if det.found else None

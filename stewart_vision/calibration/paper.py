@@ -146,7 +146,8 @@ def synthetic_measure_fn(platform: Platform, cameras: dict[str, CameraModel]) ->
 
 def simulation_measure_fn(sim, detector_config=None, lens: dict | None = None) -> MeasureFn:
     """Drive a PlatformSimulation to the pose, render each camera and detect its marker."""
-    from stewart_vision.detection.detector import DetectorConfig, detect_marker
+    from stewart_vision.detection.config import DetectorConfig
+    from stewart_vision.detection.detector import detect_marker
     cfg = detector_config or DetectorConfig()
 
     def measure(pose: Pose) -> dict:

@@ -28,8 +28,9 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem
-from stewart_vision.detection.detector import (DetectorConfig, MarkerTracker, detect_marker,
-                                               draw_overlay, warm_up)
+from stewart_vision.detection.config import DetectorConfig
+from stewart_vision.detection.detector import detect_marker, draw_overlay, warm_up
+from stewart_vision.detection.tracker import MarkerTracker
 from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.ros.conversions import (camera_from_info, decode_compressed, image_to_msg,
                                             msg_to_image, stamp_to_ns)

@@ -156,8 +156,8 @@ def overlay_image(image: np.ndarray, corners, max_width: int = 0) -> np.ndarray:
     scaled down to ``max_width`` pixels where it is wider (0: full size); the area it prints
     is the full-size image's."""
     import cv2
-    from stewart_vision.detection.detector import (DetectionStatus, MarkerDetection,
-                                                   draw_overlay)
+    from stewart_vision.detection.config import DetectionStatus, MarkerDetection
+    from stewart_vision.detection.detector import draw_overlay
     from stewart_vision.geometry.polygon import polygon_area_centroid
     image = np.ascontiguousarray(image)
     scale = 1.0

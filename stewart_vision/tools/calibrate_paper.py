@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     parser.add_argument('--output', '-o', default='paper_calibration.yaml')
     args = parser.parse_args(argv)
     from stewart_vision.geometry.kinematics import inverse_kinematics
-    from stewart_vision.detection.detector import DetectorConfig
+    from stewart_vision.detection.config import DetectorConfig
     from stewart_vision.calibration.paper import (calibrate_paper_from_records,
                                                   calibrate_paper_method, simulation_measure_fn,
                                                   sweep_poses)

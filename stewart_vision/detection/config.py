@@ -1,0 +1,168 @@
+"""The detector's contract: its configuration (:class:`DetectorConfig`, checked by
+``validate``), the image it takes (``check_image``), its result (:class:`MarkerDetection`
+with a :class:`DetectionStatus`), and the config's weights in the dtypes the stages use.
+
+The conventions of the result (pixel coordinates, corner order, area, lens) are those of
+:mod:`stewart_vision.detection.detector`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import math
+from typing import Optional, Tuple
+
+import numpy as np
+
+__all__ = ['DARK_MARKER_EDGE_WEIGHTS', 'DetectionStatus', 'DetectorConfig', 'MarkerDetection']
+
+
+# Minus BT.601 luma: the edge signal of a marker darker than its surround.
+DARK_MARKER_EDGE_WEIGHTS = (-0.299, -0.587, -0.114)
+
+
+class DetectionStatus(enum.Enum):
+    FOUND = 'found'
+    NOT_FOUND = 'not_found'
+    CUT_BY_BORDER = 'cut_by_border'
+    NOT_SQUARE = 'not_square'
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorConfig:
+    scale_factor: int = 30
+    colour_weights: Tuple[float, float, float] = (-0.5, 1.0, -0.5)
+    score_threshold: float = 40.0
+    min_area_px: float = 200.0
+    roi_margin_px: int = 8
+    max_side_ratio: float = 1.5
+    coarse_enabled: bool = True
+    # The signal whose edges are fitted, as weights of R, G, B, larger inside the marker than
+    # around it: the darkness (minus BT.601 luma) of a dark marker on a light plate, which a
+    # webcam keeps at full resolution; None: the colour score.
+    edge_weights: Optional[Tuple[float, float, float]] = DARK_MARKER_EDGE_WEIGHTS
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` with a fix-it message if a value is unusable."""
+        s = self.scale_factor
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1:
+            raise ValueError(f'scale_factor must be an integer >= 1 (got {s!r}); use e.g. 30 '
+                             'for ~150 px markers, or at most about a third of the marker side')
+        try:
+            w = tuple(float(v) for v in self.colour_weights)
+        except (TypeError, ValueError):
+            w = ()
+        if len(w) != 3 or not all(math.isfinite(v) for v in w):
+            raise ValueError(f'colour_weights must be three finite numbers (got '
+                             f'{self.colour_weights!r}); e.g. (-0.5, 1.0, -0.5) for green')
+        if sum(abs(v) for v in w) == 0.0:
+            raise ValueError('colour_weights are all zero, so every pixel scores 0; give the '
+                             'marker colour a positive weight, e.g. (-0.5, 1.0, -0.5)')
+        if self.edge_weights is not None:
+            try:
+                e = tuple(float(v) for v in self.edge_weights)
+            except (TypeError, ValueError):
+                e = ()
+            if len(e) != 3 or not all(math.isfinite(v) for v in e) or not any(e):
+                raise ValueError(f'edge_weights must be three finite numbers, not all zero (got '
+                                 f'{self.edge_weights!r}); e.g. {DARK_MARKER_EDGE_WEIGHTS} for '
+                                 'a marker darker than the plate')
+        t = self.score_threshold
+        if not isinstance(t, (int, float, np.number)) or not math.isfinite(t) or t <= 0:
+            raise ValueError(f'score_threshold must be a finite number > 0 (got {t!r}); about '
+                             'half the marker score, e.g. 40 grey levels')
+        a = self.min_area_px
+        if not isinstance(a, (int, float, np.number)) or not math.isfinite(a) or a <= 0:
+            raise ValueError(f'min_area_px must be a finite number > 0 (got {a!r}), e.g. 200')
+        m = self.roi_margin_px
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 0:
+            raise ValueError(f'roi_margin_px must be an integer >= 0 (got {m!r}), e.g. 8')
+        r = self.max_side_ratio
+        if not isinstance(r, (int, float, np.number)) or not math.isfinite(r) or r <= 1.0:
+            raise ValueError(f'max_side_ratio must be a finite number > 1 (got {r!r}); '
+                             'e.g. 1.5 accepts moderate perspective')
+        if not isinstance(self.coarse_enabled, (bool, np.bool_)):
+            raise ValueError(f'coarse_enabled must be True or False (got '
+                             f'{self.coarse_enabled!r})')
+
+
+# No points: an empty, read-only (0, 2) array; no edge points on any of the four sides.
+NO_POINTS = np.zeros((0, 2), dtype=np.float64)
+NO_POINTS.setflags(write=False)
+NO_EDGES = (NO_POINTS, NO_POINTS, NO_POINTS, NO_POINTS)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MarkerDetection:
+    status: DetectionStatus
+    corners: Optional[np.ndarray]
+    centroid: Optional[np.ndarray]
+    area: float
+    roi: Optional[Tuple[int, int, int, int]]
+    coarse_hits: np.ndarray
+    edge_points: Tuple[np.ndarray, ...]
+    message: str
+
+    @property
+    def found(self) -> bool:
+        return self.status is DetectionStatus.FOUND
+
+
+def failed(status, message, roi, hits, edges=NO_EDGES) -> MarkerDetection:
+    """A result that is not FOUND: ``status`` and ``message``, no corners, centroid or area."""
+    return MarkerDetection(status, None, None, float('nan'), roi, hits, edges, message)
+
+
+def check_image(image) -> None:
+    """Raise ``ValueError`` with a fix-it message unless ``image`` is an (H, W, 3) uint8
+    numpy array with H, W >= 1."""
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f'image must be a numpy array, got {type(image).__name__}')
+    if image.dtype != np.uint8:
+        raise ValueError(f'image must be uint8 RGB, got dtype {image.dtype}; convert with '
+                         '(np.clip(img, 0, 1) * 255).round().astype(np.uint8) for float images')
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f'image must have shape (H, W, 3) (RGB), got {image.shape}; expand a '
+                         'grey image with np.repeat(img[..., None], 3, axis=2)')
+    if image.shape[0] < 1 or image.shape[1] < 1:
+        raise ValueError(f'image is empty (shape {image.shape})')
+
+
+@functools.lru_cache(maxsize=32)
+def _validated_weights_cached(cfg):
+    cfg.validate()
+    return np.asarray(cfg.colour_weights, dtype=np.float32)
+
+
+@functools.lru_cache(maxsize=32)
+def _weights64_cached(weights):
+    return np.asarray(weights, dtype=np.float64)
+
+
+def weights64(cfg):
+    """The config's colour weights as float64 (what the compiled kernels take)."""
+    try:
+        return _weights64_cached(tuple(cfg.colour_weights))
+    except TypeError:
+        return np.asarray(cfg.colour_weights, dtype=np.float64)
+
+
+def edge_weights64(cfg):
+    """The weights of the signal whose edges are fitted, as float64."""
+    if cfg.edge_weights is None:
+        return weights64(cfg)
+    try:
+        return _weights64_cached(tuple(cfg.edge_weights))
+    except TypeError:
+        return np.asarray(cfg.edge_weights, dtype=np.float64)
+
+
+def validated_weights(cfg):
+    """Validate the config (once per distinct config); its colour weights as float32."""
+    try:
+        return _validated_weights_cached(cfg)
+    except TypeError:               # unhashable field values (e.g. a list): no caching
+        cfg.validate()
+        return np.asarray(cfg.colour_weights, dtype=np.float32)
