@@ -15,8 +15,9 @@ import pytest
 from stewart_vision.detection import edge_kernels
 from stewart_vision.detection import synthetic as sm
 from stewart_vision.detection.config import DetectionStatus, DetectorConfig, MarkerDetection
-from stewart_vision.detection.detector import detect_marker, draw_overlay
+from stewart_vision.detection.detector import detect_marker
 from stewart_vision.detection.tracker import MarkerTracker
+from stewart_vision.viz.overlay import draw_overlay
 
 CFG = DetectorConfig()
 

@@ -29,7 +29,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem
 from stewart_vision.detection.config import DetectorConfig
-from stewart_vision.detection.detector import detect_marker, draw_overlay, warm_up
+from stewart_vision.detection.detector import detect_marker, warm_up
 from stewart_vision.detection.tracker import MarkerTracker
 from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.ros.conversions import (camera_from_info, decode_compressed, image_to_msg,
@@ -43,6 +43,7 @@ from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import RESULT_QOS, image_qos
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.shared_params import cameras_param, check_camera_names
+from stewart_vision.viz.overlay import draw_overlay
 
 _D = DetectorConfig()
 SPECS = (

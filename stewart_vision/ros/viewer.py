@@ -157,8 +157,8 @@ def overlay_image(image: np.ndarray, corners, max_width: int = 0) -> np.ndarray:
     is the full-size image's."""
     import cv2
     from stewart_vision.detection.config import DetectionStatus, MarkerDetection
-    from stewart_vision.detection.detector import draw_overlay
     from stewart_vision.geometry.polygon import polygon_area_centroid
+    from stewart_vision.viz.overlay import draw_overlay
     image = np.ascontiguousarray(image)
     scale = 1.0
     if max_width and image.ndim >= 2 and image.shape[1] > max_width:
