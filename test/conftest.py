@@ -1,12 +1,10 @@
 import os
-import sys
 
 import pytest
 
-# Tests import the package from the source tree; MuJoCo renders offscreen; DDS discovery stays
-# on this machine, in a domain of this test run's own (runs side by side must not hear each
-# other).
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# MuJoCo renders offscreen; DDS discovery stays on this machine, in a domain of this test run's
+# own (runs side by side must not hear each other). pytest.ini puts the source tree and
+# test/support/ on sys.path.
 os.environ.setdefault('MUJOCO_GL', 'egl')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))

@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.estimation.motion import WINDOW_SETS
@@ -24,7 +25,6 @@ from stewart_vision.geometry.platform import load_platform
 from stewart_vision.recording.replay import ReplayTimeline
 from stewart_vision.ros.qos import SENSOR_QOS
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CAMERAS = load_platform().cameras.names
 # The simulated cameras of the recorded session: triggered (identical stamps) until the
 # free-running sim cameras land (helper "sync"); then set FREE_RUNNING = True: the session runs

@@ -20,13 +20,13 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CompressedImage, JointState
 from std_msgs.msg import Header
 
+from repo_paths import ROOT
 from stewart_vision.camera.model import extrinsics_to_yaml, save_camera_info
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.recording.replay import ReplayTimeline
 from stewart_vision.ros.conversions import ns_to_stamp
 from stewart_vision.sim.simulation import PlatformSimulation, demo_pose
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CAMERAS = load_platform().cameras.names
 W, H = 320, 240
 SETS = 30                       # 3 s at 10 Hz

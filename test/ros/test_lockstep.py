@@ -2,7 +2,6 @@
 answered by every camera, sim time as fast as the renders allow, and a camera that stops
 answering never stops the sim (small images, loopback, the test run's own domain)."""
 
-import os
 import re
 import subprocess
 import sys
@@ -14,6 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, JointState
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.monitoring.status import OK, WARN
 from stewart_vision.monitoring.live_status import LiveStatus
@@ -21,7 +21,6 @@ from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.ros.qos import SENSOR_QOS
 from stewart_vision.ros.sim import Lockstep
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CAMERAS = ('camera_a', 'camera_b', 'camera_c')
 SMALL = [Parameter('width', value=320), Parameter('height', value=240)]
 PERIOD_NS = 100_000_000                 # the sim's 10 Hz frame trigger

@@ -7,9 +7,9 @@ import os
 import pkgutil
 import re
 
+from repo_paths import ROOT
 import stewart_vision
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = os.path.join(ROOT, 'stewart_vision')
 SHELL = ('ros', 'tools')          # the parts that may import rclpy
 ROS_MODULES = re.compile(r'^(rclpy|rcl_interfaces|builtin_interfaces|ament_index_python|'

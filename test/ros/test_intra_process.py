@@ -16,6 +16,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.conversions import msg_to_image, ns_to_stamp, stamp_to_ns
@@ -23,7 +24,6 @@ from stewart_vision.ros.marker_detector import MarkerDetectorNode
 from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
 
 W, H = 64, 48
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 FAR_SUBSCRIBER = textwrap.dedent('''
     import sys, time

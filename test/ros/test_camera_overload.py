@@ -3,7 +3,6 @@ another process (the user's route; loopback, this run's domain): a late camera d
 instants as a real one does, so the leg lengths keep coming at the achieved rate and match the
 ground truth at their stamps."""
 
-import os
 import subprocess
 import sys
 import time
@@ -16,6 +15,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import load_platform
@@ -23,7 +23,6 @@ from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
 from stewart_vision.ros.qos import SENSOR_QOS
 from stewart_vision.sim.interpolation import PoseHistory
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Three 320x240 renders cost this 2-core machine 30-70 ms a set: 90 Hz (the sim ticks at
 # 100 Hz) asks for several times what it renders, in both trigger modes.
 RATE_HZ = 90.0

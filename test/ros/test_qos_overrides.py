@@ -2,7 +2,6 @@
 ``qos_overrides./<topic>.publisher.<policy>`` changes that endpoint as the ROS graph sees it,
 in another process and through the in-process publisher wrapper, and nothing else."""
 
-import os
 import subprocess
 import sys
 
@@ -10,10 +9,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.ros.qos import RESULT_QOS
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OVERRIDE = 'qos_overrides./stewart/leg_lengths.publisher.reliability'
 
 

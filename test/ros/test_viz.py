@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from repo_paths import ROOT
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import LEG_NAMES, load_platform
 from stewart_vision.geometry.pose import Pose
@@ -63,8 +64,7 @@ def test_frustum_corners_project_to_the_image_corners(cameras):
                                 [0, cam.height]], atol=1e-6)
 
 
-LAYOUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config',
-                      'foxglove_layout.json')
+LAYOUT = os.path.join(ROOT, 'config', 'foxglove_layout.json')
 
 
 def layout_topics(layout):

@@ -16,6 +16,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.srv import SetCameraInfo
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.camera.model import load_camera_info, save_camera_info
 from stewart_vision.camera.rig import nominal_cameras
@@ -24,7 +25,6 @@ from stewart_vision.geometry.platform import load_platform
 from stewart_vision.ros.camera import CameraNode
 from stewart_vision.ros.qos import SENSOR_QOS
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 W, H = 160, 120
 
 

@@ -11,9 +11,9 @@ import sys
 import threading
 import time
 
+from repo_paths import ROOT
 from stewart_vision import kernel_cache as kc
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VERSION_DIR = f'{kc.package_version()}-{kc.cpu_tag({})}'
 
 

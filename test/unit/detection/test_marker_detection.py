@@ -505,10 +505,10 @@ def test_detection_record():
 
 
 def test_speed_benchmark_runs():
-    import os
     import subprocess
     import sys
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    from repo_paths import ROOT as root
     out = subprocess.run([sys.executable, '-m', 'benchmarks.bench_detector_speed', '--no-results',
                           '--frames', '3', '--width', '640', '--height', '480', '--side', '120'],
                          cwd=root, capture_output=True, text=True, timeout=120)

@@ -9,9 +9,9 @@ import re
 
 import yaml
 
+from repo_paths import ROOT
 from stewart_vision.ros import node_specs
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README_MAX_LINES = 260
 # [text](target) and ![alt](target); the target ends at whitespace or ')'.
 LINK = re.compile(r'!?\[[^\]]*\]\(([^)\s]+)(?:\s+"[^"]*")?\)')

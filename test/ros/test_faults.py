@@ -25,6 +25,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.camera.model import CameraModel, camera_info_problem
 from stewart_vision.camera.rig import nominal_cameras
@@ -41,7 +42,6 @@ from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.sim import SimNode
 from stewart_vision.yaml_files import read_yaml_mapping
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 W, H = 160, 120
 OK, WARN, ERROR = 0, 1, 2
 # How soon a fault must show on /diagnostics.

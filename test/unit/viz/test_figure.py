@@ -8,12 +8,12 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from repo_paths import ROOT
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import LEG_TO_UPPER_JOINT
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.viz.figure import DPI, SIZE_IN, draw_platform, figure_layout
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMITTED = os.path.join(ROOT, 'docs', 'platform.png')
 NUMBERING = ('of each pair the odd-numbered leg (1, 3, 5) has its lower joint 40° clockwise '
              'of its upper joint seen from above, the even-numbered leg (2, 4, 6) 40° '

@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from repo_paths import ROOT
+
 EXECUTABLES = ['pipeline', 'sim', 'camera', 'marker_detector', 'pose_estimator',
                'inverse_kinematics', 'leg_controller', 'monitor', 'calibrate_intrinsics',
                'calibrate_extrinsics', 'calibrate_paper', 'print_markers', 'viewer', 'report',

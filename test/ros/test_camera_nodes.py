@@ -1,6 +1,5 @@
 """Camera-publisher and sim nodes over real DDS (loopback only, this run's own domain)."""
 
-import os
 import re
 import subprocess
 import sys
@@ -12,6 +11,7 @@ from rclpy.parameter import Parameter
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image
 
+from repo_paths import ROOT
 from ros_helpers import Spinner
 from stewart_vision.camera.model import save_camera_info
 from stewart_vision.camera.rig import nominal_cameras
@@ -21,8 +21,6 @@ from stewart_vision.ros.params import ParameterError
 from stewart_vision.ros.qos import SENSOR_QOS
 from stewart_vision.ros.sim import SimNode
 from stewart_vision.geometry.platform import load_platform
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def small_camera(ctx, name, ns='/stewart', **extra):
