@@ -20,7 +20,7 @@ def plumb_bob(x: np.ndarray, y: np.ndarray, d: np.ndarray, jacobian: bool = Fals
     """OpenCV's plumb_bob distortion of normalised coordinates (x/z, y/z): the reference
     formula. ``d`` is (5,) or (N, 5) per point (k1, k2, p1, p2, k3). Its one other copy is
     the numba kernel ``stewart_vision.estimation.multiview_kernels._pixel`` (per point, inside
-    the Levenberg-Marquardt loop); test/test_camera_model.py checks that the two agree.
+    the Levenberg-Marquardt loop); test/unit/camera/test_camera_model.py checks that the two agree.
 
     Returns (xd, yd), and with ``jacobian`` also d(xd, yd)/d(x, y) as an (N, 2, 2) array.
     """

@@ -23,8 +23,8 @@ def _pixel(r, tcb, k, cc, d, distorted, b0, b1, b2, px, i, q, want_grad):
     ``q`` (2, 3): d px / d point.
 
     The distortion and its Jacobian are the formula of ``stewart_vision.camera.model.plumb_bob``
-    (the reference), written out per point for numba; test/test_camera_model.py checks that
-    the two agree to 1e-12. Change both together."""
+    (the reference), written out per point for numba; test/unit/camera/test_camera_model.py
+    checks that the two agree to 1e-12. Change both together."""
     p0 = r[0, 0] * b0 + r[0, 1] * b1 + r[0, 2] * b2 + tcb[0]
     p1 = r[1, 0] * b0 + r[1, 1] * b1 + r[1, 2] * b2 + tcb[1]
     p2 = r[2, 0] * b0 + r[2, 1] * b1 + r[2, 2] * b2 + tcb[2]

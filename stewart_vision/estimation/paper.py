@@ -82,10 +82,10 @@ Accuracy
 --------
 With exact measurements over the motion envelope (±25 mm, ±8°) the remaining error comes from
 perspective effects the method does not model (tilted squares' centroids and areas); it is
-measured by test/test_paper_method.py and bench_accuracy.py: with exact projections about
-0.02 mm / 0.03 deg RMS over the envelope (max 0.07 mm, and up to ~0.4 deg where one tilt is near
-zero while the others are large: residual perspective errors of ~0.03 mm pass through
-arccos), 0.03 mm / 0.07 deg RMS with
+measured by test/unit/estimation/test_paper_method.py and bench_accuracy.py: with exact
+projections about 0.02 mm / 0.03 deg RMS over the envelope (max 0.07 mm, and up to ~0.4 deg
+where one tilt is near zero while the others are large: residual perspective errors of
+~0.03 mm pass through arccos), 0.03 mm / 0.07 deg RMS with
 0.02 px corner noise -- the arccos makes small tilts noise-sensitive -- several times the
 multiview fit's error. The returned covariance is a fixed diagonal from ``position_sigma_m`` and
 ``rotation_sigma_rad`` (defaults 0.1 mm and 2 mrad: about the method's per-axis RMS error over

@@ -3,7 +3,7 @@
 Roll/pitch/yaw go through scipy's Rotation. The four conversions on the estimator's hot path
 (quaternion <-> matrix, rotation vector <-> matrix) are written here once, by hand: scipy 1.17
 builds a Rotation in 50-200 us here, 5-15x these, and a frame set makes dozens of them;
-test/test_kinematics.py holds each to scipy's result.
+test/unit/geometry/test_kinematics.py holds each to scipy's result.
 
 Quaternions are stored in ROS order (x, y, z, w). Roll, pitch and yaw are fixed-axis rotations
 about x, y, z applied in that order, so R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (REP 103).

@@ -5,7 +5,7 @@ sim publishes the plate pose at every tick; :class:`PoseHistory` keeps the recen
 and interpolates between the two around a time: position linear, orientation by slerp
 (scipy). On the sim's demo trajectory with 10 ms ticks the interpolated pose is within
 0.3 um of the physics at that instant once the start-up transient (the first 0.5 s) is over
-(40 um during it; test/test_free_running.py measures it). The camera renders the plate at
+(40 um during it; test/ros/test_free_running.py measures it). The camera renders the plate at
 the interpolated pose, so that pose is exactly what its image shows, and the ground truth a
 result is compared with is the same interpolation at the result's stamp.
 """
