@@ -9,8 +9,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from repo_paths import ROOT as _ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(_ROOT)
 # The last commit of the long-subject history; every later commit follows the rule.
 RULE_FROM = '9d010a0'
 # Later commits that landed a few characters over before this test existed (history is not
