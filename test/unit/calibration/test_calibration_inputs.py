@@ -1,21 +1,13 @@
-"""The intrinsic calibration's other inputs: a ChArUco board, and frames grabbed from a ROS 2
-image topic (loopback, this run's domain)."""
+"""The intrinsic calibration's other inputs: a ChArUco board (frames from a ROS 2 topic:
+test/ros/test_calibration_topic.py)."""
 
-import threading
-import time
 
 import cv2
 import numpy as np
-import rclpy
-from rclpy.context import Context
-from sensor_msgs.msg import Image
-from std_msgs.msg import Header
 
 from stewart_vision.calibration.board_scene import sample_board_poses
 from stewart_vision.calibration.intrinsics import CharucoSpec, ChessboardSpec, calibrate_images
 from stewart_vision.camera.model import CameraModel, intrinsics_from_fovy
-from stewart_vision.ros.conversions import image_to_msg
-from stewart_vision.tools.calibrate_intrinsics import frames_from_topic
 
 W, H = 640, 480
 TRUTH = CameraModel('camera', W, H, intrinsics_from_fovy(W, H, np.radians(51.25)))
@@ -58,34 +50,6 @@ def test_charuco_board_gives_the_intrinsics():
     assert abs(k[0, 0] / TRUTH.k[0, 0] - 1) < 0.005 and abs(k[1, 1] / TRUTH.k[1, 1] - 1) < 0.005
     assert abs(k[0, 2] - TRUTH.k[0, 2]) < 2.0 and abs(k[1, 2] - TRUTH.k[1, 2]) < 2.0
     assert result.rms_px < 0.5
-
-
-def test_frames_are_grabbed_from_an_image_topic():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('board_player', context=ctx)
-    pub = node.create_publisher(Image, '/calibration_test/image_raw', 5)
-    frame = np.zeros((48, 64, 3), np.uint8)
-    frame[..., 0] = 200                         # red, RGB
-    stop = threading.Event()
-
-    def publish():
-        while not stop.is_set():
-            pub.publish(image_to_msg(frame, Header(frame_id='camera')))
-            time.sleep(0.05)
-    thread = threading.Thread(target=publish, daemon=True)
-    thread.start()
-    try:
-        frames = frames_from_topic('/calibration_test/image_raw', 3, period_s=0.1,
-                                   timeout_s=30.0)
-    finally:
-        stop.set()
-        thread.join()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    assert len(frames) == 3
-    name, rgb = frames[0]
-    assert rgb.shape == (48, 64, 3) and tuple(rgb[0, 0]) == (200, 0, 0)
 
 
 def test_charuco_markers_larger_than_squares_is_a_clear_error(tmp_path, capsys):
