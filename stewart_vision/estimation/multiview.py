@@ -33,6 +33,7 @@ from stewart_vision.geometry.kinematics import inverse_kinematics_arrays
 from stewart_vision.geometry.platform import Platform
 from stewart_vision.geometry.polygon import SQUARE_CORNER_ORDERINGS, polygon_area_centroid
 from stewart_vision.geometry.pose import Pose
+from stewart_vision.ranges import check_ranges, ranged
 
 _NO_JAC = np.empty((0, 6))
 _AT_REST = np.zeros(0)          # no motion: every corner seen at the reference time
@@ -50,12 +51,23 @@ _ORDERINGS = np.ascontiguousarray(SQUARE_CORNER_ORDERINGS, dtype=np.int64)
 
 @dataclass
 class MultiviewConfig:
-    min_markers: int = 3
-    max_rms_residual_px: float = 0.5
-    corner_noise_px: float = 0.03       # expected per-coordinate corner noise (covariance floor)
-    max_iterations: int = 50
+    min_markers: int = ranged(
+        3, ge=2, le=3, doc='multiview: fewest markers a pose is fitted from',
+        hint='one square has a mirror ambiguity near the straight-down view, and the platform '
+             'has three')
+    max_rms_residual_px: float = ranged(
+        0.5, ge=0.0, unit='px', doc='multiview: reject fits whose RMS corner residual is larger')
+    corner_noise_px: float = ranged(
+        0.03, ge=1e-6, unit='px', doc='multiview: expected corner noise (floor of the '
+        'covariance scale)')
+    max_iterations: int = ranged(50, ge=1, doc='Levenberg-Marquardt iterations per start')
     check_workspace: bool = True
-    cold_start_rms_px: float = 2.0      # try further starts when a fit ends above this
+    cold_start_rms_px: float = ranged(2.0, ge=0.0, unit='px',
+                                      doc='try further starts when a fit ends above this')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
+        check_ranges(self)
 
 
 @dataclass(frozen=True)
@@ -92,9 +104,7 @@ class MultiviewEstimator:
                 raise ValueError(f'unknown multiview parameters {sorted(unknown)}; known: '
                                  f'{sorted(MultiviewConfig.__dataclass_fields__)}')
             self.config = MultiviewConfig(**{**self.config.__dict__, **overrides})
-        if self.config.min_markers < 2:
-            raise ValueError('multiview min_markers must be >= 2 (one square has a mirror '
-                             'ambiguity near the straight-down view)')
+        self.config.validate()
         missing = [n for n in platform.cameras.names if n not in cameras]
         if missing:
             raise ValueError(f'multiview needs a camera model for {missing}')

@@ -43,8 +43,7 @@ from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters, refuse_renamed
 from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, image_qos
-from stewart_vision.ros.parameter_spec import Param
-from stewart_vision.ros.shared_params import PLATFORM_FILE, check_camera_names
+from stewart_vision.ros.node_specs import PLATFORM_FILE, Param, check_camera_names
 from stewart_vision.geometry.platform import load_platform
 
 SPECS = (

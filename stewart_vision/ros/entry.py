@@ -18,7 +18,7 @@ from __future__ import annotations
 import signal
 import sys
 
-from stewart_vision.ros.parameter_spec import Param, markdown_table
+from stewart_vision.ros.node_specs import Param, markdown_table
 from stewart_vision.ros.transport import apply_transport_profile
 
 

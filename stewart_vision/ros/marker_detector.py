@@ -41,8 +41,7 @@ from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import RESULT_QOS, image_qos
-from stewart_vision.ros.parameter_spec import Param
-from stewart_vision.ros.shared_params import cameras_param, check_camera_names
+from stewart_vision.ros.node_specs import Param, cameras_param, check_camera_names
 from stewart_vision.viz.overlay import draw_overlay
 
 _D = DetectorConfig()

@@ -16,8 +16,7 @@ from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
-from stewart_vision.ros.parameter_spec import Param
-from stewart_vision.ros.shared_params import cameras_param, check_camera_names
+from stewart_vision.ros.node_specs import Param, cameras_param, check_camera_names
 
 SPECS = (
     cameras_param('Cameras to count frames of'),

@@ -1,14 +1,14 @@
-"""Node parameters from the declarative specs: descriptors, validation, dynamic updates.
+"""Declaring a node's parameters (specs in :mod:`stewart_vision.ros.node_specs`) and updating
+them at run time.
 
-One validation path for every node: a value is checked against its spec (range, choices, a
-finite number), then the whole candidate set against the core's own ``validate()``, and only
-then applied; a refused update is ``SetParametersResult(successful=False, reason=...)`` and
-leaves the node exactly as it was.
+One validation path for every node: a value is checked against its descriptor and its spec
+(range, choices, a finite number), then the whole candidate set against the core's own
+``validate()``, and only then applied; a refused update is
+``SetParametersResult(successful=False, reason=...)`` and leaves the node exactly as it was.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Callable
 
 from rclpy.node import Node
@@ -16,39 +16,50 @@ from rclpy.parameter import Parameter
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import Param
 
 
 class ParameterError(ValueError):
     """A parameter value that is not allowed; the node refuses to start."""
 
 
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ROS descriptor of a spec: description (and unit), read_only, choices as
+    additional_constraints, the range as an IntegerRange or FloatingPointRange (closed: an
+    exclusive bound is the range's end, refused by the spec's check, and named in
+    additional_constraints)."""
+    desc = ParameterDescriptor(description=p.description + (f' [{p.unit}]' if p.unit else ''),
+                               read_only=p.read_only)
+    if p.choices:
+        desc.additional_constraints = f'one of {list(p.choices)}'
+    r = p.range
+    is_num = isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
+    if is_num and r is not None and (r.low is not None or r.high is not None):
+        lo = -1e300 if r.low is None else r.low
+        hi = 1e300 if r.high is None else r.high
+        if isinstance(p.default, int):
+            desc.integer_range = [IntegerRange(from_value=int(max(lo, -2**62)),
+                                               to_value=int(min(hi, 2**62)), step=0)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                            to_value=float(hi), step=0.0)]
+        if r.gt is not None or r.lt is not None:
+            desc.additional_constraints = r.text()
+    return desc
+
+
 def declare_parameters(node: Node, specs: tuple[Param, ...]) -> dict:
-    """Declare every spec with a descriptor; return {name: value}; raise ParameterError."""
+    """Declare every spec with its descriptor; return {name: value}; raise ParameterError."""
     values = {}
     for p in specs:
-        desc = ParameterDescriptor(description=p.description + (f' [{p.unit}]' if p.unit else ''),
-                                   read_only=p.read_only)
-        if p.choices:
-            desc.additional_constraints = f'one of {list(p.choices)}'
-        is_num = isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
-        if is_num and (p.min_value is not None or p.max_value is not None):
-            lo = -1e300 if p.min_value is None else p.min_value
-            hi = 1e300 if p.max_value is None else p.max_value
-            if isinstance(p.default, int):
-                desc.integer_range = [IntegerRange(from_value=int(max(lo, -2**62)),
-                                                   to_value=int(min(hi, 2**62)), step=0)]
-            else:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
-                                                                to_value=float(hi), step=0.0)]
         default = list(p.default) if isinstance(p.default, tuple) else p.default
         try:
-            value = node.declare_parameter(p.name, default, desc).value
+            value = node.declare_parameter(p.name, default, descriptor(p)).value
         except Exception as exc:  # noqa: BLE001 - rclpy raises several types for bad overrides
             raise ParameterError(f'parameter {p.name}: {exc}') from None
         if value is None and isinstance(p.default, tuple):
             value = []          # rclpy gives None for an empty list override (``x:=[]``)
-        problem = check_value(p, value)
+        problem = p.check(value)
         if problem:
             raise ParameterError(f'{problem} ({p.description})')
         values[p.name] = value
@@ -68,16 +79,6 @@ def refuse_renamed(node: Node, renamed: dict[str, str]) -> None:
             raise ParameterError(f'parameter {old} is now {new} (given: {old}:={value!r}); '
                                  f'rename it, e.g. -p {new}:=..., or {new.split(".")[0]}: '
                                  f'{{{new.split(".", 1)[1]}: ...}} in a params file')
-
-
-def check_value(spec: Param, value) -> str | None:
-    """The spec's check plus what every numeric parameter needs: no NaN, a number where the
-    default is one. None if allowed, else a sentence saying what is allowed."""
-    values = value if isinstance(value, (list, tuple)) else [value]
-    for v in values:
-        if isinstance(v, float) and math.isnan(v):
-            return f'{spec.name} = {value!r} contains NaN; give finite numbers'
-    return spec.check(value)
 
 
 def on_dynamic_update(specs: tuple[Param, ...], values: dict,
@@ -102,7 +103,7 @@ def on_dynamic_update(specs: tuple[Param, ...], values: dict,
             value = prm.value
             if value is None and isinstance(spec.default, tuple):
                 value = []
-            problem = check_value(spec, value)
+            problem = spec.check(value)
             if problem:
                 return SetParametersResult(successful=False, reason=problem)
             changes[prm.name] = value

@@ -43,15 +43,13 @@ from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import PLATFORM_FILE, Param, cameras_param, check_camera_names
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.estimation.methods import METHODS, make_estimator
 from stewart_vision.estimation import multiview_kernels
 from stewart_vision.estimation.multiview import MultiviewConfig
 from stewart_vision.estimation.types import measurement_from_corners
-from stewart_vision.ros.shared_params import PLATFORM_FILE, cameras_param, check_camera_names
 
-_MV = MultiviewConfig()
 SPECS = (
     Param('method', 'multiview', 'multiview: calibrated reprojection fit of all twelve corners; '
           'paper: the paper\'s section 2.3.1', choices=tuple(METHODS)),
@@ -85,12 +83,9 @@ SPECS = (
           '<camera>/camera_pose topics'),
     Param('paper_calibration_file', '', 'paper: gains and zero points YAML; empty: calibrate '
           'from the nominal rig'),
-    Param('min_markers', _MV.min_markers, 'multiview: fewest markers a pose is fitted from',
-          min_value=2, max_value=3),
-    Param('max_rms_residual_px', _MV.max_rms_residual_px, 'multiview: reject fits whose RMS '
-          'corner residual is larger', min_value=0.0, unit='px'),
-    Param('corner_noise_px', _MV.corner_noise_px, 'multiview: expected corner noise (floor of '
-          'the covariance scale)', min_value=1e-6, unit='px'),
+    Param.of(MultiviewConfig, 'min_markers'),
+    Param.of(MultiviewConfig, 'max_rms_residual_px'),
+    Param.of(MultiviewConfig, 'corner_noise_px'),
     Param('base_frame', 'base_link', 'frame_id of the published pose'),
 )
 SUMMARY = 'pose_estimator: 6-DOF plate pose from the three markers (multiview or paper).'

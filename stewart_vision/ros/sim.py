@@ -46,8 +46,7 @@ from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
-from stewart_vision.ros.parameter_spec import Param
-from stewart_vision.ros.shared_params import PLATFORM_FILE
+from stewart_vision.ros.node_specs import PLATFORM_FILE, Param
 from stewart_vision.geometry.platform import LEG_NAMES, load_platform
 
 # Per-tick ground truth: reliable and deep enough that a camera busy rendering loses no tick.

@@ -58,10 +58,9 @@ from stewart_vision.monitoring.status import OK, WARN, Status
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import PLATFORM_FILE, Param, cameras_param, check_camera_names
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
-from stewart_vision.ros.shared_params import PLATFORM_FILE, cameras_param, check_camera_names
 from stewart_vision.viz.image_turns import ImageTurns
 from stewart_vision.viz.scene import Entity, SceneBuilder, frames
 

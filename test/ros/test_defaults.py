@@ -10,7 +10,7 @@ from stewart_vision.estimation.multiview import MultiviewConfig
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.ros import marker_detector, monitor, pose_estimator
 from stewart_vision.ros.node_specs import all_specs
-from stewart_vision.ros.shared_params import check_camera_names
+from stewart_vision.ros.node_specs import check_camera_names
 
 
 def spec_defaults(specs):

@@ -20,7 +20,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from stewart_vision.camera.sources import with_extrinsics
 from stewart_vision.recording.replay import BagError, BagSource, ReplayTimeline, shared_start_ns
 from stewart_vision.ros.conversions import camera_info_msg, msg_to_image, ns_to_stamp
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import Param
 
 SPECS = (
     Param('bag.path', '', 'The bag directory (written by record, or a rosbag2 MCAP bag of '

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from stewart_vision.camera.sources import CameraSourceError, FileSource
 from stewart_vision.ros.camera_backends.timed import TimedBackend, camera_of
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import Param
 
 SPECS = (
     Param('file.path', '', 'A folder of images (sorted by name) or a video file'),

@@ -16,7 +16,7 @@ from geometry_msgs.msg import PoseStamped
 from stewart_vision.camera.sources import CameraSourceError
 from stewart_vision.monitoring.stream_rate import DropCounter
 from stewart_vision.ros.conversions import msg_to_pose, ns_to_stamp, stamp_to_ns
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import Param
 from stewart_vision.ros.sim import TICK_QOS
 from stewart_vision.sim.interpolation import FreeRunningClock, PoseHistory
 from stewart_vision.sim.source import MujocoSource

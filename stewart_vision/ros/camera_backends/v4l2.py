@@ -18,7 +18,7 @@ from stewart_vision.camera.sources import CameraSourceError, V4l2Source
 from stewart_vision.camera.v4l2_device import CONTROLS, PIXEL_FORMATS, SWITCH
 from stewart_vision.monitoring.status import ERROR, OK, WARN, Status
 from stewart_vision.ros.camera_backends.timed import camera_of, publish_frame
-from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.node_specs import Param
 
 
 def _control_param(c) -> Param:
