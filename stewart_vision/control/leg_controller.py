@@ -7,25 +7,41 @@ target extensions and the extensions the cameras measured. The position actuator
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import Platform
 from stewart_vision.geometry.pose import Pose
+from stewart_vision.ranges import check_ranges, ranged
+
+
+@dataclass(frozen=True)
+class LegControllerConfig:
+    gain_per_s: float = ranged(
+        2.0, ge=0.0, le=50.0, unit='1/s', doc='Integral gain of the vision correction',
+        hint='the correction overshoots once gain_per_s times the feedback period reaches 2')
+    max_correction_m: float = ranged(0.005, ge=0.0, unit='m',
+                                     doc='Largest correction added to the IK command')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
+        check_ranges(self)
 
 
 class VisionLegController:
-    def __init__(self, platform: Platform, target: Pose, gain_per_s: float = 2.0,
-                 max_correction_m: float = 0.005):
+    def __init__(self, platform: Platform, target: Pose,
+                 config: LegControllerConfig | None = None):
+        config = config or LegControllerConfig()
+        config.validate()
         ik = inverse_kinematics(platform, target)
         if not ik.reachable[0]:
             raise ValueError(f'target pose {target} is outside the legs\' stroke')
-        if gain_per_s < 0 or max_correction_m < 0:
-            raise ValueError('gain_per_s and max_correction_m must be >= 0')
         self.platform = platform
         self.target_m = ik.extensions_m[0]
-        self.gain = gain_per_s
-        self.max_correction = max_correction_m
+        self.gain = config.gain_per_s
+        self.max_correction = config.max_correction_m
         self.correction_m = np.zeros(6)
 
     def update(self, measured_m: np.ndarray, dt_s: float) -> np.ndarray:

@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from stewart_vision.ros.base_node import BaseNode
-from stewart_vision.control.leg_controller import VisionLegController
+from stewart_vision.control.leg_controller import LegControllerConfig, VisionLegController
 from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.monitoring.status import WARN, FrequencyStatus, Status, worst
 from stewart_vision.ros.diagnostics import Updater
@@ -30,10 +30,8 @@ SPECS = (
     PLATFORM_FILE,
     Param('target_xyz_m', (0.0, 0.0, 0.0), 'Target plate position relative to home', unit='m'),
     Param('target_rpy_rad', (0.0, 0.0, 0.0), 'Target roll, pitch, yaw', unit='rad'),
-    Param('gain_per_s', 2.0, 'Integral gain of the vision correction', min_value=0.0,
-          max_value=50.0, unit='1/s'),
-    Param('max_correction_m', 0.005, 'Largest correction added to the IK command',
-          min_value=0.0, unit='m'),
+    Param.of(LegControllerConfig, 'gain_per_s'),
+    Param.of(LegControllerConfig, 'max_correction_m'),
     Param('feedback_timeout_s', 1.0, 'Hold the command when feedback is older than this',
           min_value=0.01, unit='s'),
     Param('command_rate_hz', 20.0, 'Command publish rate', min_value=0.5, max_value=1000.0,
@@ -52,8 +50,8 @@ class LegControllerNode(BaseNode):
         if len(xyz) != 3 or len(rpy) != 3:
             raise ValueError('target_xyz_m and target_rpy_rad need three numbers each')
         target = Pose.from_rpy(*(platform.home_pose.position + np.asarray(xyz)), *rpy)
-        self.controller = VisionLegController(platform, target, self.p['gain_per_s'],
-                                              self.p['max_correction_m'])
+        self.controller = VisionLegController(platform, target, LegControllerConfig(
+            gain_per_s=self.p['gain_per_s'], max_correction_m=self.p['max_correction_m']))
         self.last_stamp = None
         self.last_feedback_ns = None
         self.cmd_pub = self.create_publisher(Float64MultiArray, 'leg_commands', RESULT_QOS)
