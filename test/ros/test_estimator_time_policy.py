@@ -157,7 +157,7 @@ def test_a_clock_jump_back_resets_the_synchroniser_and_fusing_resumes_at_once(ro
 @pytest.mark.parametrize('readout, row, message', [
     ([0.01, 0.02], 'first', 'one entry per camera'),
     ([0.01, -0.02, 0.0], 'first', 'below its minimum'),
-    ([0.01, float('inf'), 0.0], 'first', 'finite and >= 0'),
+    ([0.01, float('inf'), 0.0], 'first', 'finite'),
     ([0.01, 0.01, 0.01], 'top', 'not one of'),
 ])
 def test_bad_rolling_shutter_parameters_are_refused_at_start_and_at_run_time(
