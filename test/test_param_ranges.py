@@ -14,6 +14,8 @@ import pytest
 from rclpy.parameter import Parameter
 
 from stewart_vision.control.leg_controller import LegControllerConfig
+from stewart_vision.estimation.frame_sync import SyncConfig
+from stewart_vision.estimation.motion import MotionConfig
 from stewart_vision.estimation.multiview import MultiviewConfig
 from stewart_vision.ranges import Range, check_ranges, declared, declared_fields, ranged
 from stewart_vision.ros.node_specs import Param, all_specs
@@ -21,7 +23,8 @@ from stewart_vision.ros.params import ParameterError, descriptor
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # The core configs whose fields nodes set, and the node that sets each.
-CONFIGS = {MultiviewConfig: 'pose_estimator', LegControllerConfig: 'leg_controller'}
+CONFIGS = {MultiviewConfig: 'pose_estimator', SyncConfig: 'pose_estimator',
+           MotionConfig: 'pose_estimator', LegControllerConfig: 'leg_controller'}
 BACKED = [(node, p) for node, specs in all_specs().items() for p in specs if p.field]
 
 

@@ -50,6 +50,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from stewart_vision.monitoring.stream_rate import StreamPeriod
+from stewart_vision.ranges import check_ranges, ranged
 
 
 @dataclass
@@ -83,6 +84,32 @@ class FrameSet:
 
 # Stamps per camera, none shared with another camera, before the window opens.
 _FREE_RUN_EVIDENCE = 3
+
+
+@dataclass(frozen=True)
+class SyncConfig:
+    """The frame-set time policy in seconds, as the pose estimator's parameters give it."""
+    max_age_s: float = ranged(0.5, ge=0.001, le=60.0, unit='s',
+                              doc='Markers older than this (node clock) are not fused')
+    sync_window_s: float = ranged(
+        0.0, ge=0.0, le=10.0, unit='s', doc='Largest spread of the stamps of one frame set; 0: '
+        'one frame period of the slowest camera (median gap of its marker stamps; identical '
+        'stamps only until measured and while the cameras share stamps)')
+    future_tolerance_s: float = ranged(
+        0.2, ge=0.0, le=10.0, unit='s',
+        doc='Markers stamped further ahead of the node clock are refused')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
+        check_ranges(self)
+
+    def synchronizer(self, cameras: tuple[str, ...]) -> FrameSetSynchronizer:
+        """A FrameSetSynchronizer with this policy (a window of 0: the measured period)."""
+        self.validate()
+        window = self.sync_window_s
+        return FrameSetSynchronizer(cameras, int(self.max_age_s * 1e9),
+                                    int(window * 1e9) if window > 0 else None,
+                                    int(self.future_tolerance_s * 1e9))
 
 
 class FrameSetSynchronizer:

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stewart_vision.estimation.types import PoseEstimate, rejected
+from stewart_vision.ranges import check_ranges, ranged
 from stewart_vision.geometry.kinematics import inverse_kinematics_arrays
 from stewart_vision.geometry.pose import (Pose, matrix_to_rotation_vector,
                                           rotation_vector_to_matrix)
@@ -162,6 +163,22 @@ def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
         raise ValueError(f'stamp_row = {stamp_row!r} is not one of {list(STAMP_ROWS)}')
 
 
+@dataclass(frozen=True)
+class MotionConfig:
+    """The motion window of :class:`SkewCompensatedFusion` (its ``window_sets``, ``horizon_s``)."""
+    window_sets: int = ranged(
+        WINDOW_SETS, ge=3, le=30, doc='Frame sets in the joint fit of the pose and the plate\'s '
+        'motion (it gives the twist; skewed sets publish from three sets on)',
+        hint='the constant-acceleration model needs three sets')
+    horizon_s: float = ranged(1.0, ge=0.01, le=10.0, unit='s', doc='Sets older than this '
+                              'before the newest leave the motion window (a longer gap starts '
+                              'it again)')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
+        check_ranges(self)
+
+
 class SkewCompensatedFusion:
     """Fuses frame sets at their reference time and keeps the plate's twist (module doc).
 
@@ -181,10 +198,9 @@ class SkewCompensatedFusion:
     def __init__(self, estimator, compensate: bool = True, window_sets: int = WINDOW_SETS,
                  horizon_s: float = 1.0, min_sets: int = 3,
                  max_prediction_m: float = MAX_PREDICTION_M):
+        MotionConfig(window_sets=window_sets, horizon_s=horizon_s).validate()
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
-        if not horizon_s > 0:
-            raise ValueError('the motion horizon must be > 0 s')
         self.estimator = estimator
         self.compensate = bool(compensate)
         self.horizon_ns = int(horizon_s * 1e9)

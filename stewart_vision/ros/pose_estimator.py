@@ -32,8 +32,8 @@ from std_msgs.msg import Header
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
-from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
-from stewart_vision.estimation.motion import (STAMP_ROWS, WINDOW_SETS, RowTiming,
+from stewart_vision.estimation.frame_sync import SyncConfig
+from stewart_vision.estimation.motion import (STAMP_ROWS, MotionConfig, RowTiming,
                                               SkewCompensatedFusion, check_rolling_shutter)
 from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
@@ -55,23 +55,15 @@ SPECS = (
           'paper: the paper\'s section 2.3.1', choices=tuple(METHODS)),
     cameras_param('Cameras looking at A, B, C'),
     PLATFORM_FILE,
-    Param('max_age_s', 0.5, 'Markers older than this (node clock) are not fused',
-          min_value=0.001, max_value=60.0, unit='s'),
-    Param('sync_window_s', 0.0, 'Largest spread of the stamps of one frame set; 0: one frame '
-          'period of the slowest camera (median gap of its marker stamps; identical stamps '
-          'only until measured and while the cameras share stamps)', min_value=0.0,
-          max_value=10.0, unit='s'),
-    Param('future_tolerance_s', 0.2, 'Markers stamped further ahead of the node clock are '
-          'refused', min_value=0.0, max_value=10.0, unit='s'),
+    Param.of(SyncConfig, 'max_age_s'),
+    Param.of(SyncConfig, 'sync_window_s'),
+    Param.of(SyncConfig, 'future_tolerance_s'),
     Param('skew_compensation', True, 'Fuse each set at its newest stamp with the plate\'s '
           'motion between the cameras\' stamps removed (joint fit of pose, velocity, '
           'acceleration and jerk to the corners of the last motion_window_sets sets at their '
           'stamps)'),
-    Param('motion_window_sets', WINDOW_SETS, 'Frame sets in the joint fit of the pose and the '
-          'plate\'s motion (it gives the twist; skewed sets publish from three sets on)',
-          min_value=3, max_value=30),
-    Param('velocity_window_s', 1.0, 'Sets older than this before the newest leave the motion '
-          'window (a longer gap starts it again)', min_value=0.01, max_value=10.0, unit='s'),
+    Param.of(MotionConfig, 'window_sets', name='motion_window_sets'),
+    Param.of(MotionConfig, 'horizon_s', name='velocity_window_s'),
     Param('readout_s', (0.0, 0.0, 0.0), 'Rolling shutter: per camera (cameras order) the '
           'time from the first row\'s exposure to the last row\'s; 0: a global shutter. Each '
           'corner is fitted at its own row\'s instant', min_value=0.0, read_only=False,
@@ -110,10 +102,9 @@ class PoseEstimatorNode(BaseNode):
                 raise ValueError(f'{self.p["extrinsics_file"]} has no pose for {missing}')
         self.infos, self.poses = {}, dict(self.fixed_poses or {})
         self.estimator, self._estimator_key, self.models = None, None, {}
-        window = self.p['sync_window_s']
-        self.sync = FrameSetSynchronizer(
-            self.cameras, int(self.p['max_age_s'] * 1e9),
-            int(window * 1e9) if window > 0 else None, int(self.p['future_tolerance_s'] * 1e9))
+        self.sync = SyncConfig(self.p['max_age_s'], self.p['sync_window_s'],
+                               self.p['future_tolerance_s']).synchronizer(self.cameras)
+        MotionConfig(self.p['motion_window_sets'], self.p['velocity_window_s']).validate()
         self.fusion = None
         self._rows, self._rows_key = {}, None
         if self.p['method'] == 'multiview':
