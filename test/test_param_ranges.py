@@ -14,6 +14,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from stewart_vision.control.leg_controller import LegControllerConfig
+from stewart_vision.detection.config import DetectorConfig
 from stewart_vision.estimation.frame_sync import SyncConfig
 from stewart_vision.estimation.motion import MotionConfig
 from stewart_vision.estimation.multiview import MultiviewConfig
@@ -23,8 +24,9 @@ from stewart_vision.ros.params import ParameterError, descriptor
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # The core configs whose fields nodes set, and the node that sets each.
-CONFIGS = {MultiviewConfig: 'pose_estimator', SyncConfig: 'pose_estimator',
-           MotionConfig: 'pose_estimator', LegControllerConfig: 'leg_controller'}
+CONFIGS = {DetectorConfig: 'marker_detector', MultiviewConfig: 'pose_estimator',
+           SyncConfig: 'pose_estimator', MotionConfig: 'pose_estimator',
+           LegControllerConfig: 'leg_controller'}
 BACKED = [(node, p) for node, specs in all_specs().items() for p in specs if p.field]
 
 

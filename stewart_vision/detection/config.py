@@ -16,6 +16,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from stewart_vision.ranges import check_ranges, ranged
+
 __all__ = ['DARK_MARKER_EDGE_WEIGHTS', 'DetectionStatus', 'DetectorConfig', 'MarkerDetection']
 
 
@@ -32,12 +34,21 @@ class DetectionStatus(enum.Enum):
 
 @dataclasses.dataclass(frozen=True)
 class DetectorConfig:
-    scale_factor: int = 30
+    scale_factor: int = ranged(
+        30, ge=1, le=200, unit='px', doc='Coarse scan step (the paper\'s scale factor)',
+        hint='use e.g. 30 for ~150 px markers, or at most about a third of the marker side')
     colour_weights: Tuple[float, float, float] = (-0.5, 1.0, -0.5)
-    score_threshold: float = 40.0
-    min_area_px: float = 200.0
-    roi_margin_px: int = 8
-    max_side_ratio: float = 1.5
+    score_threshold: float = ranged(
+        40.0, gt=0.0, le=255.0, unit='grey levels', doc='Marker colour score threshold',
+        hint='about half the marker score, e.g. 40 grey levels')
+    min_area_px: float = ranged(200.0, ge=1.0, unit='px^2', doc='Smallest marker area accepted',
+                                hint='e.g. 200')
+    roi_margin_px: int = ranged(
+        8, ge=0, le=500, unit='px', doc='Margin around the measured marker of its ROI (the '
+        'overlay; plus scale_factor: the region searched first in the next frame)',
+        hint='e.g. 8')
+    max_side_ratio: float = ranged(1.5, gt=1.0, hint='e.g. 1.5 accepts moderate perspective',
+                                   doc='Largest ratio of opposite sides, or of the diagonals')
     coarse_enabled: bool = True
     # The signal whose edges are fitted, as weights of R, G, B, larger inside the marker than
     # around it: the darkness (minus BT.601 luma) of a dark marker on a light plate, which a
@@ -45,11 +56,9 @@ class DetectorConfig:
     edge_weights: Optional[Tuple[float, float, float]] = DARK_MARKER_EDGE_WEIGHTS
 
     def validate(self) -> None:
-        """Raise ``ValueError`` with a fix-it message if a value is unusable."""
-        s = self.scale_factor
-        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1:
-            raise ValueError(f'scale_factor must be an integer >= 1 (got {s!r}); use e.g. 30 '
-                             'for ~150 px markers, or at most about a third of the marker side')
+        """Raise ``ValueError`` with a fix-it message if a value is unusable: a field outside
+        its declared range, or weights that are not three finite numbers, not all zero."""
+        check_ranges(self)
         try:
             w = tuple(float(v) for v in self.colour_weights)
         except (TypeError, ValueError):
@@ -69,20 +78,6 @@ class DetectorConfig:
                 raise ValueError(f'edge_weights must be three finite numbers, not all zero (got '
                                  f'{self.edge_weights!r}); e.g. {DARK_MARKER_EDGE_WEIGHTS} for '
                                  'a marker darker than the plate')
-        t = self.score_threshold
-        if not isinstance(t, (int, float, np.number)) or not math.isfinite(t) or t <= 0:
-            raise ValueError(f'score_threshold must be a finite number > 0 (got {t!r}); about '
-                             'half the marker score, e.g. 40 grey levels')
-        a = self.min_area_px
-        if not isinstance(a, (int, float, np.number)) or not math.isfinite(a) or a <= 0:
-            raise ValueError(f'min_area_px must be a finite number > 0 (got {a!r}), e.g. 200')
-        m = self.roi_margin_px
-        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 0:
-            raise ValueError(f'roi_margin_px must be an integer >= 0 (got {m!r}), e.g. 8')
-        r = self.max_side_ratio
-        if not isinstance(r, (int, float, np.number)) or not math.isfinite(r) or r <= 1.0:
-            raise ValueError(f'max_side_ratio must be a finite number > 1 (got {r!r}); '
-                             'e.g. 1.5 accepts moderate perspective')
         if not isinstance(self.coarse_enabled, (bool, np.bool_)):
             raise ValueError(f'coarse_enabled must be True or False (got '
                              f'{self.coarse_enabled!r})')

@@ -55,20 +55,15 @@ SPECS = (
     Param('use_distortion', True, 'Fit the square\'s edges on undistorted points using the '
           'camera_info distortion'),
     Param('tracking', True, 'Search where the marker was in the last frame first'),
-    Param('detector.scale_factor', _D.scale_factor, 'Coarse scan step (the paper\'s scale '
-          'factor)', min_value=1, max_value=200, read_only=False, unit='px'),
-    Param('detector.score_threshold', _D.score_threshold, 'Marker colour score threshold',
-          min_value=0.0, max_value=255.0, read_only=False, unit='grey levels'),
+    Param.of(DetectorConfig, 'scale_factor', 'detector.scale_factor', read_only=False),
+    Param.of(DetectorConfig, 'score_threshold', 'detector.score_threshold', read_only=False),
     Param('detector.colour_weights', tuple(_D.colour_weights), 'Colour score = w . (r, g, b)',
           read_only=False),
     Param('detector.edge_weights', tuple(_D.edge_weights), 'Edge signal = w . (r, g, b), '
           'larger inside the marker: its edges are fitted (default: minus the luma, for a '
           'marker darker than the plate)', read_only=False),
-    Param('detector.min_area_px', _D.min_area_px, 'Smallest marker area accepted',
-          min_value=1.0, read_only=False, unit='px^2'),
-    Param('detector.roi_margin_px', _D.roi_margin_px, 'Margin around the measured marker of its '
-          'ROI (the overlay; plus scale_factor: the region searched first in the next frame)',
-          min_value=0, max_value=500, read_only=False, unit='px'),
+    Param.of(DetectorConfig, 'min_area_px', 'detector.min_area_px', read_only=False),
+    Param.of(DetectorConfig, 'roi_margin_px', 'detector.roi_margin_px', read_only=False),
 )
 SUMMARY = 'marker_detector: sub-pixel square marker detection for the three cameras.'
 NAN = float('nan')
