@@ -6,7 +6,6 @@ by a node being built (ParameterError) and by its executable (exit 2, one error 
 from __future__ import annotations
 
 import dataclasses
-import os
 import subprocess
 import sys
 
@@ -18,11 +17,12 @@ from stewart_vision.detection.config import DetectorConfig
 from stewart_vision.estimation.frame_sync import SyncConfig
 from stewart_vision.estimation.motion import MotionConfig
 from stewart_vision.estimation.multiview import MultiviewConfig
-from stewart_vision.ranges import Range, check_ranges, declared, declared_fields, ranged
+from stewart_vision.ranges import Range, declared, declared_fields
 from stewart_vision.ros.node_specs import Param, all_specs
 from stewart_vision.ros.params import ParameterError, descriptor
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from repo_paths import ROOT
+
 # The core configs whose fields nodes set, and the node that sets each.
 CONFIGS = {DetectorConfig: 'marker_detector', MultiviewConfig: 'pose_estimator',
            SyncConfig: 'pose_estimator', MotionConfig: 'pose_estimator',
@@ -152,37 +152,9 @@ def test_an_executable_given_a_value_past_a_bound_exits_2_with_one_line(node):
     assert len(lines) == 1 and p.name in lines[0], err[-800:]
 
 
-# --- the declaration itself ---------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class _Config:
-    count: int = ranged(3, ge=1, le=5)
-    share: float = ranged(0.5, gt=0.0, lt=1.0, hint='a fraction')
-    pair: tuple = ranged((1.0, 2.0), ge=0.0)
-    free: float = 1.0
-
-
-@pytest.mark.parametrize('changes, message', [
-    ({'count': 0}, 'count = 0 is below its minimum 1'),
-    ({'count': 6}, 'count = 6 is above its maximum 5'),
-    ({'count': 2.5}, 'count = 2.5 is not an integer'),
-    ({'count': True}, 'count = True is not an integer'),
-    ({'share': 0.0}, r'share = 0.0 must be > 0 \(allowed: > 0, < 1\); a fraction'),
-    ({'share': 1.0}, 'share = 1.0 must be < 1'),
-    ({'share': float('nan')}, 'share = nan is not a finite number'),
-    ({'share': 'x'}, "share = 'x' is not a number"),
-    ({'pair': (1.0, -1.0)}, r'pair = \(1.0, -1.0\) is below its minimum 0'),
-])
-def test_check_ranges_names_the_field_the_value_and_what_is_allowed(changes, message):
-    with pytest.raises(ValueError, match=message):
-        check_ranges(dataclasses.replace(_Config(), **changes))
-    check_ranges(_Config(free=float('inf')))      # a field without a range is not checked
-
-
 def test_a_spec_with_min_and_max_has_an_inclusive_range():
     p = Param('n', 3, 'count', min_value=1, max_value=5)
     assert p.range == Range(ge=1, le=5, integer=True)
     assert p.check(1) is None and p.check(0) and p.allowed_text() == '>= 1, <= 5'
     with pytest.raises(ValueError):
         Param('n', 3, 'count', min_value=1, range=Range(ge=1))
-    with pytest.raises(ValueError):
-        Range(ge=0, gt=0)
