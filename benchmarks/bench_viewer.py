@@ -39,9 +39,9 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
     from rclpy.context import Context
     from rclpy.parameter import Parameter
     from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import CameraInfo, Image, JointState
+    from sensor_msgs.msg import JointState
     from std_msgs.msg import Header
-    from stewart_vision.ros import intra_process
+    from stewart_vision.ros import intra_process, topics
     from stewart_vision.ros.conversions import (camera_info_msg, ns_to_stamp, pose_to_msg,
                                                 stamp_to_ns)
     from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
@@ -62,10 +62,10 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
         nodes.append(viewer)
     pub = rclpy.create_node('frame_player', namespace='/stewart', context=ctx)
     # The frames go in-process, as the pipeline's cameras hand them to the detector.
-    img_pubs = {c: intra_process.publisher(pub, pub.create_publisher(
-        Image, f'{c}/image_raw', SENSOR_QOS)) for c in names}
-    info_pubs = {c: intra_process.publisher(pub, pub.create_publisher(
-        CameraInfo, f'{c}/camera_info', SENSOR_QOS)) for c in names}   # as the cameras do
+    img_pubs = {c: topics.publisher(pub, topics.FRAME, f'{c}/image_raw', SENSOR_QOS)
+                for c in names}
+    info_pubs = {c: topics.publisher(pub, topics.CAMERA_INFO, f'{c}/camera_info', SENSOR_QOS)
+                 for c in names}   # as the cameras do
     pose_pubs = {c: pub.create_publisher(PoseStamped, f'{c}/camera_pose', LATCHED_QOS)
                  for c in names}
     legs = {}
@@ -99,7 +99,7 @@ def run_mode(mode: str, sets, cameras, names, args) -> dict:
             for c in names:     # a header each: a published object is never changed
                 info_pubs[c].publish(camera_info_msg(cameras[c], Header(
                     stamp=header.stamp, frame_id=f'{c}_optical_frame')))
-            msgs = {c: intra_process.LocalImage(
+            msgs = {c: topics.Frame(
                 Header(stamp=header.stamp, frame_id=f'{c}_optical_frame'),
                 intra_process.readonly(frame_set[c])) for c in names}
             if i >= warmup and i >= settled:

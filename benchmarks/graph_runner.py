@@ -167,12 +167,12 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
     children = []
     if mode == 'processes':
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = shm_profile_file(w * h * 3)
-    from stewart_vision.ros import intra_process
+    from stewart_vision.ros import intra_process, topics
     from stewart_vision.ros.spinning import NodeThreads
     intra_process.set_enabled(mode == 'inprocess')
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import CameraInfo, Image, JointState
+    from sensor_msgs.msg import JointState
     from std_msgs.msg import Header
     from stewart_vision.ros.conversions import (camera_info_msg, ns_to_stamp, pose_to_msg,
                                                 stamp_to_ns)
@@ -208,11 +208,11 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
                 from stewart_vision.ros.viewer import ViewerNode
                 nodes.append(ViewerNode(namespace=ns, parameter_overrides=[
                     Parameter('foxglove_port', value=0)]))
-        rec['img'] = {c: intra_process.publisher(player, player.create_publisher(
-            Image, f'{ns}/{c}/image_raw', SENSOR_QOS)) for c in names}
+        rec['img'] = {c: topics.publisher(player, topics.FRAME, f'{ns}/{c}/image_raw',
+                                          SENSOR_QOS) for c in names}
         # camera_info in-process too, as the pipeline's cameras publish it
-        rec['info'] = {c: intra_process.publisher(player, player.create_publisher(
-            CameraInfo, f'{ns}/{c}/camera_info', SENSOR_QOS)) for c in names}
+        rec['info'] = {c: topics.publisher(player, topics.CAMERA_INFO, f'{ns}/{c}/camera_info',
+                                           SENSOR_QOS) for c in names}
         rec['pose'] = {c: player.create_publisher(PoseStamped, f'{ns}/{c}/camera_pose',
                                                   LATCHED_QOS) for c in names}
         received = rec['received']
@@ -243,7 +243,7 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
                 rec['info'][c].publish(camera_info_msg(cameras[c], header))
             for c in names:
                 header = Header(stamp=stamp, frame_id=f'{c}_optical_frame')
-                rec['img'][c].publish(intra_process.LocalImage(header, frame_set[c]))
+                rec['img'][c].publish(topics.Frame(header, frame_set[c]))
             if measured:     # the time of this graph's last image
                 rec['published'][stamp_ns] = time.perf_counter()
 

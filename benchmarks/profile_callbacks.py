@@ -29,8 +29,8 @@ class _Sink:
     def __init__(self, out, key=None):
         self.out, self.key = out, key
 
-    def publish(self, msg, to_msg=None):
-        self.out.append((self.key, msg if to_msg is None else to_msg(msg)))
+    def publish(self, item, msg=None):
+        self.out.append((self.key, item))
 
     def get_subscription_count(self):
         return 0
@@ -55,6 +55,7 @@ def main(argv=None) -> int:
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
     from stewart_vision.ros.marker_detector import MarkerDetectorNode
     from stewart_vision.ros.pose_estimator import PoseEstimatorNode
+    from stewart_vision.ros.topics import frame_from_msg
 
     platform, cameras, sets = render_frames(1, args.width, args.height, 7)
     names = platform.cameras.names
@@ -81,7 +82,7 @@ def main(argv=None) -> int:
         t.append(time.perf_counter())
         markers.clear()
         for c in names:
-            det._on_image(c, images[c])
+            det._on_image(c, frame_from_msg(images[c]))     # the subscription's conversion
         t.append(time.perf_counter())
         poses.clear()
         for c, m in markers:

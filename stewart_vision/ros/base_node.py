@@ -112,7 +112,7 @@ class BaseNode(Node):
 
     def destroy_node(self):
         from stewart_vision.ros import intra_process
-        intra_process.unsubscribe_node(self)      # its in-process registrations go with it
+        intra_process.hub(self.context).forget_node(self)    # its in-process endpoints too
         return super().destroy_node()
 
     def _forget(self, entity) -> None:

@@ -29,7 +29,7 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CompressedImage
 from sensor_msgs.srv import SetCameraInfo
 from std_msgs.msg import Header
 
@@ -40,7 +40,8 @@ from stewart_vision.camera import info_manager
 from stewart_vision.ros.conversions import camera_info_msg, encode_compressed, pose_to_msg
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
-from stewart_vision.ros import intra_process
+from stewart_vision.ros import topics
+from stewart_vision.ros.intra_process import readonly
 from stewart_vision.ros.params import declare_parameters, refuse_renamed
 from stewart_vision.ros.qos import LATCHED_QOS, QOS_CHOICES, image_qos
 from stewart_vision.ros.parameter_spec import Param
@@ -94,10 +95,11 @@ class CameraNode(BaseNode):
         self.compressed_pub = self.create_publisher(
             CompressedImage, f'{self.name}/image_raw/compressed', qos)
         self.compressed_encoded = self.compressed_passed = 0
-        self.image_pub = intra_process.publisher(   # in-process: the array, no serialising
-            self, self.create_publisher(Image, f'{self.name}/image_raw', qos))
-        self.info_pub = intra_process.publisher(   # in-process too (the viewer polls it)
-            self, self.create_publisher(CameraInfo, f'{self.name}/camera_info', qos))
+        # In-process the frame's array itself (no serialising); camera_info too (the viewer
+        # polls it).
+        self.image_pub = topics.publisher(self, topics.FRAME, f'{self.name}/image_raw', qos)
+        self.info_pub = topics.publisher(self, topics.CAMERA_INFO, f'{self.name}/camera_info',
+                                         qos)
         self.pose_pub = self.create_publisher(PoseStamped, f'{self.name}/camera_pose',
                                               LATCHED_QOS)
         self.frames = self.dropped = 0
@@ -125,7 +127,7 @@ class CameraNode(BaseNode):
         and on image_raw/compressed when subscribed: ``jpeg`` (a device's own JPEG of this
         frame, e.g. an MJPEG camera's buffer) as it is, else the image encoded here."""
         header = Header(stamp=stamp, frame_id=self.frame_id)
-        self.image_pub.publish(intra_process.LocalImage(header, intra_process.readonly(image)))
+        self.image_pub.publish(topics.Frame(header, readonly(image)))
         self.info_pub.publish(camera_info_msg(self.camera, header))
         self.publish_compressed(header, image, jpeg)
         self.frames += 1

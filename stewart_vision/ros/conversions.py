@@ -37,10 +37,7 @@ ENCODINGS = {'rgb8': (3, False), 'bgr8': (3, True), 'mono8': (1, False)}
 def msg_to_image(msg: Image) -> np.ndarray:
     """sensor_msgs/Image (rgb8, bgr8 or mono8) to an RGB uint8 array without copying when it
     can (a view of the message's buffer); raises ValueError for other encodings or inconsistent
-    sizes. An in-process frame (intra_process.LocalImage) gives its array as it is."""
-    local = getattr(msg, 'image', None)
-    if local is not None:
-        return local
+    sizes."""
     if msg.encoding not in ENCODINGS:
         raise ValueError(f'image encoding {msg.encoding!r} is not supported '
                          f'(use one of {list(ENCODINGS)})')
@@ -98,9 +95,7 @@ def pose_to_msg(pose: Pose) -> PoseMsg:
 
 
 def msg_to_pose(msg: PoseMsg) -> Pose:
-    """geometry_msgs/Pose to a core Pose (a core Pose, from an in-process hand-over, as it is)."""
-    if isinstance(msg, Pose):
-        return msg
+    """geometry_msgs/Pose to a core Pose (normalised; ValueError for a zero quaternion)."""
     o, p = msg.orientation, msg.position
     return Pose([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
 
@@ -114,15 +109,8 @@ def corners_to_polygon(corners: np.ndarray | None, header) -> PolygonStamped:
     return poly
 
 
-def marker_corners(msg) -> np.ndarray | None:
-    """The (4, 2) corners in px of a ``<camera>/marker`` message (PolygonStamped, or an
-    in-process intra_process.LocalMarker); None when the marker was not found (an empty or
-    non-finite polygon)."""
-    if hasattr(msg, 'corners'):
-        pts = msg.corners
-        if pts is None:
-            return None
-        pts = np.array(pts, dtype=float)     # a copy: the detector keeps its own
-    else:
-        pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
+def polygon_corners(msg: PolygonStamped) -> np.ndarray | None:
+    """The (4, 2) corners in px of a ``<camera>/marker`` PolygonStamped; None when the marker
+    was not found (an empty or non-finite polygon)."""
+    pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
     return pts if pts.shape == (4, 2) and np.all(np.isfinite(pts)) else None

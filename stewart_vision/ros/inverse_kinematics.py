@@ -17,25 +17,20 @@ when no leg lengths were published for 0.5 s, whatever the reason.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
-import collections
-
-from geometry_msgs.msg import PoseStamped, TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.geometry.kinematics import inverse_kinematics, leg_velocities
-from stewart_vision.geometry.pose import Pose
 from stewart_vision.monitoring.status import (ERROR, WARN, FrequencyStatus, Status,
                                               worst)
-from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
+from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
-from stewart_vision.ros import intra_process
+from stewart_vision.ros import topics
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.parameter_spec import Param
 from stewart_vision.ros.qos import RESULT_QOS
@@ -46,30 +41,17 @@ SPECS = (
     PLATFORM_FILE,
     Param('base_frame', 'base_link', 'frame_id a pose must have (the platform\'s base frame)'),
 )
-# |q| may differ from 1 by this fraction (a float64 normalised quaternion is within ~1e-15).
-QUATERNION_TOLERANCE = 1e-6
 # A refused pose is reported for this long.
 HOLD_S = 1.0
-# Twists kept (by stamp) for the poses that follow them over DDS.
-RECENT_TWISTS = 16
 
 
-def pose_msg_problem(msg: PoseStamped, base_frame: str) -> str | None:
-    """Why a PoseStamped cannot be turned into leg lengths, or None: a zero stamp (no image
-    time), another frame than the base frame, a non-finite position or a quaternion that is
-    not unit to QUATERNION_TOLERANCE (it is refused, never silently normalised)."""
-    if stamp_to_ns(msg.header.stamp) == 0:
+def header_problem(header, base_frame: str) -> str | None:
+    """Why a pose with this header cannot be turned into leg lengths, or None: a zero stamp
+    (no image time) or another frame than the base frame."""
+    if stamp_to_ns(header.stamp) == 0:
         return 'pose stamp is zero (not the stamp of any image)'
-    if msg.header.frame_id != base_frame:
-        return f'pose frame_id {msg.header.frame_id!r} is not the base frame {base_frame!r}'
-    if isinstance(msg.pose, Pose):      # in-process: a core Pose is finite and unit by design
-        return None
-    p, o = msg.pose.position, msg.pose.orientation
-    if not all(math.isfinite(v) for v in (p.x, p.y, p.z, o.x, o.y, o.z, o.w)):
-        return 'pose is not finite'
-    norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
-    if not abs(norm - 1.0) <= QUATERNION_TOLERANCE:
-        return f'pose quaternion is not unit (|q| = {norm:.9g})'
+    if header.frame_id != base_frame:
+        return f'pose frame_id {header.frame_id!r} is not the base frame {base_frame!r}'
     return None
 
 
@@ -82,17 +64,14 @@ class InverseKinematicsNode(BaseNode):
                          **kwargs)
         self.p = declare_parameters(self, SPECS)
         self.platform = load_platform(self.p['platform_file'] or None)
-        self.legs_pub = intra_process.publisher(   # in-process too (the viewer polls it)
-            self, self.create_publisher(JointState, 'leg_lengths', RESULT_QOS))
+        self._out = JointState(name=list(LEG_NAMES), position=[0.0] * 6)
+        # In-process too (the viewer polls it); DDS gets the reused message, refilled.
+        self.legs_pub = topics.publisher(self, topics.LEGS, 'leg_lengths', RESULT_QOS,
+                                         to_msg=lambda legs: legs.fill(self._out))
         self.array_pub = self.create_publisher(Float64MultiArray, 'leg_lengths/array',
                                                RESULT_QOS)
-        # Created before the pose subscription: a twist and its pose ready together are
-        # taken in this order.
-        self._twists: collections.OrderedDict = collections.OrderedDict()
-        self.create_subscription(TwistStamped, 'twist', self._on_twist, RESULT_QOS)
-        intra_process.subscribe(self, self.create_subscription(
-            PoseStamped, 'pose', lambda m: self._on_pose(m), RESULT_QOS))
-        self._out = JointState(name=list(LEG_NAMES), position=[0.0] * 6)
+        topics.subscribe_estimates(self, 'pose', 'twist', RESULT_QOS,
+                                   lambda e: self._on_pose(e), self._on_bad_pose)
         self._arr = Float64MultiArray()
         self._arr.layout.dim = [MultiArrayDimension(label='leg', size=6, stride=6)]
         self.published = self.out_of_stroke = self.invalid = 0
@@ -109,30 +88,19 @@ class InverseKinematicsNode(BaseNode):
         self.last_problem = why
         self.problem = (time.monotonic(), level, why)
 
-    def _on_twist(self, msg: TwistStamped) -> None:
-        lin, ang = msg.twist.linear, msg.twist.angular
-        self._twists[_stamp_key(msg.header)] = ((lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
-        while len(self._twists) > RECENT_TWISTS:
-            self._twists.popitem(last=False)
+    def _on_bad_pose(self, header, exc: Exception) -> None:
+        problem = header_problem(header, self.p['base_frame']) or str(exc)
+        self.get_logger().warning(f'refused: {problem}', throttle_duration_sec=5.0)
+        self._refuse(ERROR, f'refused pose: {problem}')
 
-    def _twist_of(self, msg):
-        """(linear, angular) of the pose's own frame set, or None."""
-        local = getattr(msg, 'twist', None)      # in-process: the estimator's, same set
-        if local is not None:
-            return local.linear, local.angular
-        return self._twists.get(_stamp_key(msg.header))
-
-    def _on_pose(self, msg: PoseStamped) -> None:
-        problem = pose_msg_problem(msg, self.p['base_frame'])
+    def _on_pose(self, estimate: topics.Estimate) -> None:
+        problem = header_problem(estimate.header, self.p['base_frame'])
         if problem:
             self.get_logger().warning(f'refused: {problem}', throttle_duration_sec=5.0)
             return self._refuse(ERROR, f'refused pose: {problem}')
-        try:
-            pose = msg_to_pose(msg.pose)
-        except ValueError as exc:
-            return self._refuse(ERROR, f'invalid pose: {exc}')
-        ik = getattr(msg, 'legs', None)    # in-process: the estimator's IK of this pose
-        if ik is None or not _same_platform(getattr(msg, 'platform', None), self.platform):
+        pose = estimate.pose
+        ik = estimate.legs            # the estimator's IK of this pose, when it is ours
+        if ik is None or not _same_platform(estimate.platform, self.platform):
             ik = inverse_kinematics(self.platform, pose)
         ext = ik.extensions_m[0]
         if not np.all(np.isfinite(ext)):
@@ -143,21 +111,19 @@ class InverseKinematicsNode(BaseNode):
             return self._refuse(WARN, f'{legs} outside stroke {list(self.platform.stroke_m)} m:'
                                       f' {np.round(ext, 5).tolist()}')
         self.last_problem = ''
-        out, arr = self._out, self._arr    # reused: publish() serialises at once
+        arr = self._arr    # reused: publish() serialises at once
         position = ext.tolist()
         arr.data = position
         velocity = ()
-        twist = self._twist_of(msg)
-        if twist is not None:
-            rates = leg_velocities(self.platform, pose, *twist) if all(
-                math.isfinite(v) for part in twist for v in part) else None
-            if rates is not None:
-                velocity = tuple(rates.tolist())
-                self.with_velocity += 1
-        # In-process subscribers get an immutable copy; DDS the reused message.
-        self.legs_pub.publish(intra_process.LocalLegs(msg.header, LEG_NAMES, tuple(position),
-                                                      velocity),
-                              to_msg=lambda legs: legs.fill(out))
+        twist = estimate.twist
+        if twist is not None and np.all(np.isfinite(twist.linear)) and np.all(
+                np.isfinite(twist.angular)):
+            velocity = tuple(leg_velocities(self.platform, pose, twist.linear,
+                                            twist.angular).tolist())
+            self.with_velocity += 1
+        # In-process subscribers get an immutable item; DDS the reused message.
+        self.legs_pub.publish(topics.LegLengths(estimate.header, LEG_NAMES, tuple(position),
+                                                velocity))
         self.array_pub.publish(arr)
         self.published += 1
         self.rate.tick(time.monotonic())
@@ -174,10 +140,6 @@ class InverseKinematicsNode(BaseNode):
             **rate.values, 'published': self.published, 'with_velocity': self.with_velocity,
             'out_of_stroke': self.out_of_stroke,
             'refused': self.invalid, 'last_problem': self.last_problem})
-
-
-def _stamp_key(header) -> tuple:
-    return (int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id)
 
 
 def _same_platform(a, b) -> bool:

@@ -23,8 +23,9 @@ from __future__ import annotations
 import math
 import time
 
-from geometry_msgs.msg import PointStamped, PolygonStamped
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import CameraInfo, Image
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem
@@ -32,13 +33,12 @@ from stewart_vision.detection.config import DetectorConfig
 from stewart_vision.detection.detector import detect_marker, warm_up
 from stewart_vision.detection.tracker import MarkerTracker
 from stewart_vision.monitoring.stream_rate import DropCounter
-from stewart_vision.ros.conversions import (camera_from_info, decode_compressed, image_to_msg,
-                                            msg_to_image, stamp_to_ns)
+from stewart_vision.ros.conversions import camera_from_info, image_to_msg, stamp_to_ns
 from stewart_vision.monitoring.status import (ERROR, OK, WARN, FrequencyStatus, Status,
                                               worst)
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
-from stewart_vision.ros import intra_process
+from stewart_vision.ros import topics
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import RESULT_QOS, image_qos
 from stewart_vision.ros.parameter_spec import Param
@@ -114,17 +114,20 @@ class MarkerDetectorNode(BaseNode):
         self.marker_pub, self.centroid_pub, self.overlay_pub = {}, {}, {}
         for cam in self.cameras:
             self.state[cam] = _CameraState(self.config)
-            self.marker_pub[cam] = intra_process.publisher(self, self.create_publisher(
-                PolygonStamped, f'{cam}/marker', RESULT_QOS))
+            self.marker_pub[cam] = topics.publisher(self, topics.MARKER, f'{cam}/marker',
+                                                    RESULT_QOS)
             self.centroid_pub[cam] = self.create_publisher(
                 PointStamped, f'{cam}/marker_centroid', RESULT_QOS)
             self.overlay_pub[cam] = self.create_publisher(Image, f'{cam}/marker_overlay', qos)
+            # Either way the callback gets a Frame (decoded or converted at the subscription).
+            on_image = (lambda f, c=cam: self._on_image(c, f))
+            on_error = (lambda header, exc, c=cam: self._on_bad_image(c, header, exc))
             if self.p['image_transport'] == 'compressed':
-                self.create_subscription(CompressedImage, f'{cam}/image_raw/compressed',
-                                         lambda m, c=cam: self._on_compressed(c, m), qos)
+                topics.subscribe_dds(self, topics.COMPRESSED_FRAME,
+                                     f'{cam}/image_raw/compressed', qos, on_image, on_error)
             else:
-                intra_process.subscribe(self, self.create_subscription(
-                    Image, f'{cam}/image_raw', lambda m, c=cam: self._on_image(c, m), qos))
+                topics.subscribe(self, topics.FRAME, f'{cam}/image_raw', qos, on_image,
+                                 on_error)
             self.create_subscription(CameraInfo, f'{cam}/camera_info',
                                      lambda m, c=cam: self._on_info(c, m), qos)
         self.diagnostics = Updater(self)
@@ -167,16 +170,13 @@ class MarkerDetectorNode(BaseNode):
         st.lens = (camera_from_info(msg, cam) if self.p['use_distortion'] and any(msg.d)
                    else None)
 
-    def _on_compressed(self, cam: str, msg: CompressedImage) -> None:
-        """Decode once here; the detection then sees what the raw path gives it."""
-        try:
-            image = decode_compressed(msg.format, msg.data)
-        except ValueError as exc:
-            st = self.state[cam]
-            st.drops.add(stamp_to_ns(msg.header.stamp))
-            st.images.tick(time.monotonic())
-            return self._bad_image(cam, msg.header, exc)
-        self._on_image(cam, intra_process.LocalImage(msg.header, intra_process.readonly(image)))
+    def _on_bad_image(self, cam: str, header, exc: Exception) -> None:
+        """An image that did not convert (an encoding not read, a compressed image that does
+        not decode): counted as an image, and a bad one."""
+        st = self.state[cam]
+        st.drops.add(stamp_to_ns(header.stamp))
+        st.images.tick(time.monotonic())
+        self._bad_image(cam, header, exc)
 
     def _bad_image(self, cam: str, header, exc: Exception) -> None:
         st = self.state[cam]
@@ -186,18 +186,18 @@ class MarkerDetectorNode(BaseNode):
         st.last_found = False
         self._publish_result(cam, header, None)
 
-    def _on_image(self, cam: str, msg: Image) -> None:
+    def _on_image(self, cam: str, frame: topics.Frame) -> None:
         st = self.state[cam]
-        st.drops.add(stamp_to_ns(msg.header.stamp))
+        st.drops.add(stamp_to_ns(frame.header.stamp))
         st.images.tick(time.monotonic())
+        image = frame.image
         try:
-            image = msg_to_image(msg)
             t0 = time.perf_counter()
             det = (st.tracker.detect(image, lens=st.lens) if self.p['tracking']
                    else detect_marker(image, self.config, lens=st.lens))
             st.detect_ms = (time.perf_counter() - t0) * 1e3
         except ValueError as exc:
-            return self._bad_image(cam, msg.header, exc)
+            return self._bad_image(cam, frame.header, exc)
         st.last_found = det.found
         if det.found:
             st.found += 1
@@ -206,9 +206,9 @@ class MarkerDetectorNode(BaseNode):
         else:
             st.missed += 1
             st.status = f'{det.status.name.lower()}: {det.message}'
-        self._publish_result(cam, msg.header, det if det.found else None)
+        self._publish_result(cam, frame.header, det if det.found else None)
         if self.overlay_pub[cam].get_subscription_count() > 0:
-            self.overlay_pub[cam].publish(image_to_msg(draw_overlay(image, det), msg.header))
+            self.overlay_pub[cam].publish(image_to_msg(draw_overlay(image, det), frame.header))
 
     def _publish_result(self, cam: str, header, det) -> None:
         point = PointStamped()
@@ -218,8 +218,8 @@ class MarkerDetectorNode(BaseNode):
         else:
             point.point.x, point.point.y = float(det.centroid[0]), float(det.centroid[1])
             point.point.z = float(det.area)
-        self.marker_pub[cam].publish(intra_process.LocalMarker(
-            header, None if det is None else det.corners))
+        self.marker_pub[cam].publish(topics.MarkerCorners(
+            header, None if det is None else np.array(det.corners, dtype=float)))   # its own copy
         self.centroid_pub[cam].publish(point)
 
     def _camera_status(self, cam: str, now: float) -> Status:

@@ -25,8 +25,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from geometry_msgs.msg import (PolygonStamped, PoseStamped, PoseWithCovarianceStamped,
-                               TwistStamped)
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamped
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
@@ -36,11 +35,11 @@ from stewart_vision.estimation.frame_sync import FrameSetSynchronizer
 from stewart_vision.estimation.motion import (STAMP_ROWS, WINDOW_SETS, RowTiming,
                                               SkewCompensatedFusion, check_rolling_shutter)
 from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
-from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_pose,
+from stewart_vision.ros.conversions import (camera_from_info, msg_to_pose,
                                             ns_to_stamp, pose_to_msg, stamp_to_ns)
 from stewart_vision.ros.diagnostics import ERROR, OK, WARN, Updater
 from stewart_vision.ros.entry import run_node
-from stewart_vision.ros import intra_process
+from stewart_vision.ros import topics
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import LATCHED_QOS, RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.parameter_spec import Param
@@ -132,15 +131,13 @@ class PoseEstimatorNode(BaseNode):
         self._last_set_s = -float('inf')
         self.info_refused = 0
         self._info_problem: tuple[float, str] | None = None
-        self.pose_pub = intra_process.publisher(
-            self, self.create_publisher(PoseStamped, 'pose', RESULT_QOS))
+        self.pose_pub = topics.publisher(self, topics.ESTIMATE, 'pose', RESULT_QOS)
         self.cov_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_with_covariance',
                                              RESULT_QOS)
         self.twist_pub = self.create_publisher(TwistStamped, 'twist', RESULT_QOS)
         for cam in self.cameras:
-            intra_process.subscribe(self, self.create_subscription(
-                PolygonStamped, f'{cam}/marker', lambda m, c=cam: self._on_marker(c, m),
-                RESULT_QOS))
+            topics.subscribe(self, topics.MARKER, f'{cam}/marker', RESULT_QOS,
+                             lambda m, c=cam: self._on_marker(c, m))
             self.create_subscription(CameraInfo, f'{cam}/camera_info',
                                      lambda m, c=cam: self._on_info(c, m), SENSOR_QOS)
             if self.fixed_poses is None:
@@ -188,15 +185,14 @@ class PoseEstimatorNode(BaseNode):
             self._estimator_key = key
         return True
 
-    def _on_marker(self, cam: str, msg: PolygonStamped) -> None:
+    def _on_marker(self, cam: str, marker: topics.MarkerCorners) -> None:
         try:
-            pts = marker_corners(msg)     # None: not found
             now = self.get_clock().now().nanoseconds
             stats = self.sync.stats
             before = (stats.zero_stamps + stats.future_stamps + stats.backwards_stamps,
                       stats.clock_resets)
-            frame_set = self.sync.add(cam, stamp_to_ns(msg.header.stamp),
-                                      pts, now)
+            frame_set = self.sync.add(cam, stamp_to_ns(marker.header.stamp),
+                                      marker.corners, now)
             after = (stats.zero_stamps + stats.future_stamps + stats.backwards_stamps,
                      stats.clock_resets)
             if after[1] > before[1]:
@@ -245,8 +241,8 @@ class PoseEstimatorNode(BaseNode):
             (tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z) = (
                 float(v) for v in twist.angular)
             self.twist_pub.publish(tw)
-        self.pose_pub.publish(intra_process.LocalPose(header, result.pose, result.legs,
-                                                      self.platform, twist))
+        self.pose_pub.publish(topics.Estimate(header, result.pose, result.legs, self.platform,
+                                              twist))
         if self.cov_pub.get_subscription_count() > 0:
             cov = PoseWithCovarianceStamped()
             cov.header = header

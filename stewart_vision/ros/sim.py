@@ -41,7 +41,7 @@ from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg, stamp_to_ns
 from stewart_vision.monitoring.status import (ERROR, OK, WARN, FrequencyStatus,
                                               Status, worst)
-from stewart_vision.ros import intra_process
+from stewart_vision.ros import topics
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.params import declare_parameters
@@ -118,10 +118,9 @@ class SimNode(BaseNode):
             if self.p['lockstep'] else None
         if self.lockstep is not None:
             for cam in self.lockstep.cameras:
-                # In-process (the cameras publish camera_info through intra_process) and DDS.
-                intra_process.subscribe(self, self.create_subscription(
-                    CameraInfo, f'{cam}/camera_info',
-                    lambda m, c=cam: self._on_answer(c, m), SENSOR_QOS))
+                # In-process (the cameras hand camera_info over) and DDS.
+                topics.subscribe(self, topics.CAMERA_INFO, f'{cam}/camera_info', SENSOR_QOS,
+                                 lambda m, c=cam: self._on_answer(c, m))
         self._rtf = deque()                 # (wall s, sim s) at each report
         self._held = False                  # lockstep: the last tick waited for the cameras
         self.timer = self.create_timer(1.0 / self.p['tick_rate_hz'], self._tick)

@@ -43,19 +43,18 @@ import time
 from collections import OrderedDict
 
 import numpy as np
-from geometry_msgs.msg import PolygonStamped, PoseStamped, TransformStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.clock import Clock, ClockType
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.monitoring.live_status import LiveStatus
-from stewart_vision.ros.conversions import (camera_from_info, marker_corners, msg_to_image,
-                                            msg_to_pose, ns_to_stamp, stamp_to_ns)
+from stewart_vision.ros.conversions import camera_from_info, msg_to_pose, ns_to_stamp, stamp_to_ns
 from stewart_vision.monitoring.status import OK, WARN, Status
-from stewart_vision.ros import intra_process
+from stewart_vision.ros import intra_process, topics
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros.parameter_spec import Param
@@ -188,6 +187,7 @@ class ViewerNode(BaseNode):
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
+        self._hub = intra_process.hub(self.context)
         self.status = LiveStatus(self.cameras)
         self._image_turns = ImageTurns(self.cameras, self.p['image_rate_hz'])
         self.scene = SceneBuilder(self.platform)
@@ -223,14 +223,14 @@ class ViewerNode(BaseNode):
         # Polled in-process or a DDS subscription: per camera, marker and camera_info ...
         self._hot = {}
         for cam in self.cameras:
-            self._hot[f'{cam}/marker'] = (PolygonStamped, RESULT_QOS, (
+            self._hot[f'{cam}/marker'] = (topics.MARKER, RESULT_QOS, (
                 lambda m, now=None, c=cam: self._on_marker(c, m)))
-            self._hot[f'{cam}/camera_info'] = (CameraInfo, SENSOR_QOS, (
+            self._hot[f'{cam}/camera_info'] = (topics.CAMERA_INFO, SENSOR_QOS, (
                 lambda m, now=None, c=cam: self._on_info(c, m, now)))
         # ... then the set's pose and leg lengths (one poll drains in this order).
-        self._hot['pose'] = (PoseStamped, RESULT_QOS,
+        self._hot['pose'] = (topics.ESTIMATE, RESULT_QOS,
                              lambda m, now=None: self._on_pose(m, now))
-        self._hot['leg_lengths'] = (JointState, RESULT_QOS,
+        self._hot['leg_lengths'] = (topics.LEGS, RESULT_QOS,
                                     lambda m, now=None: self._on_legs(m, now))
         self._hot_subs = {}             # topic -> ('polled' | 'dds', handle)
         self._update_hot_subscriptions()
@@ -316,9 +316,9 @@ class ViewerNode(BaseNode):
     def _update_hot_subscriptions(self) -> None:
         """The ``_hot`` topics: polled while an in-process publisher exists, else a DDS
         subscription (runs on the node's executor, between callbacks)."""
-        for topic, (msg_type, qos, callback) in self._hot.items():
-            want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
-            self._switch(self._hot_subs, topic, want, msg_type, topic, qos, callback,
+        for topic, (kind, qos, callback) in self._hot.items():
+            want = 'polled' if self._hub.has_publisher(self, topic) else 'dds'
+            self._switch(self._hot_subs, topic, want, kind, topic, qos, callback,
                          notify=self._wake.set if topic == 'leg_lengths' else None)
 
     def _update_image_subscriptions(self) -> None:
@@ -330,32 +330,32 @@ class ViewerNode(BaseNode):
             topic = f'{cam}/image_raw'
             want = None
             if channel.has_sinks():
-                want = 'polled' if intra_process.has_local_publisher(self, topic) else 'dds'
-            self._switch(self._image_subs, cam, want, Image, topic, SENSOR_QOS,
+                want = 'polled' if self._hub.has_publisher(self, topic) else 'dds'
+            self._switch(self._image_subs, cam, want, topics.FRAME, topic, SENSOR_QOS,
                          lambda m, now=None, c=cam: self._keep_image(c, m), depth=1)
             if want is None:
                 with self._lock:
                     self.images.pop(cam, None)
 
-    def _switch(self, subs: dict, key, want, msg_type, topic, qos, callback,
+    def _switch(self, subs: dict, key, want, kind, topic, qos, callback,
                 **polled) -> None:
         """Make ``subs[key]`` a ``want`` ('polled' with ``polled`` options, 'dds', or None:
         none) subscription of ``topic``, then release the one it replaces (a polled one
-        drained first: what was handed over before the switch). ``callback(msg, now=None)``
-        serves both kinds."""
+        drained first: what was handed over before the switch). ``callback(item, now=None)``
+        serves both kinds (a DDS message converted with ``kind``)."""
         have = subs.get(key)
         if (have and have[0]) == want:
             return
         if want == 'polled':
-            subs[key] = (want, intra_process.subscribe_polled(self, topic, qos, callback,
-                                                              **polled))
+            subs[key] = (want, self._hub.polled(self, topic, qos, callback, **polled))
         elif want == 'dds':
-            subs[key] = (want, self.create_subscription(msg_type, topic, callback, qos))
+            subs[key] = (want, topics.subscribe_dds(self, kind, topic, qos, callback,
+                                                    lambda header, exc: self._bad(topic, exc)))
         else:
             del subs[key]
         if have is not None:
             if have[0] == 'polled':
-                intra_process.unsubscribe(self, have[1])
+                self._hub.unsubscribe(self, have[1])
                 have[1].drain()
             else:
                 self.destroy_subscription(have[1])
@@ -367,14 +367,16 @@ class ViewerNode(BaseNode):
         with self._lock:
             _remember(store, key, value)
 
-    def _on_marker(self, cam, msg) -> None:
-        corners = marker_corners(msg)
-        self._keep(self.markers[cam], stamp_to_ns(msg.header.stamp),
-                   [] if corners is None else corners)
+    def _bad(self, topic: str, exc: Exception) -> None:
+        self.get_logger().warning(f'{topic}: cannot show: {exc}', throttle_duration_sec=5.0)
 
-    def _keep_image(self, cam, msg) -> None:
+    def _on_marker(self, cam, marker: topics.MarkerCorners) -> None:
+        self._keep(self.markers[cam], stamp_to_ns(marker.header.stamp),
+                   [] if marker.corners is None else marker.corners)
+
+    def _keep_image(self, cam, frame: topics.Frame) -> None:
         with self._lock:
-            self.images[cam] = msg
+            self.images[cam] = frame
 
     def _keep_camera_pose(self, cam, msg) -> None:
         pose = _pose_or_none(msg)
@@ -392,12 +394,10 @@ class ViewerNode(BaseNode):
             if cam not in self.infos:
                 self.infos[cam] = msg
 
-    def _on_pose(self, msg, now=None) -> None:
+    def _on_pose(self, estimate: topics.Estimate, now=None) -> None:
         """``now``: when the estimator handed it over (polled: the worker drains it, and
         the set's leg lengths wake it), else its arrival (a DDS message wakes the worker)."""
-        stamp, pose = stamp_to_ns(msg.header.stamp), _pose_or_none(msg)
-        if pose is None:
-            return
+        stamp, pose = stamp_to_ns(estimate.header.stamp), estimate.pose
         self._last_pose_wall = time.monotonic()
         with self._lock:
             _remember(self.poses, stamp, pose)
@@ -405,14 +405,14 @@ class ViewerNode(BaseNode):
         if now is None:
             self._wake.set()
 
-    def _on_legs(self, msg, now=None) -> None:
+    def _on_legs(self, legs: topics.LegLengths, now=None) -> None:
         """``now``: when the IK handed them over (polled: their notify woke the worker, which
         is draining them now), else their arrival (a DDS message wakes the worker)."""
         woken_already = now is not None
         now = time.monotonic() if now is None else now
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(legs.header.stamp)
         with self._lock:
-            _remember(self.legs, stamp, np.array(msg.position, dtype=float))
+            _remember(self.legs, stamp, np.array(legs.position, dtype=float))
             # Latency: the last camera of the set published (its camera_info) -> leg lengths.
             frame = self.frame_wall.get(stamp)
             if len(self._legs_pending) < _RECENT:
@@ -559,17 +559,12 @@ class ViewerNode(BaseNode):
             cam = self._image_turns.take(now, ready)
             if cam is None:
                 return
-            msg = self.images.pop(cam)
-            stamp = stamp_to_ns(msg.header.stamp)
+            frame = self.images.pop(cam)
+            stamp = stamp_to_ns(frame.header.stamp)
             corners = self.markers[cam].get(stamp)
-        try:
-            image = overlay_image(msg_to_image(msg), corners, self.p['image_max_width'])
-        except ValueError as exc:
-            self.get_logger().warning(f'{cam}: cannot show image: {exc}',
-                                      throttle_duration_sec=5.0)
-            return
+        image = overlay_image(frame.image, corners, self.p['image_max_width'])
         self.fox['images'][cam].log(
-            compressed_image(image, stamp, msg.header.frame_id, self.p['jpeg_quality']),
+            compressed_image(image, stamp, frame.header.frame_id, self.p['jpeg_quality']),
             log_time=stamp)
         self.images_sent += 1
 

@@ -5,8 +5,9 @@ counts none (the node's image callback fed directly, so no transport loss interf
 import numpy as np
 from std_msgs.msg import Header
 
-from stewart_vision.ros.conversions import image_to_msg, ns_to_stamp
+from stewart_vision.ros.conversions import ns_to_stamp
 from stewart_vision.ros.marker_detector import MarkerDetectorNode
+from stewart_vision.ros.topics import Frame
 
 MS = 1_000_000
 
@@ -16,8 +17,8 @@ def dropped_after(ros_context, stamps_ns):
     try:
         frame = np.zeros((120, 160, 3), np.uint8)
         for stamp in stamps_ns:
-            node._on_image('camera_a', image_to_msg(frame, Header(
-                stamp=ns_to_stamp(int(stamp)), frame_id='camera_a_optical_frame')))
+            node._on_image('camera_a', Frame(Header(
+                stamp=ns_to_stamp(int(stamp)), frame_id='camera_a_optical_frame'), frame))
         return node.state['camera_a'].drops.dropped
     finally:
         node.destroy_node()

@@ -1,7 +1,9 @@
-"""Intra-process delivery (stewart_vision.ros.intra_process): in one process a camera frame
-reaches the detector as the very array that was published (no serialisation), a subscriber in
-another process still receives image_raw through DDS with the same pixels, each frame is
-processed once, and a subscriber that falls behind gets the newest values, not a backlog."""
+"""In-process delivery (stewart_vision.ros.intra_process, stewart_vision.ros.topics): in one
+process a camera frame reaches the detector as the very array that was published (no
+serialisation), a subscriber in another process still receives image_raw through DDS with the
+same pixels, each frame is processed once, a subscriber that falls behind gets the newest
+values, not a backlog, and a callback receives the same type with the same values whichever
+way an item came."""
 
 import os
 import subprocess
@@ -10,16 +12,16 @@ import textwrap
 import time
 
 import numpy as np
-from geometry_msgs.msg import PolygonStamped
+from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import Image
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from repo_paths import ROOT
 from ros_helpers import Spinner
-from stewart_vision.ros import intra_process
-from stewart_vision.ros.conversions import msg_to_image, ns_to_stamp, stamp_to_ns
+from stewart_vision.ros import intra_process, topics
+from stewart_vision.ros.conversions import ns_to_stamp, stamp_to_ns
 from stewart_vision.ros.marker_detector import MarkerDetectorNode
 from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
 
@@ -55,8 +57,7 @@ def frame(i):
 
 def _camera_and_detector(ros_context):
     cam = Node('camera_a', namespace='/stewart', context=ros_context)
-    pub = intra_process.publisher(cam, cam.create_publisher(
-        Image, 'camera_a/image_raw', SENSOR_QOS))
+    pub = topics.publisher(cam, topics.FRAME, 'camera_a/image_raw', SENSOR_QOS)
     from rclpy.parameter import Parameter
     detector = MarkerDetectorNode(context=ros_context, parameter_overrides=[
         Parameter('cameras', value=['camera_a'])])
@@ -74,7 +75,8 @@ def test_a_frame_reaches_the_detector_in_process_without_serialisation(ros_conte
     cam, pub, detector, seen = _camera_and_detector(ros_context)
     probe = Node('probe', namespace='/stewart', context=ros_context)
     markers = []
-    probe.create_subscription(PolygonStamped, 'camera_a/marker', markers.append, RESULT_QOS)
+    probe.create_subscription(topics.MARKER.msg_type, 'camera_a/marker', markers.append,
+                              RESULT_QOS)
     spin = Spinner(ros_context, [cam, detector, probe])
     published = {}
     try:
@@ -82,8 +84,8 @@ def test_a_frame_reaches_the_detector_in_process_without_serialisation(ros_conte
             stamp = ns_to_stamp(10**9 + i * 10**8)
             img = intra_process.readonly(frame(i))
             published[stamp_to_ns(stamp)] = img
-            pub.publish(intra_process.LocalImage(
-                Header(stamp=stamp, frame_id='camera_a_optical_frame'), img))
+            pub.publish(topics.Frame(Header(stamp=stamp, frame_id='camera_a_optical_frame'),
+                                     img))
             assert spin.wait_for(lambda: len(seen) > i, 5.0)
         assert spin.wait_for(lambda: len(markers) >= 3, 10.0)   # markers still reach DDS
     finally:
@@ -91,8 +93,8 @@ def test_a_frame_reaches_the_detector_in_process_without_serialisation(ros_conte
     assert [s for s, _ in seen] == sorted(published)
     for stamp, msg in seen:
         # The detector got the published array itself: no copy, no serialisation.
-        assert isinstance(msg, intra_process.LocalImage)
-        assert msg_to_image(msg) is published[stamp]
+        assert isinstance(msg, topics.Frame)
+        assert msg.image is published[stamp]
         assert msg.header.frame_id == 'camera_a_optical_frame'
     # Nobody outside the process subscribed to image_raw: nothing went to DDS.
     assert pub.dds == 0 and pub.local == 5
@@ -113,9 +115,8 @@ def test_a_subscriber_in_another_process_still_receives_image_raw(ros_context):
             stamp = ns_to_stamp(2 * 10**9 + i * 10**8)
             img = frame(i)
             sums[(stamp.sec, stamp.nanosec)] = int(img.sum())
-            pub.publish(intra_process.LocalImage(
-                Header(stamp=stamp, frame_id='camera_a_optical_frame'),
-                intra_process.readonly(img)))
+            pub.publish(topics.Frame(Header(stamp=stamp, frame_id='camera_a_optical_frame'),
+                                     intra_process.readonly(img)))
             time.sleep(0.1)
             i += 1
         out, _ = far.communicate(timeout=10)
@@ -136,14 +137,12 @@ def test_a_subscriber_in_another_process_still_receives_image_raw(ros_context):
 
 def test_a_slow_subscriber_gets_the_newest_values_not_a_backlog(ros_context):
     talker = Node('talker', namespace='/stewart', context=ros_context)
-    pub = intra_process.publisher(talker, talker.create_publisher(
-        PolygonStamped, 'camera_a/marker', RESULT_QOS))
+    pub = topics.publisher(talker, topics.MARKER, 'camera_a/marker', RESULT_QOS)
     listener = Node('listener', namespace='/stewart', context=ros_context)
     got = []
-    intra_process.subscribe(listener, listener.create_subscription(
-        PolygonStamped, 'camera_a/marker', got.append, RESULT_QOS))
+    sub = topics.subscribe(listener, topics.MARKER, 'camera_a/marker', RESULT_QOS, got.append)
     for i in range(6):       # the listener's executor is not spinning yet
-        pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(i)), None))
+        pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(i)), None))
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(listener)
     for _ in range(5):
@@ -151,9 +150,12 @@ def test_a_slow_subscriber_gets_the_newest_values_not_a_backlog(ros_context):
     ex.shutdown()
     # RESULT_QOS keeps the last 2: the newest two arrive, in order, the older four are dropped.
     assert [stamp_to_ns(m.header.stamp) for m in got] == [4, 5]
-    assert listener._intra_process_subscribers[0].dropped == 4
-    intra_process.unsubscribe_node(listener)
-    intra_process.unsubscribe_node(talker)
+    assert sub.dropped == 4
+    hub = intra_process.hub(ros_context)
+    assert hub.endpoints(listener) == [sub]
+    hub.forget_node(listener)
+    hub.forget_node(talker)
+    assert pub.local_subscribers() == [] and not hub.has_publisher(listener, 'camera_a/marker')
 
 
 def test_disabled_everything_goes_through_dds(ros_context):
@@ -164,15 +166,17 @@ def test_disabled_everything_goes_through_dds(ros_context):
         try:
             assert spin.wait_for(lambda: pub.get_subscription_count() >= 1, 20.0)
             for i in range(30):
-                pub.publish(intra_process.LocalImage(Header(stamp=ns_to_stamp(10**9 + i)),
-                                                     frame(i)))
+                pub.publish(topics.Frame(Header(stamp=ns_to_stamp(10**9 + i)), frame(i)))
                 if spin.wait_for(lambda: len(seen) > 0, 0.1):
                     break
         finally:
             spin.stop()
     finally:
         intra_process.set_enabled(True)
-    assert seen and all(isinstance(m, Image) for _, m in seen)
+    # Through DDS the callback still gets a Frame, converted at the subscription.
+    assert seen and all(isinstance(m, topics.Frame) for _, m in seen)
+    for stamp, m in seen:
+        assert np.array_equal(m.image, frame(stamp - 10**9))
     assert pub.local == 0 and pub.dds >= 1
 
 
@@ -194,39 +198,122 @@ def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
     import threading
     # a namespace of its own: no DDS subscriber left from another test can match
     cam = Node('camera_a', namespace='/polled_test', context=ros_context)
-    pub = intra_process.publisher(cam, cam.create_publisher(
-        PolygonStamped, 'camera_a/marker', RESULT_QOS))
+    pub = topics.publisher(cam, topics.MARKER, 'camera_a/marker', RESULT_QOS)
     viewer = Node('viewer', namespace='/polled_test', context=ros_context)
-    assert intra_process.has_local_publisher(viewer, 'camera_a/marker')
-    assert not intra_process.has_local_publisher(viewer, 'camera_b/marker')
+    hub = intra_process.hub(ros_context)
+    assert hub.has_publisher(viewer, 'camera_a/marker')
+    assert not hub.has_publisher(viewer, 'camera_b/marker')
     got = []
-    handle = intra_process.subscribe_polled(
+    handle = hub.polled(
         viewer, 'camera_a/marker', RESULT_QOS,
         lambda obj, t: got.append((obj, t, threading.current_thread().name)), depth=3)
     t0 = time.monotonic()
     for i in range(5):
-        pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(i + 1)), None))
+        pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(i + 1)), None))
     assert got == [] and pub.dds == 0 and handle.dropped == 2
     assert handle.drain() == 3
     assert [stamp_to_ns(o.header.stamp) for o, _, _ in got] == [3, 4, 5]
     assert all(t0 <= t <= time.monotonic() for _, t, _ in got)
     assert {name for _, _, name in got} == {threading.current_thread().name}
-    intra_process.unsubscribe(viewer, handle)
-    pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(9)), None))
+    hub.unsubscribe(viewer, handle)
+    pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(9)), None))
     assert handle.drain() == 0 and pub.dds == 1    # nobody in-process: DDS
     # notify: on the publisher's thread after each hand-over, once the DDS publish is done
     # (a DDS subscriber is not kept waiting for the one polled).
-    dds_sub = cam.create_subscription(PolygonStamped, 'camera_a/marker', lambda m: None,
-                                      RESULT_QOS)
+    dds_sub = cam.create_subscription(topics.MARKER.msg_type, 'camera_a/marker',
+                                      lambda m: None, RESULT_QOS)
     end = time.monotonic() + 5.0
     while pub.get_subscription_count() < 1 and time.monotonic() < end:
         time.sleep(0.01)
     heard = []
-    notified = intra_process.subscribe_polled(
+    notified = hub.polled(
         viewer, 'camera_a/marker', RESULT_QOS, lambda obj, t: None,
         notify=lambda: heard.append((pub.dds, len(notified.queue))))
-    pub.publish(intra_process.LocalMarker(Header(stamp=ns_to_stamp(10)), None))
+    pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(10)), None))
     assert heard == [(2, 1)]                       # after the DDS publish, queued already
     cam.destroy_subscription(dds_sub)
     viewer.destroy_node()
     cam.destroy_node()
+
+
+def test_a_callback_gets_the_same_item_in_process_and_over_dds(ros_context):
+    """One publisher, two subscribers of each result topic: one in-process, one with no
+    in-process side (so the publisher also goes to DDS). Both callbacks get the same type
+    with the same values; the DDS pose has no leg solution (the IK computes its own) but the
+    twist of its own stamp."""
+    from stewart_vision.estimation.motion import Twist
+    from stewart_vision.geometry.kinematics import inverse_kinematics
+    from stewart_vision.geometry.platform import load_platform
+    from stewart_vision.geometry.pose import Pose
+    ns = '/same_test'
+    platform = load_platform()
+    src = Node('src', namespace=ns, context=ros_context)
+    near_node = Node('near', namespace=ns, context=ros_context)
+    far_node = Node('far', namespace=ns, context=ros_context)
+    near = {'marker': [], 'pose': [], 'legs': []}
+    far = {'marker': [], 'pose': [], 'legs': []}
+    kinds = {'marker': (topics.MARKER, 'camera_a/marker'), 'legs': (topics.LEGS, 'leg_lengths')}
+    pubs = {k: topics.publisher(src, kind, topic, RESULT_QOS) for k, (kind, topic) in
+            kinds.items()}
+    pubs['pose'] = topics.publisher(src, topics.ESTIMATE, 'pose', RESULT_QOS)
+    twist_pub = src.create_publisher(TwistStamped, 'twist', RESULT_QOS)
+    for got, node in ((near, near_node), (far, far_node)):
+        if got is far:
+            intra_process.set_enabled(False)
+        try:
+            for k, (kind, topic) in kinds.items():
+                topics.subscribe(node, kind, topic, RESULT_QOS, got[k].append)
+            topics.subscribe_estimates(node, 'pose', 'twist', RESULT_QOS, got['pose'].append)
+        finally:
+            intra_process.set_enabled(True)
+    spin = Spinner(ros_context, [src, near_node, far_node])
+    try:
+        assert spin.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in
+                                         pubs.values()) and twist_pub.get_subscription_count()
+                             >= 1, 10.0)
+        time.sleep(0.2)
+        pose = Pose.from_rpy(0.001, -0.002, platform.home_height_m, 0.01, 0.0, -0.02)
+        twist = Twist(np.array([0.01, 0.0, -0.02]), np.array([0.0, 0.1, 0.0]))
+        header = Header(stamp=ns_to_stamp(3 * 10**9), frame_id='base_link')
+        corners = np.array([[10.0, 10.0], [20.0, 10.5], [20.0, 20.0], [9.5, 20.0]])
+        tw = TwistStamped(header=header)
+        (tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z) = twist.linear.tolist()
+        (tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z) = twist.angular.tolist()
+        twist_pub.publish(tw)                   # before its pose, as the estimator does
+        time.sleep(0.1)
+        pubs['marker'].publish(topics.MarkerCorners(header, corners))
+        pubs['pose'].publish(topics.Estimate(header, pose, inverse_kinematics(platform, pose),
+                                             platform, twist))
+        pubs['legs'].publish(topics.LegLengths(header, ('leg_1',), (0.1,), (0.01,)))
+        assert spin.wait_for(lambda: all(got[k] for got in (near, far) for k in got), 10.0)
+    finally:
+        spin.stop()
+    for got in (near, far):
+        assert {k: type(v[0]) for k, v in got.items()} == {
+            'marker': topics.MarkerCorners, 'pose': topics.Estimate, 'legs': topics.LegLengths}
+        assert got['marker'][0].header == header
+        np.testing.assert_array_equal(got['marker'][0].corners, corners)
+        assert got['pose'][0].pose.distance_to(pose)[0] < 1e-12
+        np.testing.assert_allclose(got['pose'][0].twist.linear, twist.linear, atol=1e-15)
+        np.testing.assert_allclose(got['pose'][0].twist.angular, twist.angular, atol=1e-15)
+        assert got['legs'][0].position == (0.1,) and got['legs'][0].velocity == (0.01,)
+    assert all(len(v) == 1 for v in near.values())     # a copy that came both ways: once
+    assert near['pose'][0].legs is not None and far['pose'][0].legs is None
+    assert all(p.local == 1 and p.dds == 1 for p in pubs.values())
+
+
+def test_in_process_hand_over_follows_rclpys_qos_compatibility(ros_context):
+    """A best-effort publisher reaches no reliable subscription in-process, nor a volatile one
+    a transient-local subscription (what DDS refuses), and both the other way round."""
+    node = Node('qos_probe', namespace='/qos_test', context=ros_context)
+    best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    reliable = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    cases = [(best_effort, reliable, False), (reliable, best_effort, True),
+             (reliable, latched, False), (latched, reliable, True)]
+    for i, (offered, requested, reaches) in enumerate(cases):
+        pub = topics.publisher(node, topics.MARKER, f'topic_{i}', offered)
+        sub = topics.subscribe(node, topics.MARKER, f'topic_{i}', requested, lambda m: None)
+        assert (pub.local_subscribers() == [sub]) == reaches, (offered, requested)
+    node.destroy_node()

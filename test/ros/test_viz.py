@@ -360,7 +360,9 @@ def test_in_process_the_viewer_polls_markers_camera_info_pose_and_legs(live):
         assert f'/stewart/{cam}/marker' not in topics
         assert f'/stewart/{cam}/camera_info' not in topics
     assert '/stewart/pose' not in topics and '/stewart/leg_lengths' not in topics
-    polled = [s for s in viewer.__dict__['_intra_process_subscribers'] if not s.has_dds]
+    from stewart_vision.ros import intra_process
+    polled = [s for s in intra_process.hub(viewer.context).endpoints(viewer)
+              if isinstance(s, intra_process.PolledSubscription)]
     assert len(polled) == 2 * len(viewer.cameras) + 2
     assert live.spin.wait_for(lambda: all(s.delivered > 0 for s in polled), 10.0)
     assert set(viewer.infos) == set(viewer.cameras)
@@ -383,9 +385,8 @@ def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context,
     lengths, and the latency is the time between the two hand-overs."""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from sensor_msgs.msg import CameraInfo, JointState
     from std_msgs.msg import Header
-    from stewart_vision.ros import intra_process
+    from stewart_vision.ros import topics
     from stewart_vision.ros.conversions import camera_info_msg, ns_to_stamp
     from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
     from stewart_vision.ros.viewer import ViewerNode
@@ -398,20 +399,18 @@ def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context,
     viewer._wake.set()
     viewer._worker.join(timeout=2.0)
     try:
-        legs_pub = intra_process.publisher(ik, ik.create_publisher(
-            JointState, 'leg_lengths', RESULT_QOS))
+        legs_pub = topics.publisher(ik, topics.LEGS, 'leg_lengths', RESULT_QOS)
         viewer._update_hot_subscriptions()
-        info_pub = intra_process.publisher(cam, cam.create_publisher(
-            CameraInfo, 'camera_a/camera_info', SENSOR_QOS))
+        info_pub = topics.publisher(cam, topics.CAMERA_INFO, 'camera_a/camera_info',
+                                    SENSOR_QOS)
         viewer._update_hot_subscriptions()
         stamp = ns_to_stamp(5_000_000_000)
         t0 = time.monotonic()
         info_pub.publish(camera_info_msg(cameras['camera_a'], Header(
             stamp=stamp, frame_id='camera_a_optical_frame')))
         time.sleep(0.02)
-        legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
-                                                 tuple(f'leg_{i}' for i in range(1, 7)),
-                                                 (0.1,) * 6))
+        legs_pub.publish(topics.LegLengths(Header(stamp=stamp, frame_id='base_link'),
+                                           tuple(f'leg_{i}' for i in range(1, 7)), (0.1,) * 6))
         t1 = time.monotonic()
         viewer._poll()
         with viewer._lock:
@@ -487,18 +486,14 @@ class WakeRig:
     def __init__(self, context):
         from rclpy.node import Node
         from rclpy.parameter import Parameter
-        from geometry_msgs.msg import PoseStamped
-        from sensor_msgs.msg import JointState
-        from stewart_vision.ros import intra_process
+        from stewart_vision.ros import topics
         from stewart_vision.ros.qos import RESULT_QOS
         from stewart_vision.ros.viewer import ViewerNode
         ns = '/wake_test'
         self.ik = Node('ik', namespace=ns, context=context)
         self.est = Node('est', namespace=ns, context=context)
-        self.legs_pub = intra_process.publisher(self.ik, self.ik.create_publisher(
-            JointState, 'leg_lengths', RESULT_QOS))
-        self.pose_pub = intra_process.publisher(self.est, self.est.create_publisher(
-            PoseStamped, 'pose', RESULT_QOS))
+        self.legs_pub = topics.publisher(self.ik, topics.LEGS, 'leg_lengths', RESULT_QOS)
+        self.pose_pub = topics.publisher(self.est, topics.ESTIMATE, 'pose', RESULT_QOS)
         self.viewer = ViewerNode(context=context, namespace=ns,
                                  parameter_overrides=[Parameter('foxglove', value=False)])
         assert self.viewer._hot_subs['leg_lengths'][0] == 'polled'
@@ -517,16 +512,14 @@ class WakeRig:
         event.wait = counting_wait
 
     def publish_set(self, k: int) -> None:
-        from geometry_msgs.msg import PoseStamped
         from std_msgs.msg import Header
-        from stewart_vision.ros import intra_process
-        from stewart_vision.ros.conversions import ns_to_stamp, pose_to_msg
+        from stewart_vision.ros import topics
+        from stewart_vision.ros.conversions import ns_to_stamp
         stamp = ns_to_stamp(1_000_000_000 * (k + 1))
-        msg = PoseStamped(header=Header(stamp=stamp, frame_id='base_link'))
-        msg.pose = pose_to_msg(Pose([0, 0, 0.2]))
-        self.pose_pub.publish(msg)
-        self.legs_pub.publish(intra_process.LocalLegs(Header(stamp=stamp, frame_id='base_link'),
-                                                      tuple(LEG_NAMES), (0.1,) * 6))
+        self.pose_pub.publish(topics.Estimate(Header(stamp=stamp, frame_id='base_link'),
+                                              Pose([0, 0, 0.2])))
+        self.legs_pub.publish(topics.LegLengths(Header(stamp=stamp, frame_id='base_link'),
+                                                tuple(LEG_NAMES), (0.1,) * 6))
 
     def wait_woken(self, timeout_s: float = 2.0) -> bool:
         end = time.monotonic() + timeout_s

@@ -19,8 +19,9 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from stewart_vision.camera.sources import with_extrinsics
 from stewart_vision.recording.replay import BagError, BagSource, ReplayTimeline, shared_start_ns
-from stewart_vision.ros.conversions import camera_info_msg, msg_to_image, ns_to_stamp
+from stewart_vision.ros.conversions import camera_info_msg, ns_to_stamp
 from stewart_vision.ros.parameter_spec import Param
+from stewart_vision.ros.topics import frame_from_msg
 
 SPECS = (
     Param('bag.path', '', 'The bag directory (written by record, or a rosbag2 MCAP bag of '
@@ -135,14 +136,19 @@ class BagBackend:
             else:
                 info = deserialize_message(frame.info_cdr, CameraInfo)
                 info.header = image.header
-            node.image_pub.publish(image)
+            try:
+                frame = frame_from_msg(image)
+            except ValueError as exc:     # an encoding msg_to_image does not read
+                frame = None
+                node.get_logger().error(f'{node.name}: {exc}', throttle_duration_sec=5.0)
+            if frame is None:
+                # As recorded, through DDS only: a subscriber reports the image it cannot read.
+                node.image_pub.publish_message(image)
+            else:
+                node.image_pub.publish(frame, image)     # DDS: the message as recorded
             node.info_pub.publish(info)
-            if node.compressed_pub.get_subscription_count():
-                try:
-                    node.publish_compressed(image.header, msg_to_image(image))
-                except ValueError as exc:     # an encoding msg_to_image does not read
-                    node.get_logger().error(f'{node.name}: image_raw/compressed: {exc}',
-                                            throttle_duration_sec=5.0)
+            if frame is not None and node.compressed_pub.get_subscription_count():
+                node.publish_compressed(image.header, frame.image)
             node.frames += 1
             node.frame_rate.tick(time.monotonic())
         node.get_logger().info(f'{node.name}: end of bag ({node.frames} frames replayed, '
