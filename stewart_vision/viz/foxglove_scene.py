@@ -2,7 +2,9 @@
 
 ``scene_update`` turns :func:`stewart_vision.viz.scene.platform_scene` entities into one
 ``foxglove.SceneUpdate``; ``frame_transforms`` the frames into ``foxglove.FrameTransforms``;
-``compressed_image`` an RGB image into a JPEG ``foxglove.CompressedImage``. Stamps are in ns.
+``compressed_image`` an RGB image into a JPEG ``foxglove.CompressedImage``; ``legs_row`` and
+``latency_row`` are the plottable JSON series (schemas ``LEGS_SCHEMA``, ``LATENCY_SCHEMA``).
+Stamps are in ns.
 """
 
 from __future__ import annotations
@@ -20,6 +22,15 @@ from stewart_vision.viz.scene import Entity, Primitive
 
 # The viewer's Foxglove channels (the layout file names the same ones).
 SCENE_TOPIC, TF_TOPIC, LEGS_TOPIC, LATENCY_TOPIC = '/scene', '/tf', '/legs', '/latency'
+
+
+_NUMBER = {'type': 'number'}
+_SIX = {'type': 'array', 'items': _NUMBER, 'minItems': 6, 'maxItems': 6}
+LEGS_SCHEMA = {'type': 'object', 'properties': {
+    'stamp': _NUMBER, 'extension_mm': _SIX, 'stroke_use': _SIX,
+    'error_mm': {'type': ['array', 'null'], 'items': _NUMBER}}}
+LATENCY_SCHEMA = {'type': 'object', 'properties': {
+    'stamp': _NUMBER, 'latency_ms': _NUMBER, 'fps': {'type': 'object'}}}
 
 
 def image_topic(camera: str) -> str:
@@ -106,3 +117,20 @@ def compressed_image(image_rgb: np.ndarray, stamp_ns: int, frame_id: str,
         raise ValueError(f'cannot encode a {image_rgb.shape} image as JPEG')
     return CompressedImage(timestamp=timestamp(stamp_ns), frame_id=frame_id,
                            data=data.tobytes(), format='jpeg')
+
+
+def legs_row(stamp_ns: int, legs_m, truth_m, stroke_m) -> dict:
+    """``/legs``: the six extensions (mm), the fraction of the stroke ``(lo, hi)`` (m) each
+    uses, and their error against ground truth (mm; None without it)."""
+    lo, hi = stroke_m
+    legs = np.asarray(legs_m, dtype=float)
+    return {'stamp': stamp_ns * 1e-9, 'extension_mm': [float(v) * 1e3 for v in legs],
+            'stroke_use': [float((v - lo) / (hi - lo)) for v in legs],
+            'error_mm': None if truth_m is None else [
+                float(v) * 1e3 for v in legs - np.asarray(truth_m, dtype=float)]}
+
+
+def latency_row(stamp_ns: int, latency_s: float | None, fps: dict) -> dict:
+    """``/latency``: a set's latency (ms; None when not timed) and each camera's frame rate."""
+    return {'stamp': stamp_ns * 1e-9, 'fps': fps,
+            'latency_ms': None if latency_s is None else latency_s * 1e3}

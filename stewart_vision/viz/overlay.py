@@ -1,5 +1,6 @@
 """The detector's debug overlay: an image with a marker detection drawn on it (the coarse
-hits, the region, the edge points, the corners and centroid, the status)."""
+hits, the region, the edge points, the corners and centroid, the status), and the view's
+overlay of a published marker's corners alone on an image scaled down for sending."""
 
 from __future__ import annotations
 
@@ -7,8 +8,9 @@ import cv2
 import numpy as np
 
 from stewart_vision.detection.config import DetectionStatus, MarkerDetection, check_image
+from stewart_vision.geometry.polygon import polygon_area_centroid
 
-__all__ = ['draw_overlay']
+__all__ = ['draw_overlay', 'overlay_image']
 
 _STATUS_COLOURS = {
     DetectionStatus.FOUND: (0, 255, 0),
@@ -62,3 +64,28 @@ def draw_overlay(image: np.ndarray, detection: MarkerDetection) -> np.ndarray:
     cv2.putText(out, text[:90], (5, 15 * lw), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * lw, colour, lw,
                 cv2.LINE_AA)
     return out
+
+
+def overlay_image(image: np.ndarray, corners, max_width: int = 0) -> np.ndarray:
+    """:func:`draw_overlay` of the published ``corners`` (4, 2) px alone (None: no marker
+    message for this frame; an empty sequence: the marker was not found), on ``image``
+    scaled down to ``max_width`` pixels where it is wider (0: full size); the area it prints
+    is the full-size image's."""
+    image = np.ascontiguousarray(image)
+    scale = 1.0
+    if max_width and image.ndim >= 2 and image.shape[1] > max_width:
+        scale = max_width / image.shape[1]
+        size = (int(max_width), max(1, round(image.shape[0] * scale)))
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    if corners is None or len(corners) != 4:
+        det = MarkerDetection(DetectionStatus.NOT_FOUND, None, None, float('nan'), None,
+                              np.zeros((0, 2)), (), 'no marker in this frame'
+                              if corners is not None else 'no marker message for this frame')
+    else:
+        area, centroid = polygon_area_centroid(corners)
+        # to the scaled image's pixels (pixel centres at integers)
+        c, centroid = ((np.asarray(v, dtype=float) + 0.5) * scale - 0.5
+                       for v in (corners, centroid))
+        det = MarkerDetection(DetectionStatus.FOUND, c, centroid, abs(float(area)),
+                              None, np.zeros((0, 2)), (), '')
+    return draw_overlay(image, det)
