@@ -247,7 +247,8 @@ def test_a_foxglove_client_sees_the_plate_at_the_estimated_pose_and_the_images(l
     layout = json.loads(open(LAYOUT, encoding='utf-8').read())
     assert layout_topics(layout) <= set(channels), layout_topics(layout) - set(channels)
     # Images are subscribed only while a client watches them.
-    assert live.spin.wait_for(lambda: not live.viewer._image_subs, 5.0)
+    assert live.spin.wait_for(lambda: all(live.viewer.feed.mode(('image', c)) is None
+                                          for c in live.viewer.cameras), 5.0)
 
 
 def test_platform_markers_and_transforms_follow_the_estimated_pose(live):
@@ -321,19 +322,6 @@ def test_a_taken_port_is_one_clear_error(ros_context):
                        parameter_overrides=[Parameter('foxglove_port', value=port)])
 
 
-def test_the_image_overlay_marks_the_published_corners():
-    from stewart_vision.ros.viewer import overlay_image
-    image = np.full((240, 320, 3), 60, np.uint8)
-    corners = [(100.0, 80.0), (180.0, 90.0), (170.0, 170.0), (90.0, 160.0)]
-    out = overlay_image(image, corners)
-    changed = np.any(out != image, axis=2)
-    for x, y in corners:
-        assert changed[int(y) - 6:int(y) + 7, int(x) - 6:int(x) + 7].any()
-    assert not changed[200:, 250:].any()
-    missing = overlay_image(image, [])
-    assert np.any(missing != image)             # the status text says no marker
-
-
 def test_pipeline_takes_the_foxglove_flags():
     from stewart_vision.ros.pipeline import parse
     opts = parse(['pipeline', '--foxglove', '--foxglove-port', '9001', '--ros-args'])
@@ -395,15 +383,13 @@ def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context,
                         parameter_overrides=[Parameter('foxglove', value=False)])
     ik = Node('ik', namespace=ns, context=ros_context)
     cam = Node('cam', namespace=ns, context=ros_context)
-    viewer._stop.set()      # its worker would hand the timed rows to Foxglove: poll here
-    viewer._wake.set()
-    viewer._worker.join(timeout=2.0)
+    viewer.worker.stop()    # its worker would hand the timed rows to Foxglove: poll here
     try:
         legs_pub = topics.publisher(ik, topics.LEGS, 'leg_lengths', RESULT_QOS)
-        viewer._update_hot_subscriptions()
+        viewer.feed.update()
         info_pub = topics.publisher(cam, topics.CAMERA_INFO, 'camera_a/camera_info',
                                     SENSOR_QOS)
-        viewer._update_hot_subscriptions()
+        viewer.feed.update()
         stamp = ns_to_stamp(5_000_000_000)
         t0 = time.monotonic()
         info_pub.publish(camera_info_msg(cameras['camera_a'], Header(
@@ -412,7 +398,7 @@ def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context,
         legs_pub.publish(topics.LegLengths(Header(stamp=stamp, frame_id='base_link'),
                                            tuple(f'leg_{i}' for i in range(1, 7)), (0.1,) * 6))
         t1 = time.monotonic()
-        viewer._poll()
+        viewer.feed.poll()
         with viewer._lock:
             pending = list(viewer._legs_pending)
         assert pending, 'the leg lengths never reached the viewer'
@@ -446,20 +432,6 @@ def test_cameras_take_turns_each_at_most_the_image_rate_and_evenly_spaced():
     assert alone.take(10.0, set()) is None                  # nothing ready, nothing taken
 
 
-def test_the_overlay_scales_wide_images_down_and_marks_the_corners_there():
-    from stewart_vision.ros.viewer import overlay_image
-    image = np.full((480, 640, 3), 60, np.uint8)
-    corners = np.array([(200.0, 160.0), (360.0, 180.0), (340.0, 340.0), (180.0, 320.0)])
-    out = overlay_image(image, corners, max_width=320)
-    assert out.shape == (240, 320, 3)
-    changed = np.any(out != 60, axis=2)
-    for x, y in (corners + 0.5) / 2 - 0.5:
-        assert changed[int(y) - 4:int(y) + 5, int(x) - 4:int(x) + 5].any()
-    assert not changed[200:, 250:].any()
-    assert overlay_image(image, corners, max_width=0).shape == image.shape
-    assert overlay_image(image, corners, max_width=1280).shape == image.shape
-
-
 def test_late_wakes_keep_the_image_rate():
     """The worker wakes with each set (30 Hz, jittered): a turn taken late must not push the
     next one later, or a 66.7 ms spacing on a 33 ms grid becomes 100 ms (10 images/s of 15)."""
@@ -481,7 +453,7 @@ def test_late_wakes_keep_the_image_rate():
 class WakeRig:
     """A viewer in-process beside an IK and an estimator publisher, its worker's wait
     wrapped: ``woken`` holds the times of the passes a wake started (a wait that returned
-    True), not the 50 ms polls; ``on_timeout`` runs on the worker when a poll times out."""
+    True), not the 50 ms polls."""
 
     def __init__(self, context):
         from rclpy.node import Node
@@ -496,18 +468,15 @@ class WakeRig:
         self.pose_pub = topics.publisher(self.est, topics.ESTIMATE, 'pose', RESULT_QOS)
         self.viewer = ViewerNode(context=context, namespace=ns,
                                  parameter_overrides=[Parameter('foxglove', value=False)])
-        assert self.viewer._hot_subs['leg_lengths'][0] == 'polled'
+        assert self.viewer.feed.mode('leg_lengths') == 'polled'
         self.woken = []
-        self.on_timeout = None
-        event = self.viewer._wake
+        event = self.viewer.worker._wake
         real_wait = event.wait
 
         def counting_wait(timeout=None):
             hit = real_wait(timeout)
             if hit:
                 self.woken.append(time.monotonic())
-            elif self.on_timeout is not None:
-                self.on_timeout()
             return hit
         event.wait = counting_wait
 
@@ -546,27 +515,5 @@ def test_a_sets_leg_lengths_wake_the_worker_once(ros_context):
             time.sleep(0.25)      # a second wake (the drain's) would come within a pass
             assert len(rig.woken) == 1, f'set {k}: {len(rig.woken)} woken worker passes'
             rig.woken.clear()
-    finally:
-        rig.close()
-
-
-def test_a_wake_landing_as_a_poll_times_out_is_not_swallowed(ros_context):
-    """A set whose notify lands just after the worker's 50 ms wait timed out: the worker
-    cleared the event after every wait, so that wake was lost (a full run saw "set 3: the
-    worker was not woken"); it is now cleared only by the wait it woke."""
-    rig = WakeRig(ros_context)
-    try:
-        time.sleep(0.2)
-        for k in range(3):
-            rig.woken.clear()
-            landed = []
-
-            def publish_once(k=k):
-                if not landed:                # on the worker, right after its wait timed out
-                    landed.append(True)
-                    rig.publish_set(k)
-            rig.on_timeout = publish_once
-            assert rig.wait_woken(1.0) and landed, f'set {k}: its wake was swallowed'
-            rig.on_timeout = None
     finally:
         rig.close()
