@@ -1,5 +1,5 @@
-"""The view: the scene core against the IK, and the viewer node in the running simulated
-pipeline, heard by a real Foxglove WebSocket client and by an independent ROS subscriber."""
+"""The viewer node in the running simulated pipeline, heard by a real Foxglove WebSocket client
+and by an independent ROS subscriber (its scene core: test/unit/viz/test_scene.py)."""
 
 import asyncio
 import base64
@@ -13,83 +13,12 @@ import cv2
 import numpy as np
 import pytest
 
-from repo_paths import ROOT
+from foxglove_layout_topics import LAYOUT, layout_topics
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import LEG_NAMES, load_platform
 from stewart_vision.geometry.pose import Pose
-from stewart_vision.viz.scene import (OUT_OF_STROKE_RGBA, platform_scene, stroke_colour,
-                                      stroke_use)
 
 PLATFORM = load_platform()
-
-
-def entity(entities, name):
-    return next(e for e in entities if e.id == name)
-
-
-def test_leg_lines_join_the_joints_ik_uses_and_are_coloured_by_stroke_use(cameras):
-    pose = Pose.from_rpy(0.01, -0.015, 0.26, 0.05, -0.03, 0.08)
-    ik = inverse_kinematics(PLATFORM, pose)
-    scene = platform_scene(PLATFORM, pose, cameras)
-    for i, name in enumerate(LEG_NAMES):
-        line = entity(scene, name).primitives[0]
-        lower, upper = line.points
-        np.testing.assert_allclose(lower, PLATFORM.lower_joints_base[i], atol=1e-12)
-        assert np.linalg.norm(upper - lower) == pytest.approx(ik.lengths_m[0, i], abs=1e-12)
-        use = (ik.extensions_m[0, i] - PLATFORM.stroke_m[0]) / np.diff(PLATFORM.stroke_m)[0]
-        assert line.rgba == stroke_colour(use)
-        assert entity(scene, name).primitives[1].text.startswith(f'{i + 1} ')
-    plate = entity(scene, 'plate').primitives[0]
-    np.testing.assert_allclose(plate.pose.matrix(), pose.matrix(), atol=1e-12)
-    assert {'camera_a', 'camera_b', 'camera_c', 'base', 'axes'} <= {e.id for e in scene}
-
-
-def test_stroke_colours_run_blue_green_red_and_flag_legs_outside_the_stroke():
-    lo, hi = PLATFORM.stroke_m
-    use = stroke_use(PLATFORM, [lo, (lo + hi) / 2, hi, hi + 0.01, lo - 0.01, np.nan])
-    np.testing.assert_allclose(use[:5], [0, 0.5, 1, 1 + 0.01 / (hi - lo), -0.01 / (hi - lo)])
-    blue, green, red = (stroke_colour(u) for u in use[:3])
-    assert blue[2] > max(blue[:2]) and green[1] > max(green[0], green[2]) and \
-        red[0] > max(red[1:3])
-    assert [stroke_colour(u) for u in use[3:]] == [OUT_OF_STROKE_RGBA] * 3
-
-
-def test_frustum_corners_project_to_the_image_corners(cameras):
-    from stewart_vision.viz.scene import camera_frustum_points
-    cam = cameras['camera_b']
-    pts = camera_frustum_points(cam)
-    corners = pts[1::4]
-    np.testing.assert_allclose(cam.project(corners),
-                               [[0, 0], [cam.width, 0], [cam.width, cam.height],
-                                [0, cam.height]], atol=1e-6)
-
-
-LAYOUT = os.path.join(ROOT, 'config', 'foxglove_layout.json')
-
-
-def layout_topics(layout):
-    topics = set()
-    for key, cfg in layout['configById'].items():
-        topics |= set(cfg.get('topics', {}))
-        if 'imageMode' in cfg:
-            topics.add(cfg['imageMode']['imageTopic'])
-        topics |= {p['value'].split('.')[0] for p in cfg.get('paths', [])}
-    return topics
-
-
-def test_the_layout_file_is_generated_and_shows_scene_images_and_plots():
-    from stewart_vision.viz.foxglove_layout import layout_json
-    assert open(LAYOUT, encoding='utf-8').read() == layout_json(PLATFORM.cameras.names), \
-        'run: python -m stewart_vision.viz.foxglove_layout config/foxglove_layout.json'
-    layout = json.loads(layout_json(PLATFORM.cameras.names))
-    kinds = {k.split('!')[0] for k in layout['configById']}
-    assert kinds == {'3D', 'Image', 'Plot'}
-    assert {'/scene', '/legs', '/latency', '/camera_a/image'} <= layout_topics(layout)
-
-    def panels(node):
-        return [node] if isinstance(node, str) else panels(node['first']) + \
-            panels(node['second'])
-    assert sorted(panels(layout['layout'])) == sorted(layout['configById'])
 
 
 # -- the viewer in the running pipeline -------------------------------------------------------
@@ -408,46 +337,6 @@ def test_the_latency_is_timed_whatever_order_the_topics_switched_in(ros_context,
         viewer.destroy_node()
         ik.destroy_node()
         cam.destroy_node()
-
-
-def test_cameras_take_turns_each_at_most_the_image_rate_and_evenly_spaced():
-    from stewart_vision.viz.image_turns import ImageTurns
-    turns = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
-    everything = {'a', 'b', 'c'}
-    taken = []
-    for k in range(3000):                                   # 3 s in 1 ms steps, all ready
-        t = k * 1e-3
-        cam = turns.take(t, everything)
-        if cam is not None:
-            taken.append((t, cam))
-    cams = [c for _, c in taken]
-    assert cams[:6] == ['a', 'b', 'c', 'a', 'b', 'c']
-    assert 44 <= len(taken) <= 46                           # 3 s x 5 Hz x 3 cameras
-    gaps = np.diff([t for t, _ in taken])
-    assert gaps.min() >= 1 / 15 - 1e-3 - 1e-9               # spread on a 1 ms step, no burst
-    # One camera watched alone: still at most 5 Hz, not the three cameras' 15.
-    alone = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
-    times = [k * 1e-3 for k in range(3000) if alone.take(k * 1e-3, {'a'}) == 'a']
-    assert len(times) in (15, 16) and np.diff(times).min() >= 0.2 - 1e-3 - 1e-9
-    assert alone.take(10.0, set()) is None                  # nothing ready, nothing taken
-
-
-def test_late_wakes_keep_the_image_rate():
-    """The worker wakes with each set (30 Hz, jittered): a turn taken late must not push the
-    next one later, or a 66.7 ms spacing on a 33 ms grid becomes 100 ms (10 images/s of 15)."""
-    from stewart_vision.viz.image_turns import ImageTurns
-    turns = ImageTurns(['a', 'b', 'c'], rate_hz=5.0)
-    rng = np.random.default_rng(1)
-    wakes = np.arange(0, 10, 1 / 30) + rng.uniform(0, 0.004, 300)
-    taken = [(t, turns.take(t, {'a', 'b', 'c'})) for t in wakes]
-    taken = [(t, c) for t, c in taken if c is not None]
-    assert 140 <= len(taken) <= 151                         # 10 s x 15 images/s
-    for cam in 'abc':
-        assert sum(c == cam for _, c in taken) <= 51        # each at most 5 Hz
-    # A long stall is not made up for by a burst.
-    stalled = ImageTurns(['a'], rate_hz=5.0)
-    assert stalled.take(0.0, {'a'}) == 'a' and stalled.take(5.0, {'a'}) == 'a'
-    assert stalled.take(5.01, {'a'}) is None and stalled.take(5.2, {'a'}) == 'a'
 
 
 class WakeRig:
