@@ -8,17 +8,20 @@ it, never patched afterwards:
   ``publish(item)`` hands ``item`` (the callbacks' type, see stewart_vision.ros.topics) to every
   in-process subscription of the topic whose QoS is compatible with the publisher's (rclpy's
   ``qos_check_compatible``: anything but ERROR), then publishes ``to_msg(item)`` to DDS only
-  when the topic has a subscriber that is not one of those (another process, a tool) or no
-  in-process subscriber at all; the message is built only then.
+  when the topic has a subscriber that is not one of those (another process, a tool), or
+  always where the publisher is TRANSIENT_LOCAL (for late subscribers); the message is built
+  only then.
 * :meth:`Hub.subscription` creates a node's DDS subscription and returns a
   :class:`Subscription`. Its callback receives the same type whichever way an item came: an
   in-process hand-over as it was published, a DDS message through ``from_msg`` (a conversion
-  that raises ValueError goes to ``on_error(header, exc)`` instead). In-process items are
+  that raises ValueError is counted in ``bad`` and goes to ``on_error(header, exc)`` instead,
+  by default a warning at most every 5 s: it is skipped). In-process items are
   queued (bounded by the subscription's KEEP_LAST depth, the oldest dropped and counted) and
   delivered on the subscriber's executor through a guard condition, never on the publisher's
-  thread. While the topic has an in-process publisher, an item whose header (stamp and
-  frame_id) was delivered recently, or waits in the queue, is not delivered again, so a
-  message that came both ways is delivered once, as the in-process item.
+  thread. Every in-process item is delivered. While the topic has an in-process publisher, a
+  DDS message whose header (stamp and frame_id) is that of an in-process item delivered
+  recently, or waiting in the queue, is dropped, so a message that came both ways is
+  delivered once, as the in-process item.
 * :meth:`Hub.polled` registers a :class:`PolledSubscription`: no DDS side and no wake; a
   publisher only queues ``(item, monotonic time of the hand-over)``, and ``drain()`` delivers
   them on the calling thread; ``notify()``, if given, runs on the publisher's thread after its
@@ -42,7 +45,7 @@ import weakref
 from typing import Any, Callable
 
 import numpy as np
-from rclpy.qos import HistoryPolicy, QoSCompatibility, qos_check_compatible
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSCompatibility, qos_check_compatible
 
 _ENABLED = os.environ.get('STEWART_VISION_INTRA_PROCESS', '1') != '0'
 _RECENT_STAMPS = 16
@@ -58,6 +61,16 @@ def enabled() -> bool:
     return _ENABLED
 
 
+def skip_bad(node, topic: str) -> Callable[[Any, Exception], None]:
+    """The default ``on_error(header, exc)``: a warning naming ``topic``, at most every 5 s."""
+    logger = node.get_logger()
+
+    def on_error(header, exc: Exception) -> None:
+        logger.warning(f'{topic}: skipped a message that does not convert: {exc}',
+                       throttle_duration_sec=5.0)
+    return on_error
+
+
 def readonly(image: np.ndarray) -> np.ndarray:
     """A read-only view of ``image`` (what a published frame carries)."""
     view = image.view()
@@ -71,7 +84,8 @@ def compatible(pub_qos, sub_qos) -> bool:
     return qos_check_compatible(pub_qos, sub_qos)[0] != QoSCompatibility.ERROR
 
 
-def _header_key(header):
+def header_key(header):
+    """A header's identity: (stamp sec, stamp nanosec, frame_id); None for no header."""
     return None if header is None else (header.stamp.sec, header.stamp.nanosec, header.frame_id)
 
 
@@ -92,6 +106,7 @@ class Publisher:
         self.to_msg = to_msg
         self.enabled = _ENABLED
         self.local = self.dds = 0
+        self._latched = self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._seen: list | None = None
         self._matched: list = []
 
@@ -109,14 +124,15 @@ class Publisher:
         return self._matched
 
     def publish(self, item, msg=None) -> None:
-        """Hand ``item`` to the in-process subscriptions and, when someone else subscribes,
-        publish ``msg`` (when given: the same item as a message already) or ``to_msg(item)``
-        to DDS."""
+        """Hand ``item`` to the in-process subscriptions and, when someone else subscribes
+        (or the publisher is TRANSIENT_LOCAL), publish ``msg`` (when given: the same item as a
+        message already) or ``to_msg(item)`` to DDS."""
         subs = self.local_subscribers()
         for sub in subs:
             sub.offer(item)
         self.local += len(subs)
-        if not subs or self.publisher.get_subscription_count() > sum(s.has_dds for s in subs):
+        if self._latched or (self.publisher.get_subscription_count()
+                             > sum(s.has_dds for s in subs)):
             self.publisher.publish(self.to_msg(item) if msg is None else msg)
             self.dds += 1
         for sub in subs:         # polled subscribers hear of it after the DDS publish
@@ -132,7 +148,8 @@ class Publisher:
 
 class Subscription:
     """A DDS subscription whose callback also receives in-process hand-overs (see the module
-    doc); ``delivered``, ``dropped`` (queue overflow) and ``duplicates`` count items."""
+    doc); ``delivered``, ``dropped`` (queue overflow), ``duplicates`` (DDS copies of
+    in-process items) and ``bad`` (messages that do not convert) count items."""
 
     has_dds = True
     notify = None
@@ -142,14 +159,14 @@ class Subscription:
         self.hub = hub
         self.callback = callback
         self.from_msg = from_msg
-        self.on_error = on_error
+        self.on_error = on_error or skip_bad(node, topic)
         self.dds_subscription = node.create_subscription(msg_type, topic, self._from_dds, qos,
                                                          callback_group=callback_group)
         self.topic_name = self.dds_subscription.topic_name
         self.qos = self.dds_subscription.qos_profile
         self.queue: collections.deque = collections.deque(maxlen=_depth(self.qos))
         self.recent: collections.deque = collections.deque(maxlen=_RECENT_STAMPS)
-        self.delivered = self.dropped = self.duplicates = 0
+        self.delivered = self.dropped = self.duplicates = self.bad = 0
         self.guard = None
         if _ENABLED:
             self.guard = node.create_guard_condition(
@@ -166,49 +183,40 @@ class Subscription:
         except Exception:  # noqa: BLE001 - the node was destroyed: forget it
             self.hub._forget(self)
 
-    def _fresh(self, header) -> bool:
-        key = _header_key(header)
-        if key is None or not self.hub._publishers.get(self.topic_name):
-            return True
-        if key in self.recent:
-            self.duplicates += 1
-            return False
-        self.recent.append(key)
-        return True
-
     def _drain(self) -> None:
         while True:
             try:
                 item = self.queue.popleft()
             except IndexError:
                 return
-            if self._fresh(item.header):
-                self.delivered += 1
-                self.callback(item)
+            self.recent.append(header_key(item.header))
+            self.delivered += 1
+            self.callback(item)
 
     def _queued(self, header) -> bool:
         """An in-process item with this header waits in the queue (it was offered before its
         DDS publish, so it is delivered and the DDS copy is not)."""
-        key = _header_key(header)
+        key = header_key(header)
         try:
-            waiting = [_header_key(item.header) for item in self.queue]
+            waiting = [header_key(item.header) for item in self.queue]
         except RuntimeError:            # changed by the publisher meanwhile
-            waiting = [_header_key(item.header) for item in list(self.queue)]
+            waiting = [header_key(item.header) for item in list(self.queue)]
         if key in waiting:
             self.duplicates += 1
             return True
         return False
 
     def _from_dds(self, msg) -> None:
-        if self.hub._publishers.get(self.topic_name) and self._queued(msg.header):
-            return
-        if not self._fresh(msg.header):
-            return
+        if self.hub._publishers.get(self.topic_name):
+            if header_key(msg.header) in self.recent:
+                self.duplicates += 1
+                return
+            if self._queued(msg.header):
+                return
         try:
             item = self.from_msg(msg)
         except ValueError as exc:
-            if self.on_error is None:
-                raise
+            self.bad += 1
             return self.on_error(msg.header, exc)
         self.delivered += 1
         self.callback(item)
@@ -255,7 +263,8 @@ class Hub:
         # Copy on write: publishers read these lists without the lock.
         self._subscribers: dict[str, list] = {}
         self._publishers: dict[str, int] = {}
-        self._by_node: dict[int, list] = {}      # id(node) -> its publishers and subscriptions
+        # node -> its publishers and subscriptions (a collected node's entry goes with it)
+        self._by_node: 'weakref.WeakKeyDictionary[Any, list]' = weakref.WeakKeyDictionary()
 
     def publisher(self, node, msg_type, topic: str, qos,
                   to_msg: Callable[[Any], Any] = lambda msg: msg) -> Publisher:
@@ -265,7 +274,7 @@ class Hub:
         if pub.enabled:
             with self._lock:
                 self._publishers[pub.topic_name] = self._publishers.get(pub.topic_name, 0) + 1
-                self._by_node.setdefault(id(node), []).append(pub)
+                self._by_node.setdefault(node, []).append(pub)
         return pub
 
     def subscription(self, node, msg_type, topic: str, qos, callback,
@@ -273,7 +282,7 @@ class Hub:
                      callback_group=None) -> Subscription:
         """A subscription of ``topic`` for ``node``: ``callback(item)`` for in-process items
         and for ``from_msg(msg)`` of DDS messages; ``on_error(header, exc)`` where
-        ``from_msg`` raises ValueError (without it the error propagates)."""
+        ``from_msg`` raises ValueError (default: :func:`skip_bad`)."""
         return Subscription(self, node, msg_type, topic, qos, callback, from_msg, on_error,
                             callback_group)
 
@@ -293,14 +302,14 @@ class Hub:
     def endpoints(self, node) -> list:
         """The publishers and subscriptions ``node`` has registered, in order."""
         with self._lock:
-            return list(self._by_node.get(id(node), []))
+            return list(self._by_node.get(node, []))
 
     def unsubscribe(self, node, sub) -> None:
         """Forget one subscription (a polled one, or a :class:`Subscription`, whose DDS side
         and guard condition are destroyed too)."""
         self._forget(sub)
         with self._lock:
-            mine = self._by_node.get(id(node), [])
+            mine = self._by_node.get(node, [])
             if sub in mine:
                 mine.remove(sub)
         if isinstance(sub, Subscription):
@@ -311,7 +320,7 @@ class Hub:
     def forget_node(self, node) -> None:
         """Forget everything ``node`` registered."""
         with self._lock:
-            entries = self._by_node.pop(id(node), [])
+            entries = self._by_node.pop(node, [])
         for entry in entries:
             if isinstance(entry, Publisher):
                 with self._lock:
@@ -324,7 +333,7 @@ class Hub:
         with self._lock:
             self._subscribers[sub.topic_name] = [*self._subscribers.get(sub.topic_name, []),
                                                  sub]
-            self._by_node.setdefault(id(node), []).append(sub)
+            self._by_node.setdefault(node, []).append(sub)
 
     def _forget(self, sub) -> None:
         with self._lock:

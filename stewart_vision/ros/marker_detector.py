@@ -39,6 +39,7 @@ from stewart_vision.monitoring.status import (ERROR, OK, WARN, FrequencyStatus, 
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
 from stewart_vision.ros import topics
+from stewart_vision.ros.intra_process import readonly
 from stewart_vision.ros.params import declare_parameters, on_dynamic_update
 from stewart_vision.ros.qos import RESULT_QOS, image_qos
 from stewart_vision.ros.node_specs import Param, cameras_param, check_camera_names
@@ -213,7 +214,7 @@ class MarkerDetectorNode(BaseNode):
             point.point.x, point.point.y = float(det.centroid[0]), float(det.centroid[1])
             point.point.z = float(det.area)
         self.marker_pub[cam].publish(topics.MarkerCorners(
-            header, None if det is None else np.array(det.corners, dtype=float)))   # its own copy
+            header, None if det is None else readonly(np.array(det.corners, dtype=float))))
         self.centroid_pub[cam].publish(point)
 
     def _camera_status(self, cam: str, now: float) -> Status:

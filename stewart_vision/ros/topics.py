@@ -6,7 +6,8 @@ CameraInfo message itself) and the two conversions between them. :func:`publishe
 :func:`subscribe` create endpoints through the context's in-process hub
 (stewart_vision.ros.intra_process): in one process the item is handed over as it is; over DDS
 the message is converted to the item once, at the subscription, and a message that cannot be
-converted goes to the subscription's ``on_error(header, exc)``.
+converted goes to the subscription's ``on_error(header, exc)`` (by default it is skipped with
+a throttled warning, intra_process.skip_bad).
 """
 
 from __future__ import annotations
@@ -38,8 +39,9 @@ RECENT_TWISTS = 16
 
 @dataclass(frozen=True)
 class Frame:
-    """``<camera>/image_raw``: an RGB uint8 (H, W, 3) array and the image's header. A
-    published frame's array is read-only and shared with every in-process subscriber."""
+    """``<camera>/image_raw``: an RGB uint8 (H, W, 3) array and the image's header. The array
+    is read-only, whichever way the frame came; a published one is shared with every
+    in-process subscriber."""
 
     header: Any
     image: np.ndarray
@@ -48,7 +50,8 @@ class Frame:
 @dataclass(frozen=True)
 class MarkerCorners:
     """``<camera>/marker``: the four corners (4, 2) in raw-image px, clockwise on screen from
-    the top-left one, or None when the marker was not found; the source image's header."""
+    the top-left one (read-only, shared with every in-process subscriber), or None when the
+    marker was not found; the source image's header."""
 
     header: Any
     corners: np.ndarray | None
@@ -88,13 +91,13 @@ class LegLengths:
 # --- conversions -----------------------------------------------------------------------------
 def frame_from_msg(msg: Image) -> Frame:
     """sensor_msgs/Image (rgb8, bgr8, mono8) as a Frame; ValueError for another encoding."""
-    return Frame(msg.header, msg_to_image(msg))
+    return Frame(msg.header, intra_process.readonly(msg_to_image(msg)))
 
 
 def frame_from_compressed(msg: CompressedImage) -> Frame:
     """sensor_msgs/CompressedImage (jpeg, png) as the Frame the raw path gives; ValueError
     when it does not decode."""
-    return Frame(msg.header, decode_compressed(msg.format, msg.data))
+    return Frame(msg.header, intra_process.readonly(decode_compressed(msg.format, msg.data)))
 
 
 def frame_to_msg(frame: Frame) -> Image:
@@ -103,7 +106,8 @@ def frame_to_msg(frame: Frame) -> Image:
 
 def marker_from_msg(msg: PolygonStamped) -> MarkerCorners:
     """An empty or non-finite polygon is a marker not found."""
-    return MarkerCorners(msg.header, polygon_corners(msg))
+    corners = polygon_corners(msg)
+    return MarkerCorners(msg.header, None if corners is None else intra_process.readonly(corners))
 
 
 def marker_to_msg(marker: MarkerCorners) -> PolygonStamped:
@@ -192,13 +196,15 @@ def subscribe(node, kind: TopicType, topic: str, qos, callback,
 
 def subscribe_dds(node, kind: TopicType, topic: str, qos, callback, on_error=None):
     """A DDS-only subscription (no in-process side): ``callback(kind.from_msg(msg))``, or
-    ``on_error(header, exc)`` (if given; else the message is skipped) for a message that does
-    not convert. Returns the rclpy subscription."""
+    ``on_error(header, exc)`` (default: intra_process.skip_bad) for a message that does not
+    convert. Returns the rclpy subscription."""
+    on_error = on_error or intra_process.skip_bad(node, topic)
+
     def convert(msg):
         try:
             item = kind.from_msg(msg)
         except ValueError as exc:
-            return None if on_error is None else on_error(msg.header, exc)
+            return on_error(msg.header, exc)
         callback(item)
     return node.create_subscription(kind.msg_type, topic, convert, qos)
 
@@ -212,7 +218,7 @@ def subscribe_estimates(node, topic: str, twist_topic: str, qos, callback,
     twists: collections.OrderedDict = collections.OrderedDict()
 
     def keep(msg: TwistStamped) -> None:
-        twists[_header_key(msg.header)] = twist_from_msg(msg)
+        twists[intra_process.header_key(msg.header)] = twist_from_msg(msg)
         while len(twists) > RECENT_TWISTS:
             twists.popitem(last=False)
 
@@ -221,8 +227,5 @@ def subscribe_estimates(node, topic: str, twist_topic: str, qos, callback,
     node.create_subscription(TwistStamped, twist_topic, keep, qos)
     return intra_process.hub(node.context).subscription(
         node, PoseStamped, topic, qos, callback,
-        lambda msg: estimate_from_msg(msg, twists.get(_header_key(msg.header))), on_error)
-
-
-def _header_key(header) -> tuple:
-    return (int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id)
+        lambda msg: estimate_from_msg(msg, twists.get(intra_process.header_key(msg.header))),
+        on_error)

@@ -217,7 +217,7 @@ def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
     assert {name for _, _, name in got} == {threading.current_thread().name}
     hub.unsubscribe(viewer, handle)
     pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(9)), None))
-    assert handle.drain() == 0 and pub.dds == 1    # nobody in-process: DDS
+    assert handle.drain() == 0 and pub.dds == 0    # nobody subscribes: nothing built
     # notify: on the publisher's thread after each hand-over, once the DDS publish is done
     # (a DDS subscriber is not kept waiting for the one polled).
     dds_sub = cam.create_subscription(topics.MARKER.msg_type, 'camera_a/marker',
@@ -230,7 +230,7 @@ def test_a_polled_subscriber_is_never_woken_and_gets_the_newest(ros_context):
         viewer, 'camera_a/marker', RESULT_QOS, lambda obj, t: None,
         notify=lambda: heard.append((pub.dds, len(notified.queue))))
     pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(10)), None))
-    assert heard == [(2, 1)]                       # after the DDS publish, queued already
+    assert heard == [(1, 1)]                       # after the DDS publish, queued already
     cam.destroy_subscription(dds_sub)
     viewer.destroy_node()
     cam.destroy_node()
@@ -317,3 +317,141 @@ def test_in_process_hand_over_follows_rclpys_qos_compatibility(ros_context):
         sub = topics.subscribe(node, topics.MARKER, f'topic_{i}', requested, lambda m: None)
         assert (pub.local_subscribers() == [sub]) == reaches, (offered, requested)
     node.destroy_node()
+
+
+def _spin_until(ros_context, nodes, done, timeout=5.0):
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in nodes:
+        ex.add_node(n)
+    end = time.monotonic() + timeout
+    try:
+        while not done() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+    return done()
+
+
+def test_a_message_that_does_not_convert_is_counted_and_skipped(ros_context):
+    """Without on_error a bad message (a yuv422 image where rgb8/bgr8/mono8 are allowed) is
+    counted and skipped, as subscribe_dds skips it: the spin goes on and the next good image
+    arrives."""
+    from sensor_msgs.msg import Image
+    from stewart_vision.ros.conversions import image_to_msg
+    ns = '/bad_msg_test'
+    src = Node('src', namespace=ns, context=ros_context)
+    dst = Node('dst', namespace=ns, context=ros_context)
+    raw = src.create_publisher(Image, 'camera_a/image_raw', SENSOR_QOS)
+    got = []
+    sub = topics.subscribe(dst, topics.FRAME, 'camera_a/image_raw', SENSOR_QOS, got.append)
+    assert _spin_until(ros_context, [src, dst], lambda: raw.get_subscription_count() >= 1)
+    bad = Image(header=Header(stamp=ns_to_stamp(1)), height=H, width=W, encoding='yuv422',
+                step=2 * W, data=bytes(2 * W * H))
+    raw.publish(bad)
+    _spin_until(ros_context, [src, dst], lambda: False, timeout=0.5)
+    raw.publish(image_to_msg(frame(2), Header(stamp=ns_to_stamp(2))))
+    assert _spin_until(ros_context, [src, dst], lambda: got)
+    assert sub.bad == 1 and [stamp_to_ns(f.header.stamp) for f in got] == [2]
+    np.testing.assert_array_equal(got[0].image, frame(2))
+    src.destroy_node()
+    dst.destroy_node()
+
+
+def test_distinct_in_process_items_with_one_header_all_arrive(ros_context):
+    """Two markers published in-process with the same stamp and frame are two items (over DDS
+    both would arrive): only a DDS copy of an in-process item is dropped."""
+    ns = '/same_header_test'
+    talker = Node('talker', namespace=ns, context=ros_context)
+    listener = Node('listener', namespace=ns, context=ros_context)
+    pub = topics.publisher(talker, topics.MARKER, 'camera_a/marker', RESULT_QOS)
+    got = []
+    sub = topics.subscribe(listener, topics.MARKER, 'camera_a/marker', RESULT_QOS, got.append)
+    header = Header(stamp=ns_to_stamp(7), frame_id='camera_a_optical_frame')
+    first, second = np.zeros((4, 2)), np.ones((4, 2))
+    pub.publish(topics.MarkerCorners(header, first))
+    assert _spin_until(ros_context, [listener], lambda: len(got) == 1)
+    pub.publish(topics.MarkerCorners(header, second))
+    assert _spin_until(ros_context, [listener], lambda: len(got) == 2, timeout=1.0)
+    assert got[0].corners is first and got[1].corners is second and sub.duplicates == 0
+    talker.destroy_node()
+    listener.destroy_node()
+
+
+def test_no_message_is_built_or_published_without_a_subscriber(ros_context):
+    """With no subscriber at all, or only in-process ones, nothing is built for DDS; a
+    TRANSIENT_LOCAL publisher still publishes (a late subscriber gets the last message)."""
+    from rclpy.qos import HistoryPolicy
+    ns = '/no_sub_test'
+    node = Node('cam', namespace=ns, context=ros_context)
+    built = []
+
+    def to_msg(item):
+        built.append(item)
+        return topics.marker_to_msg(item)
+    pub = topics.publisher(node, topics.MARKER, 'camera_a/marker', RESULT_QOS, to_msg)
+    pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(1)), None))
+    assert built == [] and pub.dds == 0
+    latched = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub_latched = topics.publisher(node, topics.MARKER, 'camera_a/latched', latched, to_msg)
+    pub_latched.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(2)), None))
+    assert len(built) == 1 and pub_latched.dds == 1
+    late = Node('late', namespace=ns, context=ros_context)
+    heard = []
+    late.create_subscription(topics.MARKER.msg_type, 'camera_a/latched', heard.append, latched)
+    assert _spin_until(ros_context, [node, late], lambda: heard, timeout=10.0)
+    assert stamp_to_ns(heard[0].header.stamp) == 2
+    late.destroy_node()
+    node.destroy_node()
+
+
+def test_a_collected_node_leaves_no_endpoints_to_a_new_one():
+    """The registry is keyed by the node itself, not its id(): a node collected without
+    destroy_node leaves nothing that a later node at the same address inherits."""
+
+    class Owner:            # what the hub needs of a node for a polled subscription
+        def resolve_topic_name(self, topic):
+            return '/gc_test/' + topic
+    hub = intra_process.Hub()
+    for _ in range(20):
+        gone = Owner()
+        hub.polled(gone, 'camera_a/marker', RESULT_QOS, lambda item, t: None)
+        address = id(gone)
+        del gone            # freed at once: the next Owner usually takes its memory
+        owner = Owner()
+        if id(owner) == address:
+            break
+    else:
+        import pytest
+        pytest.skip("no object was allocated at the collected one's address")
+    assert hub.endpoints(owner) == []
+
+
+def test_delivered_arrays_are_read_only(ros_context):
+    """A frame converted from DDS (raw or compressed) and the detector's published corners are
+    read-only, as the in-process frame is: one subscriber cannot change another's item."""
+    from stewart_vision.ros.conversions import encode_compressed, image_to_msg
+    img = frame(3)
+    raw = topics.frame_from_msg(image_to_msg(img, Header()))
+    packed = topics.frame_from_compressed(encode_compressed(img, Header(), 'png'))
+    np.testing.assert_array_equal(raw.image, img)
+    np.testing.assert_array_equal(packed.image, img)
+    assert not raw.image.flags.writeable and not packed.image.flags.writeable
+    from rclpy.parameter import Parameter
+    ns = '/readonly_test'
+    detector = MarkerDetectorNode(context=ros_context, namespace=ns, parameter_overrides=[
+        Parameter('cameras', value=['camera_a'])])
+    listener = Node('listener', namespace=ns, context=ros_context)
+    got = []
+    topics.subscribe(listener, topics.MARKER, 'camera_a/marker', RESULT_QOS, got.append)
+
+    class Found:
+        corners = [[1.0, 2.0], [3.0, 2.0], [3.0, 4.0], [1.0, 4.0]]
+        centroid, area = (2.0, 3.0), 4.0
+    detector._publish_result('camera_a', Header(stamp=ns_to_stamp(5)), Found())
+    assert _spin_until(ros_context, [listener], lambda: got)
+    assert not got[0].corners.flags.writeable
+    np.testing.assert_array_equal(got[0].corners, Found.corners)
+    listener.destroy_node()
+    detector.destroy_node()
