@@ -11,7 +11,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from stewart_vision.ros.base_node import BaseNode
@@ -20,10 +19,11 @@ from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.monitoring.status import WARN, FrequencyStatus, Status, worst
 from stewart_vision.ros.diagnostics import Updater
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import topics
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS
 from stewart_vision.ros.node_specs import PLATFORM_FILE, Param
-from stewart_vision.geometry.platform import LEG_NAMES, load_platform
+from stewart_vision.geometry.platform import load_platform
 from stewart_vision.geometry.pose import Pose
 
 SPECS = (
@@ -55,24 +55,22 @@ class LegControllerNode(BaseNode):
         self.last_stamp = None
         self.last_feedback_ns = None
         self.cmd_pub = self.create_publisher(Float64MultiArray, 'leg_commands', RESULT_QOS)
-        self.create_subscription(JointState, 'leg_lengths', self._on_legs, RESULT_QOS)
+        topics.subscribe(self, topics.LEGS, 'leg_lengths', RESULT_QOS, self._on_legs)
         self.create_timer(1.0 / self.p['command_rate_hz'], self._publish_command)
         self.feedback_rate = FrequencyStatus(None, timeout_s=self.p['feedback_timeout_s'])
         self.command_rate = FrequencyStatus(self.p['command_rate_hz'])
         self.diagnostics = Updater(self)
         self.diagnostics.add('control', self._status)
 
-    def _on_legs(self, msg: JointState) -> None:
-        if list(msg.name) != list(LEG_NAMES) or len(msg.position) != 6:
-            return
-        stamp = stamp_to_ns(msg.header.stamp)
+    def _on_legs(self, legs: topics.LegLengths) -> None:
+        stamp = stamp_to_ns(legs.header.stamp)
         dt = 0.0 if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
         if dt < 0:
             return
         self.last_stamp = stamp
         self.last_feedback_ns = self.get_clock().now().nanoseconds
         self.feedback_rate.tick(time.monotonic())
-        self.controller.update(np.array(msg.position), dt)
+        self.controller.update(np.array(legs.position), dt)
 
     def _feedback_fresh(self) -> bool:
         return (self.last_feedback_ns is not None and self.get_clock().now().nanoseconds -

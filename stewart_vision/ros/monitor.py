@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import time
 
-from sensor_msgs.msg import CameraInfo, JointState
-
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.monitoring.live_status import LiveStatus
 from stewart_vision.ros.conversions import stamp_to_ns
 from stewart_vision.ros.entry import run_node
+from stewart_vision.ros import topics
 from stewart_vision.ros.params import declare_parameters
 from stewart_vision.ros.qos import RESULT_QOS, SENSOR_QOS
 from stewart_vision.ros.node_specs import Param, cameras_param, check_camera_names
@@ -35,17 +34,17 @@ class MonitorNode(BaseNode):
         self.printer = printer
         for cam in self.cameras:
             # camera_info carries the image's header and is tiny: count frames with it.
-            self.create_subscription(
-                CameraInfo, f'{cam}/camera_info',
+            topics.subscribe(
+                self, topics.CAMERA_INFO, f'{cam}/camera_info', SENSOR_QOS,
                 lambda m, c=cam: self.status.on_frame(c, stamp_to_ns(m.header.stamp),
-                                                      time.monotonic()), SENSOR_QOS)
-        self.create_subscription(
-            JointState, 'leg_lengths',
-            lambda m: self.status.on_legs(stamp_to_ns(m.header.stamp), m.position,
-                                          time.monotonic()), RESULT_QOS)
-        self.create_subscription(
-            JointState, 'ground_truth/leg_lengths',
-            lambda m: self.status.on_truth(stamp_to_ns(m.header.stamp), m.position), RESULT_QOS)
+                                                      time.monotonic()))
+        topics.subscribe(
+            self, topics.LEGS, 'leg_lengths', RESULT_QOS,
+            lambda legs: self.status.on_legs(stamp_to_ns(legs.header.stamp), legs.position,
+                                             time.monotonic()))
+        topics.subscribe(
+            self, topics.LEGS, 'ground_truth/leg_lengths', RESULT_QOS,
+            lambda legs: self.status.on_truth(stamp_to_ns(legs.header.stamp), legs.position))
         self.create_timer(self.p['period_s'], self._print)
 
     def _print(self) -> None:

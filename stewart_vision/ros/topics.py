@@ -23,7 +23,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 
 from stewart_vision.estimation.motion import Twist
 from stewart_vision.geometry.kinematics import LegSolution
-from stewart_vision.geometry.platform import Platform
+from stewart_vision.geometry.platform import LEG_NAMES, Platform
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.conversions import (corners_to_polygon, decode_compressed,
@@ -144,6 +144,12 @@ def estimate_to_msg(estimate: Estimate) -> PoseStamped:
 
 
 def legs_from_msg(msg: JointState) -> LegLengths:
+    """A JointState as LegLengths; ValueError unless it names leg_1..leg_6 in order with six
+    positions and no or six velocities."""
+    if list(msg.name) != list(LEG_NAMES) or len(msg.position) != 6 \
+            or len(msg.velocity) not in (0, 6):
+        raise ValueError(f'leg lengths need {list(LEG_NAMES)} with six positions, got '
+                         f'{list(msg.name)} with {len(msg.position)}')
     return LegLengths(msg.header, tuple(msg.name), tuple(msg.position), tuple(msg.velocity))
 
 

@@ -38,16 +38,15 @@ import time
 from collections import OrderedDict
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TransformStamped
+from geometry_msgs.msg import TransformStamped
 from rclpy.clock import Clock, ClockType
-from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.monitoring.live_status import LiveStatus
-from stewart_vision.ros.conversions import camera_from_info, msg_to_pose, ns_to_stamp, stamp_to_ns
+from stewart_vision.ros.conversions import camera_from_info, ns_to_stamp, stamp_to_ns
 from stewart_vision.monitoring.status import OK, WARN, Status
 from stewart_vision.ros import topics
 from stewart_vision.ros.diagnostics import Updater
@@ -91,15 +90,6 @@ def _remember(store: OrderedDict, key, value) -> None:
         store.popitem(last=False)
 
 
-def _pose_or_none(msg: PoseStamped):
-    """The message's pose; None for one that is no pose (non-finite, zero quaternion): the
-    view shows nothing rather than stop."""
-    try:
-        return msg_to_pose(msg.pose)
-    except ValueError:
-        return None
-
-
 class ViewerNode(BaseNode):
     def __init__(self, **kwargs):
         super().__init__('viewer', namespace=kwargs.pop('namespace', '/stewart'), **kwargs)
@@ -130,13 +120,16 @@ class ViewerNode(BaseNode):
         if TFMessage is not None:
             self.tf = TfSender(self.create_publisher(TFMessage, '/tf', 10),
                                self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS))
-        self.create_subscription(PoseStamped, 'ground_truth/pose', lambda m: self._keep(
-            self.truth_poses, stamp_to_ns(m.header.stamp), _pose_or_none(m)), RESULT_QOS)
-        self.create_subscription(JointState, 'ground_truth/leg_lengths', self._on_truth_legs,
-                                 RESULT_QOS)
+        # A pose that is no pose (topics.pose_problem) is not shown: a throttled warning.
+        topics.subscribe_dds(self, topics.ESTIMATE, 'ground_truth/pose', RESULT_QOS,
+                             lambda e: self._keep(self.truth_poses, stamp_to_ns(e.header.stamp),
+                                                  e.pose), self._on_error('ground_truth/pose'))
+        topics.subscribe_dds(self, topics.LEGS, 'ground_truth/leg_lengths', RESULT_QOS,
+                             self._on_truth_legs, self._on_error('ground_truth/leg_lengths'))
         for cam in self.cameras:
-            self.create_subscription(PoseStamped, f'{cam}/camera_pose',
-                                     lambda m, c=cam: self._keep_camera_pose(c, m), LATCHED_QOS)
+            topics.subscribe_dds(self, topics.ESTIMATE, f'{cam}/camera_pose', LATCHED_QOS,
+                                 lambda e, c=cam: self._keep_camera_pose(c, e),
+                                 self._on_error(f'{cam}/camera_pose'))
         self.server = None
         if self.p['foxglove']:
             self.server = FoxgloveServer(self.cameras, int(self.p['foxglove_port']))
@@ -192,6 +185,9 @@ class ViewerNode(BaseNode):
     def _bad_input(self, topic: str, exc: Exception) -> None:
         self.get_logger().warning(f'{topic}: cannot show: {exc}', throttle_duration_sec=5.0)
 
+    def _on_error(self, topic: str):
+        return lambda header, exc: self._bad_input(topic, exc)
+
     # -- callbacks: keep the latest, nothing more (``now``: the hand-over time when polled,
     # -- None for a DDS message) ------------------------------------------------------------
     def _keep(self, store, key, value) -> None:
@@ -208,11 +204,9 @@ class ViewerNode(BaseNode):
         with self._lock:
             self.images[cam] = frame
 
-    def _keep_camera_pose(self, cam, msg) -> None:
-        pose = _pose_or_none(msg)
-        if pose is not None:
-            with self._lock:
-                self.camera_poses[cam] = pose
+    def _keep_camera_pose(self, cam, estimate: topics.Estimate) -> None:
+        with self._lock:
+            self.camera_poses[cam] = estimate.pose
 
     def _on_info(self, cam, msg, now=None) -> None:
         """``now``: when the camera handed it over (polled), else its arrival."""
@@ -249,10 +243,10 @@ class ViewerNode(BaseNode):
         if not woken_already:
             self.worker.wake()
 
-    def _on_truth_legs(self, msg) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
+    def _on_truth_legs(self, legs: topics.LegLengths) -> None:
+        stamp = stamp_to_ns(legs.header.stamp)
         with self._lock:
-            _remember(self.truth_legs, stamp, np.array(msg.position, dtype=float))
+            _remember(self.truth_legs, stamp, np.array(legs.position, dtype=float))
 
     # -- the worker's pass: builds and sends, off the callback threads -----------------------
     def _pass(self, now: float) -> None:

@@ -243,7 +243,7 @@ def test_a_callback_gets_the_same_item_in_process_and_over_dds(ros_context):
     twist of its own stamp."""
     from stewart_vision.estimation.motion import Twist
     from stewart_vision.geometry.kinematics import inverse_kinematics
-    from stewart_vision.geometry.platform import load_platform
+    from stewart_vision.geometry.platform import LEG_NAMES, load_platform
     from stewart_vision.geometry.pose import Pose
     ns = '/same_test'
     platform = load_platform()
@@ -284,7 +284,7 @@ def test_a_callback_gets_the_same_item_in_process_and_over_dds(ros_context):
         pubs['marker'].publish(topics.MarkerCorners(header, corners))
         pubs['pose'].publish(topics.Estimate(header, pose, inverse_kinematics(platform, pose),
                                              platform, twist))
-        pubs['legs'].publish(topics.LegLengths(header, ('leg_1',), (0.1,), (0.01,)))
+        pubs['legs'].publish(topics.LegLengths(header, LEG_NAMES, (0.1,) * 6, (0.01,) * 6))
         assert spin.wait_for(lambda: all(got[k] for got in (near, far) for k in got), 10.0)
     finally:
         spin.stop()
@@ -296,7 +296,7 @@ def test_a_callback_gets_the_same_item_in_process_and_over_dds(ros_context):
         assert got['pose'][0].pose.distance_to(pose)[0] < 1e-12
         np.testing.assert_allclose(got['pose'][0].twist.linear, twist.linear, atol=1e-15)
         np.testing.assert_allclose(got['pose'][0].twist.angular, twist.angular, atol=1e-15)
-        assert got['legs'][0].position == (0.1,) and got['legs'][0].velocity == (0.01,)
+        assert got['legs'][0].position == (0.1,) * 6 and got['legs'][0].velocity == (0.01,) * 6
     assert all(len(v) == 1 for v in near.values())     # a copy that came both ways: once
     assert near['pose'][0].legs is not None and far['pose'][0].legs is None
     assert all(p.local == 1 and p.dds == 1 for p in pubs.values())
@@ -455,3 +455,19 @@ def test_delivered_arrays_are_read_only(ros_context):
     np.testing.assert_array_equal(got[0].corners, Found.corners)
     listener.destroy_node()
     detector.destroy_node()
+
+
+def test_leg_lengths_that_name_other_joints_do_not_convert():
+    """LEGS takes leg_1..leg_6 in order with six positions (and no or six rates) and nothing
+    else, for every subscriber (the leg controller, the monitor, the viewer)."""
+    import pytest
+    from sensor_msgs.msg import JointState
+    names = [f'leg_{i}' for i in range(1, 7)]
+    ok = topics.legs_from_msg(JointState(name=names, position=[0.1] * 6))
+    assert ok.position == (0.1,) * 6 and ok.velocity == ()
+    for bad in (JointState(name=names[::-1], position=[0.1] * 6),
+                JointState(name=names[:5], position=[0.1] * 5),
+                JointState(name=names, position=[0.1] * 5),
+                JointState(name=names, position=[0.1] * 6, velocity=[0.0] * 3)):
+        with pytest.raises(ValueError, match='leg_1'):
+            topics.legs_from_msg(bad)
