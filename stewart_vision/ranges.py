@@ -4,16 +4,19 @@ A core config dataclass declares a numeric field with :func:`ranged`::
 
     scale_factor: int = ranged(30, ge=1, le=200, unit='px', doc='Coarse scan step')
 
-Its ``validate()`` is :func:`check_ranges` (plus the rules that tie fields together), and the
-ROS shell builds the parameter's descriptor (range, description, unit) from the same
-declaration (:func:`declared`), so every bound is written in one place.
+The field's annotation says whether only whole numbers are allowed (``int``, or a tuple of
+``int``). Its ``validate()`` is :func:`check_ranges` (plus the rules that tie fields
+together), and the ROS shell builds the parameter's descriptor (range, description, unit) from
+the same declaration (:func:`declared`), so every bound is written in one place.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
+import typing
 from dataclasses import dataclass
 
 __all__ = ['Declared', 'Range', 'check_ranges', 'declared', 'declared_fields', 'ranged']
@@ -89,26 +92,43 @@ class Declared:
 def ranged(default, *, ge=None, gt=None, le=None, lt=None, doc: str = '', unit: str = '',
            hint: str = ''):
     """A dataclass field with ``default`` whose value (each element, for a tuple) must lie in
-    the range; integer-only when ``default`` is an int (or a tuple of ints)."""
-    sample = default[0] if isinstance(default, tuple) and default else default
-    integer = isinstance(sample, numbers.Integral) and not isinstance(sample, bool)
-    decl = Declared(Range(ge=ge, gt=gt, le=le, lt=lt, integer=integer), doc, unit, hint)
+    the range; integer-only when the field is annotated ``int`` (or a tuple of ``int``)."""
+    decl = Declared(Range(ge=ge, gt=gt, le=le, lt=lt), doc, unit, hint)
     return dataclasses.field(default=default, metadata={_KEY: decl})
+
+
+def _integer(annotation) -> bool:
+    if typing.get_origin(annotation) is tuple:
+        args = [a for a in typing.get_args(annotation) if a is not Ellipsis]
+        return bool(args) and all(a is int for a in args)
+    return annotation is int
+
+
+@functools.lru_cache(maxsize=None)
+def _declarations(cls) -> dict[str, Declared]:
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        if _KEY in f.metadata:
+            decl = f.metadata[_KEY]
+            out[f.name] = dataclasses.replace(
+                decl, range=dataclasses.replace(decl.range, integer=_integer(hints[f.name])))
+    return out
 
 
 def declared(cls, name: str) -> Declared:
     """The declaration of field ``name`` of dataclass ``cls``; KeyError when it has none."""
-    for f in dataclasses.fields(cls):
-        if f.name == name:
-            if _KEY not in f.metadata:
-                raise KeyError(f'{cls.__name__}.{name} declares no range')
-            return f.metadata[_KEY]
-    raise KeyError(f'{cls.__name__} has no field {name}')
+    found = _declarations(cls).get(name)
+    if found is None:
+        if name in {f.name for f in dataclasses.fields(cls)}:
+            raise KeyError(f'{cls.__name__}.{name} declares no range')
+        raise KeyError(f'{cls.__name__} has no field {name}')
+    return found
 
 
 def declared_fields(cls) -> dict[str, Declared]:
     """{field name: declaration} for every ranged field of ``cls``, in field order."""
-    return {f.name: f.metadata[_KEY] for f in dataclasses.fields(cls) if _KEY in f.metadata}
+    return dict(_declarations(cls))
 
 
 def check_ranges(config) -> None:

@@ -122,18 +122,16 @@ class FrameSetSynchronizer:
         max_age_ns: measurements older than this against the clock are never fused.
         window_ns: the largest skew of a set; None: one median frame period (see module doc).
         future_tolerance_ns: stamps further ahead of the clock than this are refused.
+
+    Raises:
+        ValueError: a time outside the range :class:`SyncConfig` declares for it.
     """
 
     def __init__(self, cameras: tuple[str, ...], max_age_ns: int, window_ns: int | None = None,
                  future_tolerance_ns: int = 200_000_000):
         if not cameras:
             raise ValueError('FrameSetSynchronizer needs at least one camera')
-        if max_age_ns <= 0:
-            raise ValueError('max_age must be > 0')
-        if window_ns is not None and window_ns < 0:
-            raise ValueError('the sync window must be >= 0')
-        if future_tolerance_ns < 0:
-            raise ValueError('the future tolerance must be >= 0')
+        SyncConfig(max_age_ns / 1e9, (window_ns or 0) / 1e9, future_tolerance_ns / 1e9).validate()
         self.cameras = tuple(cameras)
         self.max_age_ns = int(max_age_ns)
         self.fixed_window_ns = None if window_ns is None else int(window_ns)

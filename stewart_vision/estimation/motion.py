@@ -41,14 +41,13 @@ from __future__ import annotations
 
 from collections import deque
 import copy
-import math
 import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from stewart_vision.estimation.types import PoseEstimate, rejected
-from stewart_vision.ranges import check_ranges, ranged
+from stewart_vision.ranges import Range, check_ranges, ranged
 from stewart_vision.geometry.kinematics import inverse_kinematics_arrays
 from stewart_vision.geometry.pose import (Pose, matrix_to_rotation_vector,
                                           rotation_vector_to_matrix)
@@ -73,6 +72,8 @@ WINDOW_SETS = 8
 MAX_PREDICTION_M = 0.5e-3
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
+# What each entry of readout_s (s) may be; 0 is a global shutter.
+READOUT_RANGE = Range(ge=0.0)
 
 
 @dataclass(frozen=True)
@@ -156,9 +157,9 @@ def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
     if len(values) != len(cameras) and any(values):
         raise ValueError(f'readout_s needs one entry per camera ({len(cameras)}: '
                          f'{list(cameras)}), got {values}')
-    if not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in values):
-        raise ValueError(f'readout_s entries must be finite and >= 0 s (0: a global '
-                         f'shutter), got {values}')
+    if any(READOUT_RANGE.problem(v) for v in values):
+        raise ValueError(f'readout_s entries must be finite and {READOUT_RANGE.text()} s (0: a '
+                         f'global shutter), got {values}')
     if stamp_row not in STAMP_ROWS:
         raise ValueError(f'stamp_row = {stamp_row!r} is not one of {list(STAMP_ROWS)}')
 

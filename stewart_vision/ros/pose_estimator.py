@@ -34,6 +34,7 @@ from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import SyncConfig
 from stewart_vision.estimation.motion import (STAMP_ROWS, MotionConfig, RowTiming,
                                               SkewCompensatedFusion, check_rolling_shutter)
+from stewart_vision.estimation.motion import READOUT_RANGE
 from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, msg_to_pose,
                                             ns_to_stamp, pose_to_msg, stamp_to_ns)
@@ -65,7 +66,7 @@ SPECS = (
     Param.of(MotionConfig, 'horizon_s', name='velocity_window_s'),
     Param('readout_s', (0.0, 0.0, 0.0), 'Rolling shutter: per camera (cameras order) the '
           'time from the first row\'s exposure to the last row\'s; 0: a global shutter. Each '
-          'corner is fitted at its own row\'s instant', min_value=0.0, read_only=False,
+          'corner is fitted at its own row\'s instant', range=READOUT_RANGE, read_only=False,
           unit='s'),
     Param('stamp_row', 'first', 'The row whose exposure instant the image stamp marks: '
           'first (V4L2 UVC drivers stamp the start of the frame\'s exposure), middle or last',
@@ -103,7 +104,6 @@ class PoseEstimatorNode(BaseNode):
         self.estimator, self._estimator_key, self.models = None, None, {}
         self.sync = SyncConfig(self.p['max_age_s'], self.p['sync_window_s'],
                                self.p['future_tolerance_s']).synchronizer(self.cameras)
-        MotionConfig(self.p['motion_window_sets'], self.p['velocity_window_s']).validate()
         self.fusion = None
         self._rows, self._rows_key = {}, None
         if self.p['method'] == 'multiview':

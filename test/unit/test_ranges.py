@@ -43,3 +43,17 @@ def test_a_range_has_one_bound_on_each_side_and_says_it():
     assert not declared(_Config, 'share').range.integer
     with pytest.raises(KeyError):
         declared(_Config, 'free')
+
+
+@dataclasses.dataclass(frozen=True)
+class _Typed:
+    gain: float = ranged(1, ge=0.0)               # a whole-number default, a real field
+    steps: tuple[int, int] = ranged((2, 3), ge=1)
+
+
+def test_the_annotation_not_the_default_says_whether_only_integers_are_allowed():
+    check_ranges(_Typed(gain=0.5))
+    assert not declared(_Typed, 'gain').range.integer
+    assert declared(_Typed, 'steps').range.integer
+    with pytest.raises(ValueError, match=r'steps = \(2, 2.5\) is not an integer'):
+        check_ranges(_Typed(steps=(2, 2.5)))

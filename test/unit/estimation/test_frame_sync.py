@@ -194,3 +194,16 @@ def test_stream_period_is_numpys_median_of_the_last_gaps():
             gaps.append(int(stamp - last))
         want = int(np.median(gaps[-15:])) if gaps else None
         assert period.period_ns == want, i
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'max_age_ns': MS // 2}, 'max_age_s = 0.0005 is below its minimum 0.001'),
+    ({'max_age_ns': 61_000 * MS}, 'max_age_s = 61.0 is above its maximum 60'),
+    ({'max_age_ns': 500 * MS, 'window_ns': -1}, 'sync_window_s'),
+    ({'max_age_ns': 500 * MS, 'future_tolerance_ns': 11_000 * MS}, 'future_tolerance_s'),
+])
+def test_the_synchroniser_takes_the_ranges_of_the_time_policy(kwargs, message):
+    """One set of bounds: SyncConfig's (a max age of half a millisecond is refused by both,
+    not accepted here and refused as a parameter)."""
+    with pytest.raises(ValueError, match=message):
+        FrameSetSynchronizer(CAMS, **kwargs)
