@@ -4,11 +4,16 @@ it exists in this process, else through a DDS subscription, switched by :meth:`F
 ``callback(item, handed_over_s)`` serves both ways with the topic's item
 (stewart_vision.ros.topics): polled, ``handed_over_s`` is the monotonic time of the hand-over
 and the callback runs in :meth:`Feed.poll` on the caller's thread; through DDS it is None and
-the callback runs on the node's executor. Why the view polls: docs/design/viewer-threading.md.
+the callback runs on the node's executor. Drains and switches hold one lock, so a polled
+input's callbacks never run on two threads at once; an item delivered one way is not
+delivered again when the same header (stamp and frame_id) arrives the other way, as it can
+around a switch. Why the view polls: docs/design/viewer-threading.md.
 """
 
 from __future__ import annotations
 
+import collections
+import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -23,8 +28,10 @@ class _Input:
     callback: Callable
     wanted: Callable[[], bool]
     polled: dict = field(default_factory=dict)
-    # ('polled' | 'dds' | None, its handle), replaced as a whole: the worker reads it unlocked
+    # ('polled' | 'dds' | None, its handle), replaced as a whole: mode() reads it unlocked
     sub: tuple = (None, None)
+    # (way, header key) of the last items delivered
+    recent: collections.deque = field(default_factory=lambda: collections.deque(maxlen=16))
 
 
 class Feed:
@@ -35,13 +42,15 @@ class Feed:
         self.hub = intra_process.hub(node.context)
         self.on_bad = on_bad
         self._inputs: dict[Any, _Input] = {}
+        self._lock = threading.RLock()
 
     def add(self, key, kind: topics.TopicType, topic: str, qos, callback,
             wanted: Callable[[], bool] = lambda: True, **polled) -> None:
         """Take ``topic`` as input ``key`` while ``wanted()``; ``polled`` (``depth``,
         ``notify``) goes to the polled hand-over. Subscribes at once."""
-        self._inputs[key] = _Input(kind, topic, qos, callback, wanted, polled)
-        self._switch(self._inputs[key])
+        with self._lock:
+            self._inputs[key] = _Input(kind, topic, qos, callback, wanted, polled)
+            self._switch(self._inputs[key])
 
     def mode(self, key) -> str | None:
         """'polled', 'dds' or None (not subscribed)."""
@@ -51,20 +60,24 @@ class Feed:
     def update(self) -> None:
         """Switch every input to what it should be now (call on the node's executor, so the
         subscriptions change between callbacks)."""
-        for entry in self._inputs.values():
-            self._switch(entry)
+        with self._lock:
+            for entry in self._inputs.values():
+                self._switch(entry)
 
     def poll(self) -> None:
         """Drain every polled input, in the order they were added."""
-        for entry in list(self._inputs.values()):
-            mode, handle = entry.sub
-            if mode == 'polled':
-                handle.drain()
+        with self._lock:
+            for entry in self._inputs.values():
+                mode, handle = entry.sub
+                if mode == 'polled':
+                    handle.drain()
 
     def close(self) -> None:
-        for entry in self._inputs.values():
-            old, entry.sub = entry.sub, (None, None)
-            self._release(*old)
+        """Release every input (what a polled one holds is delivered first)."""
+        with self._lock:
+            for entry in self._inputs.values():
+                old, entry.sub = entry.sub, (None, None)
+                self._release(*old)
 
     def _switch(self, entry: _Input) -> None:
         want = None
@@ -74,16 +87,25 @@ class Feed:
         if want == old[0]:
             return
         if want == 'polled':
-            handle = self.hub.polled(self.node, entry.topic, entry.qos, entry.callback,
-                                     **entry.polled)
+            handle = self.hub.polled(
+                self.node, entry.topic, entry.qos,
+                lambda item, now, e=entry: self._deliver(e, 'polled', item, now), **entry.polled)
         elif want == 'dds':
             handle = topics.subscribe_dds(
                 self.node, entry.kind, entry.topic, entry.qos,
-                lambda item, cb=entry.callback: cb(item, None), self._bad(entry.topic))
+                lambda item, e=entry: self._deliver(e, 'dds', item, None), self._bad(entry.topic))
         else:
             handle = None
         entry.sub = (want, handle)
         self._release(*old)
+
+    def _deliver(self, entry: _Input, way: str, item, now) -> None:
+        key = intra_process.header_key(item.header)
+        with self._lock:
+            if (('dds' if way == 'polled' else 'polled'), key) in entry.recent:
+                return
+            entry.recent.append((way, key))
+            entry.callback(item, now)
 
     def _release(self, mode, handle) -> None:
         """Release a replaced subscription (a polled one drained first: what was handed over

@@ -73,3 +73,81 @@ def test_a_topic_switches_between_dds_and_polled_and_keeps_its_items(ros_context
     feed.close()
     for node in (viewer, far, near):
         node.destroy_node()
+
+
+def test_a_polled_input_is_drained_on_one_thread_at_a_time(ros_context):
+    """The worker drains in poll() while the executor's update() releases the same polled
+    handle: the second drain waits, so no callback runs while another is running."""
+    import threading
+    ns = '/feed_threads_test'
+    viewer = Node('viewer', namespace=ns, context=ros_context)
+    near = Node('near', namespace=ns, context=ros_context)
+    pub = topics.publisher(near, topics.MARKER, 'camera_a/marker', RESULT_QOS)
+    inside, go = threading.Event(), threading.Event()
+    running, overlap = [0], []
+
+    def callback(item, now):
+        running[0] += 1
+        overlap.append(running[0])
+        if not inside.is_set():
+            inside.set()
+            go.wait(2.0)
+        running[0] -= 1
+    wanted = {'on': True}
+    feed = Feed(viewer)
+    feed.add('marker', topics.MARKER, 'camera_a/marker', RESULT_QOS, callback,
+             wanted=lambda: wanted['on'])
+    assert feed.mode('marker') == 'polled'
+    for i in range(3):
+        pub.publish(topics.MarkerCorners(Header(stamp=ns_to_stamp(i + 1)), None))
+    worker = threading.Thread(target=feed.poll)
+    worker.start()
+    assert inside.wait(2.0)          # the worker is inside the first item's callback
+    wanted['on'] = False
+    switch = threading.Thread(target=feed.update)
+    switch.start()
+    switch.join(0.3)
+    go.set()
+    worker.join(2.0)
+    switch.join(2.0)
+    assert overlap == [1, 1, 1]
+    assert feed.mode('marker') is None
+    for node in (viewer, near):
+        node.destroy_node()
+
+
+def test_an_item_handed_over_before_a_switch_to_dds_is_not_delivered_again(ros_context):
+    """A set handed over while polled and then also arriving through the new DDS
+    subscription (the publisher sent it both ways during the switch) is delivered once."""
+    ns = '/feed_twice_test'
+    viewer = Node('viewer', namespace=ns, context=ros_context)
+    near = Node('near', namespace=ns, context=ros_context)
+    far = Node('far', namespace=ns, context=ros_context)
+    pub = topics.publisher(near, topics.MARKER, 'camera_a/marker', RESULT_QOS)
+    dds_pub = far.create_publisher(PolygonStamped, 'camera_a/marker', RESULT_QOS)
+    got = []
+    feed = Feed(viewer)
+    feed.add('marker', topics.MARKER, 'camera_a/marker', RESULT_QOS,
+             lambda item, now: got.append(stamp_to_ns(item.header.stamp)))
+    assert feed.mode('marker') == 'polled'
+    header = Header(stamp=ns_to_stamp(5), frame_id='camera_a_optical_frame')
+    pub.publish(topics.MarkerCorners(header, CORNERS))
+    intra_process.hub(ros_context).forget_node(near)
+    feed.update()                    # to DDS; what was handed over is drained
+    assert feed.mode('marker') == 'dds' and got == [5]
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(viewer)
+    end = time.monotonic() + 10.0
+    while dds_pub.get_subscription_count() < 1 and time.monotonic() < end:
+        time.sleep(0.01)
+    dds_pub.publish(corners_to_polygon(CORNERS, header))          # the same set's DDS copy
+    dds_pub.publish(corners_to_polygon(CORNERS, Header(stamp=ns_to_stamp(6),
+                                                       frame_id='camera_a_optical_frame')))
+    while got[-1] != 6 and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    ex.remove_node(viewer)
+    ex.shutdown()
+    assert got == [5, 6]
+    feed.close()
+    for node in (viewer, far, near):
+        node.destroy_node()
