@@ -17,7 +17,6 @@ function of the scanline coordinate), one reweighting pass drops outliers
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 import numpy as np
 
@@ -26,7 +25,7 @@ from stewart_vision.detection.config import (NO_EDGES, DetectionStatus, MarkerDe
                                              edge_weights64, failed)
 from stewart_vision.geometry.polygon import signed_area_centroid
 
-__all__ = ['order_corners']
+__all__ = ['RECENTRE_HALF_WINDOW_PX', 'Reject', 'finish', 'measure_quad']
 
 # Internal tuning (not part of the config: they follow from the method, not from the scene).
 # half window of the re-centring pass (rough quad error up to ~3 px)
@@ -40,14 +39,6 @@ _MIN_INLIER_FRACTION = 0.8  # of a side's scanlines (real markers: >= 0.98)
 _MAX_EDGE_RMS_PX = 0.5    # RMS residual of the edge points about the fitted line
 _REJECT_SIGMA = 3.0
 _REJECT_FLOOR_PX = 0.05
-
-
-def order_corners(corners: np.ndarray, centre: Optional[np.ndarray] = None) -> np.ndarray:
-    """Index array that puts ``corners`` (4, 2) in the documented order (see
-    :mod:`stewart_vision.detection.detector`)."""
-    pts = np.asarray(corners, dtype=np.float64).tolist()
-    c = None if centre is None else (float(centre[0]), float(centre[1]))
-    return np.array(_order_idx(pts, c), dtype=np.intp)
 
 
 def _order_idx(pts, centre=None):

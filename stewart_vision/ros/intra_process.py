@@ -57,10 +57,6 @@ def set_enabled(enabled: bool) -> None:
     _ENABLED = bool(enabled)
 
 
-def enabled() -> bool:
-    return _ENABLED
-
-
 def skip_bad(node, topic: str) -> Callable[[Any, Exception], None]:
     """The default ``on_error(header, exc)``: a warning naming ``topic``, at most every 5 s."""
     logger = node.get_logger()

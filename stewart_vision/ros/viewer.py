@@ -356,6 +356,7 @@ class ViewerNode(BaseNode):
 
     def destroy_node(self):
         self.worker.stop()
+        self.feed.close()
         if self.server is not None:
             self.server.stop()
             self.server = None
