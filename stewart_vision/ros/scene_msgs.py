@@ -70,6 +70,11 @@ class TfSender:
         self.message = message or TFMessage
         self._static_sent = None
 
+    def watched(self) -> bool:
+        """Someone subscribes to /tf or /tf_static."""
+        return (self.tf_pub.get_subscription_count() > 0
+                or self.tf_static_pub.get_subscription_count() > 0)
+
     def send(self, frame_poses: dict, stamp) -> None:
         plate = transform_msg('plate', frame_poses['plate'], stamp)
         self.tf_pub.publish(self.message(transforms=[plate]))

@@ -14,7 +14,7 @@ while subscribed),
 ``transforms/plate`` (geometry_msgs/TransformStamped base_link -> plate) and
 ``transforms/<camera>`` (base_link -> <camera>_optical_frame), both while subscribed; where
 tf2_msgs is installed also
-``/tf`` (the plate) and ``/tf_static`` (the cameras).
+``/tf`` (the plate) and ``/tf_static`` (the cameras), while either is subscribed.
 
 With ``foxglove`` (the default) it serves a Foxglove WebSocket on 127.0.0.1:``foxglove_port``
 (never another interface; stewart_vision.viz.foxglove_server): ``/scene``, ``/tf``,
@@ -298,7 +298,8 @@ class ViewerNode(BaseNode):
                       if pub.get_subscription_count() > 0]
         fox_tf = self.server is not None and self.server.watching_tf()
         fox = self.server is not None and self.server.watching_scene()
-        if not (rviz or plate_tf or camera_tfs or fox_tf or fox or self.tf is not None):
+        tf = self.tf is not None and self.tf.watched()
+        if not (rviz or plate_tf or camera_tfs or fox_tf or fox or tf):
             return
         cameras = self.camera_models()
         frame_poses = frames(pose, cameras)
@@ -312,7 +313,7 @@ class ViewerNode(BaseNode):
             key = f'{cam}_optical_frame'
             if key in frame_poses:
                 self.camera_tf_pubs[cam].publish(transform_msg(key, frame_poses[key], stamp))
-        if self.tf is not None:
+        if tf:
             self.tf.send(frame_poses, stamp)
         if fox_tf:
             self.server.log_tf(frame_poses, stamp_ns)

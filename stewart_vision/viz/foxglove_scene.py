@@ -30,7 +30,7 @@ LEGS_SCHEMA = {'type': 'object', 'properties': {
     'stamp': _NUMBER, 'extension_mm': _SIX, 'stroke_use': _SIX,
     'error_mm': {'type': ['array', 'null'], 'items': _NUMBER}}}
 LATENCY_SCHEMA = {'type': 'object', 'properties': {
-    'stamp': _NUMBER, 'latency_ms': _NUMBER, 'fps': {'type': 'object'}}}
+    'stamp': _NUMBER, 'latency_ms': {'type': ['number', 'null']}, 'fps': {'type': 'object'}}}
 
 
 def image_topic(camera: str) -> str:

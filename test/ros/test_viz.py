@@ -406,3 +406,36 @@ def test_a_sets_leg_lengths_wake_the_worker_once(ros_context):
             rig.woken.clear()
     finally:
         rig.close()
+
+
+def test_with_nobody_on_tf_nothing_is_built(ros_context):
+    """publish_scene returns before building anything while nobody subscribes to what it
+    would send; a /tf (or /tf_static) subscriber alone makes it send the transforms."""
+    from rclpy.parameter import Parameter
+    from stewart_vision.ros.scene_msgs import TfSender
+    from stewart_vision.ros.viewer import ViewerNode
+
+    class Counted:
+        def __init__(self):
+            self.subscribers, self.sent = 0, []
+
+        def get_subscription_count(self):
+            return self.subscribers
+
+        def publish(self, msg):
+            self.sent.append(msg)
+    viewer = ViewerNode(context=ros_context, namespace='/nobody_test',
+                        parameter_overrides=[Parameter('foxglove', value=False)])
+    try:
+        viewer.tf = TfSender(Counted(), Counted(), SimpleNamespace)
+        viewer.poses[1] = Pose([0.0, 0.0, 0.2])
+        built = []
+        models = viewer.camera_models
+        viewer.camera_models = lambda: built.append(1) or models()
+        viewer.publish_scene(1)
+        assert built == [] and viewer.tf.tf_pub.sent == []
+        viewer.tf.tf_pub.subscribers = 1
+        viewer.publish_scene(1)
+        assert built == [1] and len(viewer.tf.tf_pub.sent) == 1
+    finally:
+        viewer.destroy_node()

@@ -30,6 +30,31 @@ def test_the_latency_row_is_in_ms():
     assert latency_row(0, None, {})['latency_ms'] is None
 
 
+def _json_type(value) -> str:
+    if value is None:
+        return 'null'
+    for kind, types in (('boolean', bool), ('number', (int, float)), ('string', str),
+                        ('array', list), ('object', dict)):
+        if isinstance(value, types):
+            return kind
+    raise TypeError(value)
+
+
+def test_every_row_value_has_a_type_its_schema_allows():
+    """A Foxglove client checks the rows against the advertised JSON schemas: a null where
+    the schema says number is a type error there."""
+    legs = [0.0, 0.05, 0.1, 0.025, 0.075, 0.11]
+    rows = [(LEGS_SCHEMA, legs_row(0, legs, legs, (0.0, 0.1))),
+            (LEGS_SCHEMA, legs_row(0, legs, None, (0.0, 0.1))),
+            (LATENCY_SCHEMA, latency_row(0, 0.0125, {'camera_a': 30.0})),
+            (LATENCY_SCHEMA, latency_row(0, None, {}))]
+    for schema, row in rows:
+        for name, value in row.items():
+            allowed = schema['properties'][name]['type']
+            allowed = [allowed] if isinstance(allowed, str) else allowed
+            assert _json_type(value) in allowed, (name, value, allowed)
+
+
 def test_the_server_serves_on_loopback_and_a_taken_port_is_one_clear_error():
     server = FoxgloveServer(['camera_a', 'camera_b'], port=0)
     try:
