@@ -1,12 +1,9 @@
 """The base of every stewart_vision node: rclpy's Node without a QoS event handler per
-endpoint, and the incompatibilities those handlers would have logged as a diagnostic instead.
+endpoint, and the incompatibilities those handlers would have logged as a diagnostic instead
+(why: docs/design/base_node.md).
 
-Why: rclpy gives every publisher and subscription two QoS event handlers by default
-(incompatible QoS, incompatible type), each a waitable that the executor puts into its wait set
-again on every wake. For the marker detector (6 subscriptions, 10 publishers) that is 34
-waitables, and they made one executor wake cost about 3x more CPU
-(``benchmarks/bench_executor.py``), several times per frame set. :class:`BaseNode`
-creates its endpoints without them, keeps a list of its endpoints, and
+:class:`BaseNode` creates its endpoints without rclpy's two default QoS event handlers
+(incompatible QoS, incompatible type), keeps a list of its endpoints, and
 :meth:`BaseNode.qos_status` checks them against the ROS graph at most once a second
 (``rclpy.qos.qos_check_compatible`` on each matched endpoint, and the message type; a topic
 whose endpoint counts did not change keeps its findings, for up to 10 s): what the
