@@ -315,11 +315,13 @@ class SkewCompensatedFusion:
             return None
         t0, rot, pos, motion, _ = self._state
         dt = (ref_ns - t0) * 1e-9
-        v, w, a, alpha, j, beta = (motion[i:i + 3] for i in range(0, 18, 3))
-        turn = rotation_vector_to_matrix((w + (alpha / 2 + beta * dt / 6) * dt) * dt)
-        return (turn @ rot, pos + (v + (a / 2 + j * dt / 6) * dt) * dt,
-                np.concatenate([v + (a + j * dt / 2) * dt, w + (alpha + beta * dt / 2) * dt,
-                                a + j * dt, alpha + beta * dt, j, beta]))
+        # Rows (v, w), (a, alpha), (j, beta): the translation and the rotation side by side.
+        first, second, third = motion.reshape(3, 2, 3)
+        shift, angle = (first + (second / 2 + third * dt / 6) * dt) * dt
+        turn = rotation_vector_to_matrix(angle)
+        return (turn @ rot, pos + shift,
+                np.concatenate([first + (second + third * dt / 2) * dt, second + third * dt,
+                                third]).reshape(18))
 
     def _miss(self, predicted, pose: Pose) -> float:
         """The largest leg-length difference (m) between the predicted (rot, t) and ``pose``;

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import itertools
+import math
 
 import numpy as np
 
@@ -128,6 +129,25 @@ class MultiviewEstimator:
 
     # ---------------------------------------------------------------------------------------------
     def _usable(self, measurements: dict[str, MarkerMeasurement]):
+        """({camera: corners (4, 2) px} of the cameras whose corners can be fitted, notes on
+        the others). The usual case, every camera with finite corners well away from a
+        degenerate quadrilateral, is checked on floats (:meth:`_usable_each` otherwise)."""
+        found = {}
+        for name in self.platform.cameras.names:
+            m = measurements.get(name)
+            c = None if m is None else m.corners
+            if not (type(c) is np.ndarray and c.shape == (4, 2) and c.dtype == np.float64):
+                return self._usable_each(measurements)
+            (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c.tolist()
+            twice_area = x0 * y1 - x1 * y0 + x1 * y2 - x2 * y1 + x2 * y3 - x3 * y2 + \
+                x3 * y0 - x0 * y3
+            if not (math.isfinite(x0 + y0 + x1 + y1 + x2 + y2 + x3 + y3)
+                    and abs(twice_area) >= 4e-6):      # near the limit: the exact check
+                return self._usable_each(measurements)
+            found[name] = c
+        return found, []
+
+    def _usable_each(self, measurements: dict[str, MarkerMeasurement]):
         used, notes = {}, []
         for name in self.platform.cameras.names:
             m = measurements.get(name)
@@ -284,12 +304,14 @@ class MultiviewEstimator:
         which stays the centre of the motion during the fit. Never raises: a failed fit's
         estimate is rejected.
         """
-        names = tuple(n for n, _, _ in observations)
+        names, times, corners = zip(*observations)
         st = self._stack(names)
-        dts = np.concatenate([np.broadcast_to(np.asarray(dt, dtype=float), (4,))
-                              for _, dt, _ in observations])
-        obs = np.ascontiguousarray(np.concatenate([c for _, _, c in observations]),
-                                   dtype=float)
+        if all(isinstance(dt, float) for dt in times):        # one instant per image
+            dts = np.repeat(np.array(times), 4)
+        else:
+            dts = np.concatenate([np.broadcast_to(np.asarray(dt, dtype=float), (4,))
+                                  for dt in times])
+        obs = np.ascontiguousarray(np.concatenate(corners), dtype=float)
         centre = _writable(t)
         rot, t, motion, r, j, it, conv = kernels.levenberg_marquardt(
             st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],

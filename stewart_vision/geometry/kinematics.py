@@ -62,7 +62,14 @@ def leg_jacobian(platform: Platform, pose: Pose) -> np.ndarray:
     arm = platform.upper_joints_per_leg @ r.T                    # R a_i
     leg = arm + pose.position - platform.lower_joints_base
     u = leg / np.linalg.norm(leg, axis=1, keepdims=True)
-    return np.hstack([u, np.cross(arm, u)])
+    out = np.empty((6, 6))
+    out[:, :3] = u
+    a0, a1, a2 = arm.T                  # arm x u, the products of np.cross, written out
+    u0, u1, u2 = u.T
+    out[:, 3] = a1 * u2 - a2 * u1
+    out[:, 4] = a2 * u0 - a0 * u2
+    out[:, 5] = a0 * u1 - a1 * u0
+    return out
 
 
 def leg_velocities(platform: Platform, pose: Pose, linear_mps, angular_radps) -> np.ndarray:

@@ -23,6 +23,12 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices from quaternions (x, y, z, w), shape (..., 4) -> (..., 3, 3)."""
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if q.ndim == 1:         # one quaternion: the same products on floats, ~5x quicker
+        x, y, z, w = q.tolist()
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
     x, y, z, w = np.moveaxis(q, -1, 0)
     return np.stack([
         np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),

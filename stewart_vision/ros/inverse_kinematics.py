@@ -123,7 +123,8 @@ class InverseKinematicsNode(BaseNode):
         # In-process subscribers get an immutable item; DDS the reused message.
         self.legs_pub.publish(topics.LegLengths(estimate.header, LEG_NAMES, tuple(position),
                                                 velocity))
-        self.array_pub.publish(arr)
+        if self.array_pub.get_subscription_count() > 0:   # volatile: else it reaches nobody
+            self.array_pub.publish(arr)
         self.published += 1
         self.rate.tick(time.monotonic())
 

@@ -206,6 +206,10 @@ class MarkerDetectorNode(BaseNode):
             self.overlay_pub[cam].publish(image_to_msg(draw_overlay(image, det), frame.header))
 
     def _publish_result(self, cam: str, header, det) -> None:
+        self.marker_pub[cam].publish(topics.MarkerCorners(
+            header, None if det is None else readonly(np.array(det.corners, dtype=float))))
+        if self.centroid_pub[cam].get_subscription_count() == 0:
+            return          # volatile: a sample no reader has matched reaches nobody
         point = PointStamped()
         point.header = header
         if det is None:
@@ -213,8 +217,6 @@ class MarkerDetectorNode(BaseNode):
         else:
             point.point.x, point.point.y = float(det.centroid[0]), float(det.centroid[1])
             point.point.z = float(det.area)
-        self.marker_pub[cam].publish(topics.MarkerCorners(
-            header, None if det is None else readonly(np.array(det.corners, dtype=float))))
         self.centroid_pub[cam].publish(point)
 
     def _camera_status(self, cam: str, now: float) -> Status:

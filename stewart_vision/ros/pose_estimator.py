@@ -102,6 +102,7 @@ class PoseEstimatorNode(BaseNode):
                 raise ValueError(f'{self.p["extrinsics_file"]} has no pose for {missing}')
         self.infos, self.poses = {}, dict(self.fixed_poses or {})
         self.estimator, self._estimator_key, self.models = None, None, {}
+        self._sources = None        # the infos and poses behind _estimator_key
         self.sync = SyncConfig(self.p['max_age_s'], self.p['sync_window_s'],
                                self.p['future_tolerance_s']).synchronizer(self.cameras)
         self.fusion = None
@@ -148,8 +149,15 @@ class PoseEstimatorNode(BaseNode):
         self._info_problem = (time.monotonic(), f'camera_info of {cam} refused: {problem}')
 
     def _ensure_estimator(self) -> bool:
+        """Build the estimator for the current camera_info and camera poses (again when one
+        of them changed); False while one is missing. The messages the estimator was built
+        from are kept: while the same objects are in place, nothing is compared."""
         if any(c not in self.infos or c not in self.poses for c in self.cameras):
             return False
+        sources = tuple(self.infos[c] for c in self.cameras) + tuple(
+            self.poses[c] for c in self.cameras)
+        if self._sources is not None and all(a is b for a, b in zip(sources, self._sources)):
+            return True
         key = tuple((tuple(self.infos[c].k), tuple(self.infos[c].d), tuple(self.poses[c].position),
                      tuple(self.poses[c].quaternion)) for c in self.cameras)
         if key != self._estimator_key:
@@ -169,6 +177,7 @@ class PoseEstimatorNode(BaseNode):
                                                 window_sets=self.p['motion_window_sets'],
                                                 horizon_s=self.p['velocity_window_s'])
             self._estimator_key = key
+        self._sources = sources
         return True
 
     def _on_marker(self, cam: str, marker: topics.MarkerCorners) -> None:
