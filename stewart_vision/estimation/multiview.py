@@ -226,7 +226,7 @@ class MultiviewEstimator:
             st['at_rest'], obs, _writable(rot), t0, t0, _AT_REST, self.config.max_iterations)
         u, _, vt = np.linalg.svd(rot)            # re-orthonormalise
         rot = u @ vt
-        if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(t))):
+        if not (np.isfinite(rot).all() and np.isfinite(t).all()):
             return None, None, j, r, it, False
         return rot, t, j, r, it, bool(converged)
 
@@ -319,8 +319,8 @@ class MultiviewEstimator:
             self.config.max_iterations)
         u, _, vt = np.linalg.svd(rot)
         rot = u @ vt
-        finite = bool(np.all(np.isfinite(rot)) and np.all(np.isfinite(t))
-                      and np.all(np.isfinite(motion)) and np.all(np.isfinite(r)))
+        finite = bool(np.isfinite(rot).all() and np.isfinite(t).all()
+                      and np.isfinite(motion).all() and np.isfinite(r).all())
         if not finite:
             return MotionFit(rejected('no finite solution', iterations=it), motion, centre)
         per_obs = np.sqrt(np.mean(r.reshape(-1, 8) ** 2, axis=1) * 2)
@@ -406,6 +406,6 @@ class MultiviewEstimator:
             cov = sigma ** 2 * np.linalg.inv(j.T @ j)[:6, :6]
         except np.linalg.LinAlgError:
             return rejected('singular geometry (J^T J not invertible)', rms, iterations)
-        if not np.all(np.isfinite(cov)):
+        if not np.isfinite(cov).all():
             return rejected('non-finite covariance', rms, iterations)
         return PoseEstimate(pose, (cov + cov.T) / 2, True, '', rms, iterations, legs)

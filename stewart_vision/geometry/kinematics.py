@@ -81,7 +81,7 @@ def leg_velocities(platform: Platform, pose: Pose, linear_mps, angular_radps) ->
     a twist that is not finite."""
     twist = np.concatenate([np.asarray(linear_mps, dtype=float).reshape(3),
                             np.asarray(angular_radps, dtype=float).reshape(3)])
-    if not np.all(np.isfinite(twist)):
+    if not np.isfinite(twist).all():
         raise ValueError(f'twist is not finite: {twist.tolist()}')
     return leg_jacobian(platform, pose) @ twist
 
