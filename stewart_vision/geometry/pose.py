@@ -39,20 +39,24 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def matrix_to_quaternion(r: np.ndarray) -> np.ndarray:
     """Quaternion (x, y, z, w) with w >= 0 from one rotation matrix (3, 3) (Shepperd's
-    method)."""
-    r = np.asarray(r, dtype=float)
-    trace = np.trace(r)
+    method). The branch arithmetic runs on floats, in the order numpy's would (the trace
+    summed left to right, as np.trace does)."""
+    m = np.asarray(r, dtype=float).tolist()
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = m
+    trace = r00 + r11 + r22
     if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [(r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, s / 4]
     else:
-        i = int(np.argmax(np.diag(r)))
+        diag = [r00, r11, r22]
+        i = int(np.argmax(diag))          # the first of the largest, or of a NaN
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
-        q = [0.0, 0.0, 0.0, (r[k, j] - r[j, k]) / s]
+        radicand = 1.0 + m[i][i] - m[j][j] - m[k][k]
+        s = 2.0 * math.sqrt(radicand) if radicand >= 0 else math.nan   # np.sqrt's NaN
+        q = [0.0, 0.0, 0.0, (m[k][j] - m[j][k]) / s]
         q[i] = s / 4
-        q[j] = (r[j, i] + r[i, j]) / s
-        q[k] = (r[k, i] + r[i, k]) / s
+        q[j] = (m[j][i] + m[i][j]) / s
+        q[k] = (m[k][i] + m[i][k]) / s
     q = np.asarray(q)
     q /= np.linalg.norm(q)
     return q if q[3] >= 0 else -q
