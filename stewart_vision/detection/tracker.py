@@ -27,17 +27,17 @@ def _refine_tracked(image, prev, cfg, lens):
     than about 3 px; otherwise (or near the image border) it returns None.
     """
     H, W = image.shape[:2]
-    c = prev.corners
+    quad = prev.corners.tolist()
+    xs, ys = [p[0] for p in quad], [p[1] for p in quad]
     m = RECENTRE_HALF_WINDOW_PX + 4
-    if c[:, 0].min() < m or c[:, 1].min() < m or c[:, 0].max() > W - 1 - m \
-            or c[:, 1].max() > H - 1 - m:
+    if min(xs) < m or min(ys) < m or max(xs) > W - 1 - m or max(ys) > H - 1 - m:
         return None
-    quad = c.tolist()
     try:
         corners_u, edges = measure_quad(image, quad, lens, cfg, False)
     except Reject:
         return None
-    perim = sum(math.hypot(c[k][0] - c[k - 1][0], c[k][1] - c[k - 1][1]) for k in range(4))
+    perim = sum(math.hypot(quad[k][0] - quad[k - 1][0], quad[k][1] - quad[k - 1][1])
+                for k in range(4))
     if check_square(corners_u, cfg.max_side_ratio, prev.area, perim) is not None:
         return None
     det = finish(corners_u, edges, quad, lens, cfg, prev.roi, NO_POINTS)

@@ -323,7 +323,7 @@ class MultiviewEstimator:
                       and np.isfinite(motion).all() and np.isfinite(r).all())
         if not finite:
             return MotionFit(rejected('no finite solution', iterations=it), motion, centre)
-        per_obs = np.sqrt(np.mean(r.reshape(-1, 8) ** 2, axis=1) * 2)
+        per_obs = np.sqrt(np.add.reduce(r.reshape(-1, 8) ** 2, axis=1) / 8 * 2)   # np.mean's
         worst = float(per_obs.max())
         limit = self.config.max_rms_residual_px
         if not conv:
