@@ -101,6 +101,7 @@ class PoseEstimatorNode(BaseNode):
             if missing:
                 raise ValueError(f'{self.p["extrinsics_file"]} has no pose for {missing}')
         self.infos, self.poses = {}, dict(self.fixed_poses or {})
+        self._info_keys: dict = {}      # camera: (width, height, K, D) of infos[camera]
         self.estimator, self._estimator_key, self.models = None, None, {}
         self._sources = None        # the infos and poses behind _estimator_key
         self.sync = SyncConfig(self.p['max_age_s'], self.p['sync_window_s'],
@@ -140,10 +141,16 @@ class PoseEstimatorNode(BaseNode):
 
     def _on_info(self, cam: str, msg: CameraInfo) -> None:
         """A camera_info that camera_info_problem refuses (NaN, k1 = 1e6) is not used and is
-        reported; the last good one stays, and a good one afterwards replaces it."""
+        reported; the last good one stays, and a good one afterwards replaces it. One with the
+        size, K and D of the camera_info in use changes nothing (a camera sends one per frame)
+        and is not checked again."""
+        key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d))
+        if key == self._info_keys.get(cam):
+            return
         problem = camera_info_problem(msg.width, msg.height, msg.k, msg.d)
         if problem is None:
             self.infos[cam] = msg
+            self._info_keys[cam] = key
             return
         self.info_refused += 1
         self._info_problem = (time.monotonic(), f'camera_info of {cam} refused: {problem}')
