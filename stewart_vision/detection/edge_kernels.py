@@ -11,6 +11,13 @@ A window of 2h+1 pixels across the edge, from outside to inside, gives the local
 inside colour-score levels (``nlev`` pixels at each end) and the covered fraction; the
 crossing is ``window centre + d (h + 0.5 - coverage)`` (exact for an area-sampled straight
 edge while the edge stays clear of the level pixels).
+
+The measuring pass centres its window on the crossing itself, at sub-pixel precision (the
+pixels at the two ends count with the fraction of them inside the window), and re-centres it
+on its own result: a blurred edge whose spread reaches the level pixels then spills into both
+ends alike, and a symmetric spread moves the levels but not the crossing. Its half window
+grows with a side's edge width (measured in the first pass), so that a defocused or
+motion-blurred edge fits between the level pixels.
 """
 
 from __future__ import annotations
@@ -61,6 +68,71 @@ def _window(img, isv, t, uc, d, h, nlev, w0, w1, w2, H, W):
 
 
 @numba.njit(cache=True, nogil=True)
+def _window_at(img, isv, t, c, d, h, nlev, w0, w1, w2, H, W):
+    """(crossing u, contrast, crossing - c) from the window of length 2h+1 centred on the real
+    coordinate u = c: pixel p covers [p - 0.5, p + 0.5] and counts with the part of it inside
+    the window, in the total and in the level intervals (nlev long at each end)."""
+    half = h + 0.5
+    lo = c - half
+    hi = c + half
+    if d > 0:
+        o0, o1, i0, i1 = lo, lo + nlev, hi - nlev, hi
+    else:
+        o0, o1, i0, i1 = hi - nlev, hi, lo, lo + nlev
+    s_out = 0.0
+    s_in = 0.0
+    total = 0.0
+    for p in range(int(math.floor(lo + 0.5)), int(math.floor(hi + 0.5)) + 1):
+        if isv:
+            y, x = t, p
+        else:
+            y, x = p, t
+        if x < 0:
+            x = 0
+        elif x >= W:
+            x = W - 1
+        if y < 0:
+            y = 0
+        elif y >= H:
+            y = H - 1
+        s = w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2]
+        a = p - 0.5
+        b = p + 0.5
+        total += s * max(0.0, min(b, hi) - max(a, lo))
+        s_out += s * max(0.0, min(b, o1) - max(a, o0))
+        s_in += s * max(0.0, min(b, i1) - max(a, i0))
+    s_out /= nlev
+    contrast = s_in / nlev - s_out
+    ev = half - (total - 2.0 * half * s_out) / max(contrast, 1e-6)
+    return c + d * ev, contrast, ev
+
+
+@numba.njit(cache=True, nogil=True)
+def _edge_width(img, isv, t, uc, d, h, s_out, contrast, w0, w1, w2, H, W):
+    """Pixels of the window (2h+1 long, centred on integer u = uc) between 10 % and 90 % of
+    the way from the outside level to the inside one: 1-2 for a sharp edge."""
+    n = 0
+    for i in range(2 * h + 1):
+        u = uc + d * (i - h)
+        if isv:
+            y, x = t, u
+        else:
+            y, x = u, t
+        if x < 0:
+            x = 0
+        elif x >= W:
+            x = W - 1
+        if y < 0:
+            y = 0
+        elif y >= H:
+            y = H - 1
+        f = (w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2] - s_out) / contrast
+        if 0.1 < f < 0.9:
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
 def _fit(tc, u, w, side, k):
     """Weighted least squares u = a + b tc over the points of side k; (a, b, weight sum)."""
     s0 = s1 = s2 = sy = sty = 0.0
@@ -81,7 +153,9 @@ def _fit(tc, u, w, side, k):
 def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1, min_points):
     """Sub-pixel edge crossings on every scanline of the four sides of ``quad`` (4, 2).
 
-    Returns (outcome, side, t, cross, xy, ok, tmid, isv, counts, info): per scanline its side,
+    ``h1``, ``lev1``: half window and level pixels of the re-centring pass (every ``step1``-th
+    scanline); ``h2``, ``lev2``: the measuring pass's least half window (a side with wider
+    edges gets up to ``h1``) and its level pixels. Returns (outcome, side, t, cross, xy, ok, tmid, isv, counts, info): per scanline its side,
     scan coordinate t, crossing coordinate, crossing point xy (x, y) and whether it is clean;
     per side the mid scan
     coordinate, whether rows cross it, and its scanline count; ``info`` (3,) = (side, count,
@@ -145,6 +219,7 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
     cr1 = np.empty(n1)
     keep = np.zeros(n1, np.bool_)
     side1 = np.empty(n1, np.int64)
+    width1 = np.zeros(n1, np.int64)
     cnt = np.zeros(4, np.int64)
     cnt1 = np.zeros(4, np.int64)
     outb = np.zeros(4, np.int64)
@@ -154,11 +229,14 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
         side1[i] = k
         cnt1[k] += 1
         uc = int(np.rint(centre[gi]))
-        _, con, cov = _window(img, isv[k], int(t[gi]), uc, dirs[k], h1, lev1, w0, w1, w2,
-                              H, W)
+        s_out, con, cov = _window(img, isv[k], int(t[gi]), uc, dirs[k], h1, lev1, w0, w1, w2,
+                                  H, W)
         cr1[i] = uc + dirs[k] * (h1 + 0.5 - cov)
         tc1[i] = t[gi] - tmid[k]
         good = con > min_contrast and abs(cov - (h1 + 0.5)) < h1 - lev1 - 0.5
+        if good:
+            width1[i] = _edge_width(img, isv[k], int(t[gi]), uc, dirs[k], h1, s_out, con,
+                                    w0, w1, w2, H, W)
         if check_bounds and not (uc >= h1 and uc + h1 < lims[k]):
             good = False
             outb[k] += 1
@@ -194,22 +272,34 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
         for k in range(4):
             a1[k], b1[k], _ = _fit(tc1, cr1, keep, side1, k)
 
-    # Pass 2 on every scanline, narrow windows on the pass-1 lines: the measurement.
+    # Pass 2 on every scanline, narrow windows on the pass-1 lines: the measurement. Per side
+    # the half window holds the median edge width between the level pixels (h2 at least, h1
+    # at most); each window is centred on the pass-1 line, then twice on its own crossing.
+    h2k = np.empty(4, np.int64)
+    for k in range(4):
+        widths = np.sort(width1[(side1 == k) & keep])
+        wk = widths[widths.size // 2] if widths.size else 0
+        h2k[k] = min(h1, max(h2, (wk + 2 * lev2 + 1) // 2))
     xy = np.empty((total, 2))
     cross = np.empty(total)
     ok = np.zeros(total, np.bool_)
     for g in range(total):
         k = side[g]
-        c2 = a1[k] + b1[k] * (t[g] - tmid[k])
-        if not np.isfinite(c2):
+        hk = h2k[k]
+        cc = a1[k] + b1[k] * (t[g] - tmid[k])
+        if not np.isfinite(cc):
             return (NOT_FINITE, side, t, cross, xy, ok, tmid, isv, counts, info)
-        uc = int(np.rint(c2))
-        _, con, cov = _window(img, isv[k], int(t[g]), uc, dirs[k], h2, lev2, w0, w1, w2,
-                              H, W)
-        cr = uc + dirs[k] * (h2 + 0.5 - cov)
+        cr, con, ev = cc, 0.0, 0.0
+        for it in range(3):
+            cr, con, ev = _window_at(img, isv[k], int(t[g]), cc, dirs[k], hk, lev2, w0, w1,
+                                     w2, H, W)
+            if not (con > min_contrast and abs(ev) < hk - lev2):
+                break
+            if it < 2:
+                cc = cr
         cross[g] = cr
-        good = con > min_contrast and abs(cov - (h2 + 0.5)) < h2 - lev2
-        if check_bounds and not (uc >= h2 and uc + h2 < lims[k]):
+        good = con > min_contrast and abs(ev) < hk - lev2
+        if check_bounds and not (math.floor(cc - hk) >= 0 and math.floor(cc + hk + 1.0) < lims[k]):
             good = False
         ok[g] = good
         if isv[k]:

@@ -105,6 +105,21 @@ def test_accuracy_under_uneven_light():
         assert rms <= 0.05 and cen <= 0.05 and area <= 1e-3, (rms, cen, area)
 
 
+@pytest.mark.parametrize('blur', [
+    pytest.param(lambda img: cv2.blur(img, (5, 5)), id='box-5px'),
+    pytest.param(lambda img: cv2.blur(img, (5, 1)), id='box-5px-along-rows'),
+    pytest.param(lambda img: cv2.GaussianBlur(img, (0, 0), 1.5), id='gaussian-1.5px')])
+def test_accuracy_under_a_symmetric_blur(blur):
+    # A symmetric blur (defocus, motion along a row) spreads an edge over more pixels than a
+    # sharp one but leaves a straight edge's line where it was, so away from the rounded
+    # corners the sides, and the corners where they meet, stay the truth.
+    for corners in poses(11, 10, 640, 480, (100, 160)):
+        det = detect_marker(blur(sm.render_marker(640, 480, corners)), CFG)
+        assert det.found, det.message
+        rms, cen, area = errors(det, corners)
+        assert rms <= 0.01 and cen <= 0.01 and area <= 1e-4, (rms, cen, area)
+
+
 def test_other_colour_weights_find_a_red_marker():
     corners = poses(6, 1, 640, 480, (120, 140))[0]
     img = sm.render_marker(640, 480, corners, colour=(200, 40, 50))
