@@ -8,8 +8,10 @@ are skipped). For every scanline a short window across the edge is read; the sig
 into area coverage in [0, 1] with inside/outside levels measured locally at the two ends of
 that very window (robust to uneven light), and for an area-sampled straight edge
 ``window_end - sum(coverage)`` is exactly the edge position at the scanline centre. A first
-wide-window pass re-centres the windows, a second narrow pass measures (both compiled in
-``edge_kernels.edge_points``). A least-squares line is fitted per side (edge position as a
+wide-window pass re-centres the windows, a second narrow pass measures, its window centred on
+the crossing at sub-pixel precision and sized to the side's edge width, so that a symmetric
+blur leaves the crossing where it was (both compiled in ``edge_kernels.edge_points``; why:
+docs/design/edge-fit.md). A least-squares line is fitted per side (edge position as a
 function of the scanline coordinate), one reweighting pass drops outliers
 (``edge_kernels.fit_sides``), and adjacent lines are intersected to give the corners.
 """

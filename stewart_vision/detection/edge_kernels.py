@@ -155,11 +155,12 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
 
     ``h1``, ``lev1``: half window and level pixels of the re-centring pass (every ``step1``-th
     scanline); ``h2``, ``lev2``: the measuring pass's least half window (a side with wider
-    edges gets up to ``h1``) and its level pixels. Returns (outcome, side, t, cross, xy, ok, tmid, isv, counts, info): per scanline its side,
+    edges gets up to ``h1``) and its level pixels.
+
+    Returns (outcome, side, t, cross, xy, ok, tmid, isv, counts, info): per scanline its side,
     scan coordinate t, crossing coordinate, crossing point xy (x, y) and whether it is clean;
-    per side the mid scan
-    coordinate, whether rows cross it, and its scanline count; ``info`` (3,) = (side, count,
-    of) describing a failed outcome.
+    per side the mid scan coordinate, whether rows cross it, and its scanline count; ``info``
+    (3,) = (side, count, of) describing a failed outcome.
     """
     H, W = img.shape[0], img.shape[1]
     w0, w1, w2 = weights[0], weights[1], weights[2]
