@@ -12,12 +12,12 @@ inside colour-score levels (``nlev`` pixels at each end) and the covered fractio
 crossing is ``window centre + d (h + 0.5 - coverage)`` (exact for an area-sampled straight
 edge while the edge stays clear of the level pixels).
 
-The measuring pass centres its window on the crossing itself, at sub-pixel precision (the
-pixels at the two ends count with the fraction of them inside the window), and re-centres it
-on its own result: a blurred edge whose spread reaches the level pixels then spills into both
-ends alike, and a symmetric spread moves the levels but not the crossing. Its half window
-grows with a side's edge width (measured in the first pass), so that a defocused or
-motion-blurred edge fits between the level pixels.
+The measuring pass centres its window on the crossing at sub-pixel precision (the pixels at
+the two ends count with the fraction of them inside the window). Its half window grows with a
+side's edge width (measured in the first pass), so that a defocused or motion-blurred edge
+fits between the level pixels, and on such a side the window is re-centred twice on its own
+result: a spread that reaches the level pixels then spills into both ends alike, and a
+symmetric spread moves the levels but not the crossing.
 """
 
 from __future__ import annotations
@@ -275,7 +275,8 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
 
     # Pass 2 on every scanline, narrow windows on the pass-1 lines: the measurement. Per side
     # the half window holds the median edge width between the level pixels (h2 at least, h1
-    # at most); each window is centred on the pass-1 line, then twice on its own crossing.
+    # at most); each window is centred on the pass-1 line and, on a side of wide edges (whose
+    # spread may reach the level pixels), then twice on its own crossing.
     h2k = np.empty(4, np.int64)
     for k in range(4):
         widths = np.sort(width1[(side1 == k) & keep])
@@ -291,12 +292,13 @@ def edge_points(img, quad, weights, thr, check_bounds, h1, lev1, h2, lev2, step1
         if not np.isfinite(cc):
             return (NOT_FINITE, side, t, cross, xy, ok, tmid, isv, counts, info)
         cr, con, ev = cc, 0.0, 0.0
-        for it in range(3):
+        n_eval = 3 if hk > h2 else 1
+        for it in range(n_eval):
             cr, con, ev = _window_at(img, isv[k], int(t[g]), cc, dirs[k], hk, lev2, w0, w1,
                                      w2, H, W)
             if not (con > min_contrast and abs(ev) < hk - lev2):
                 break
-            if it < 2:
+            if it + 1 < n_eval:
                 cc = cr
         cross[g] = cr
         good = con > min_contrast and abs(ev) < hk - lev2
