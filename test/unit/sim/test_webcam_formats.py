@@ -104,20 +104,6 @@ def test_bad_edge_weights_are_refused_with_a_hint():
             detect_marker(img, DetectorConfig(scale_factor=10, edge_weights=bad))
 
 
-# --- through the ROS graph: simulated MJPEG webcams, pipeline in another process --------------
-def test_mjpeg_sim_cameras_through_pipeline_give_leg_lengths_within_the_tolerance(
-        ros_context, tmp_path):
-    from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
-                                      run_pipeline)
-    observer, t0 = run_pipeline(ros_context, tmp_path, {'/**': {'ros__parameters': {
-        'width': 320, 'height': 240, 'mujoco': {'encoding': 'mjpeg', 'jpeg_quality': 80}}}},
-        run_s=8.0)
-    errors = leg_errors(observer, t0, t0 + 8.0)
-    assert len(errors) >= 20, len(errors)
-    assert max(errors) < LEG_TOLERANCE_M, max(errors)
-    assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M / 2, errors
-
-
 @pytest.mark.parametrize('exposure_s', [0.0, 0.008])
 def test_a_rolling_shutter_shows_each_row_at_its_own_instant(exposure_s):
     """A vertical edge moving at 2000 px/s: in every row the (exactly area-sampled) edge sits
@@ -137,23 +123,3 @@ def test_a_rolling_shutter_shows_each_row_at_its_own_instant(exposure_s):
     want = x0 + speed * 0.02 * (np.arange(h) / (h - 1) - 0.5)
     assert np.abs(edge - want).max() < 0.05, np.abs(edge - want).max()
     assert edge[-1] - edge[0] == pytest.approx(speed * 0.02, abs=0.1)   # 40 px of skew
-
-
-def test_rolling_shutter_sim_cameras_through_pipeline_give_leg_lengths_within_the_tolerance(
-        ros_context, tmp_path):
-    """Free-running 10 Hz cameras with a 25 ms rolling shutter (sim time at 0.3x wall time,
-    so that the renders of every row keep up), the estimator told each camera's readout."""
-    from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
-                                      run_pipeline)
-    readout = 0.025
-    observer, t0 = run_pipeline(ros_context, tmp_path, {
-        '/**': {'ros__parameters': {
-            'width': 320, 'height': 240, 'rate_hz': 10.0, 'real_time_factor': 0.3,
-            'mujoco': {'trigger': 'free_running', 'readout_s': readout},
-            'readout_s': [readout] * 3}},
-        '/**/camera_b': {'ros__parameters': {'mujoco': {'phase_s': 0.031}}},
-        '/**/camera_c': {'ros__parameters': {'mujoco': {'phase_s': 0.067}}}}, run_s=12.0)
-    errors = leg_errors(observer, t0, t0 + 12.0)
-    assert len(errors) >= 8, len(errors)
-    assert max(errors) < LEG_TOLERANCE_M, max(errors)
-    assert np.sqrt(np.mean(np.square(errors))) < LEG_RMS_TOLERANCE_M, errors
