@@ -79,6 +79,11 @@ def test_performance_page_is_generated_from_the_results():
         'run: python -m benchmarks.report'
 
 
+def test_readme_headline_numbers_are_generated_from_the_results():
+    from benchmarks import report
+    assert read('README.md') == report.readme_from_files(), 'run: python -m benchmarks.report'
+
+
 def test_every_results_file_is_on_the_performance_page():
     from benchmarks import report
     with open(report.TEMPLATE, encoding='utf-8') as f:
