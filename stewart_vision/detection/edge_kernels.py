@@ -33,6 +33,25 @@ import numpy as np
 OK, SIDE_TOO_SHORT, SIDE_AT_BORDER, SIDE_NOT_CLEAN, NOT_FINITE = 0, 1, 2, 3, 4
 
 
+@numba.njit(cache=True, nogil=True, inline='always')
+def _sample(img, isv, t, u, w0, w1, w2, H, W):
+    """The weighted sum of the channels at position u of line t (a column if isv, else a
+    row), clipped to the image as numpy's take(mode='clip') does: never read outside."""
+    if isv:
+        y, x = t, u
+    else:
+        y, x = u, t
+    if x < 0:
+        x = 0
+    elif x >= W:
+        x = W - 1
+    if y < 0:
+        y = 0
+    elif y >= H:
+        y = H - 1
+    return w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2]
+
+
 @numba.njit(cache=True, nogil=True)
 def _window(img, isv, t, uc, d, h, nlev, w0, w1, w2, H, W):
     """(outside level, contrast, coverage) of the window centred on integer u = uc."""
@@ -42,20 +61,7 @@ def _window(img, isv, t, uc, d, h, nlev, w0, w1, w2, H, W):
     total = 0.0
     for i in range(n):
         u = uc + d * (i - h)
-        if isv:
-            y, x = t, u
-        else:
-            y, x = u, t
-        # clip as numpy's take(mode='clip') did: never read outside the image
-        if x < 0:
-            x = 0
-        elif x >= W:
-            x = W - 1
-        if y < 0:
-            y = 0
-        elif y >= H:
-            y = H - 1
-        s = w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2]
+        s = _sample(img, isv, t, u, w0, w1, w2, H, W)
         total += s
         if i < nlev:
             s_out += s
@@ -83,19 +89,7 @@ def _window_at(img, isv, t, c, d, h, nlev, w0, w1, w2, H, W):
     s_in = 0.0
     total = 0.0
     for p in range(int(math.floor(lo + 0.5)), int(math.floor(hi + 0.5)) + 1):
-        if isv:
-            y, x = t, p
-        else:
-            y, x = p, t
-        if x < 0:
-            x = 0
-        elif x >= W:
-            x = W - 1
-        if y < 0:
-            y = 0
-        elif y >= H:
-            y = H - 1
-        s = w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2]
+        s = _sample(img, isv, t, p, w0, w1, w2, H, W)
         a = p - 0.5
         b = p + 0.5
         total += s * max(0.0, min(b, hi) - max(a, lo))
@@ -114,19 +108,7 @@ def _edge_width(img, isv, t, uc, d, h, s_out, contrast, w0, w1, w2, H, W):
     n = 0
     for i in range(2 * h + 1):
         u = uc + d * (i - h)
-        if isv:
-            y, x = t, u
-        else:
-            y, x = u, t
-        if x < 0:
-            x = 0
-        elif x >= W:
-            x = W - 1
-        if y < 0:
-            y = 0
-        elif y >= H:
-            y = H - 1
-        f = (w0 * img[y, x, 0] + w1 * img[y, x, 1] + w2 * img[y, x, 2] - s_out) / contrast
+        f = (_sample(img, isv, t, u, w0, w1, w2, H, W) - s_out) / contrast
         if 0.1 < f < 0.9:
             n += 1
     return n
