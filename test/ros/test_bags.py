@@ -137,6 +137,29 @@ def test_record_writes_a_rosbag2_mcap_bag_the_mcap_reader_reads(session):
         progress[-2]
 
 
+def replay_recorded(tmp_path, bag_params, duration_s, output, topics):
+    """Replay a bag through ``pipeline --no-sim`` (backend bag with ``bag_params``) while
+    ``record`` writes ``topics`` to ``output``; the pipeline's stderr and the replay's
+    timeline, which the cameras log once."""
+    params = tmp_path / 'replay.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'backend': 'bag', 'bag': bag_params}}}))
+    rec = start(module('record', '--output', str(output), '--quiet', *topics))
+    try:
+        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
+                                     str(duration_s), '--ros-args', '--params-file',
+                                     str(params)),
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert pipe.returncode == 0, pipe.stderr[-2000:]
+    finally:
+        rc, _, err = stop(rec, signal.SIGTERM)
+    assert rc == 0, err[-2000:]
+    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
+    assert len(logged) == 1, pipe.stderr[-2000:]
+    origin, start_ns = (int(v) for v in logged.pop())
+    return pipe.stderr, ReplayTimeline(origin, start_ns, bag_params.get('replay_rate', 1.0))
+
+
 def recorded_sets(bag):
     """Recorded image stamps per camera and the number of frame sets the session holds."""
     stamps = {c: [stamp_ns(m.header) for _, m in
@@ -156,32 +179,16 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
     truth = {stamp_ns(m.header): np.array(m.position) for _, m in
              read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
     span_s = (max(max(s) for s in stamps.values()) - min(min(s) for s in stamps.values())) / 1e9
-    params = tmp_path / 'replay.yaml'
     # A lead time long enough for the whole graph to start on a loaded machine: frames the
     # replay finds more than 0.25 s overdue are skipped, which the coverage checks would count.
     lead_s = 4.0
-    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'backend': 'bag', 'bag': {'path': str(bag), 'replay_rate': rate,
-                                  'replay_delay_s': lead_s}}}}))
     replayed = tmp_path / 'replayed'
-    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths', 'pose',
-                       *[f'{c}/{t}' for c in CAMERAS for t in ('camera_info', 'marker')]))
-    try:
-        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
-                                     str(span_s / rate + lead_s + 3.0), '--ros-args',
-                                     '--params-file', str(params)),
-                              cwd=ROOT, capture_output=True, text=True, timeout=240)
-        assert pipe.returncode == 0, pipe.stderr[-2000:]
-    finally:
-        rc, _, err = stop(rec, signal.SIGTERM)
-    assert rc == 0, err[-2000:]
-
+    stderr, timeline = replay_recorded(
+        tmp_path, {'path': str(bag), 'replay_rate': rate, 'replay_delay_s': lead_s},
+        span_s / rate + lead_s + 3.0, replayed,
+        ['leg_lengths', 'pose', *[f'{c}/{t}' for c in CAMERAS for t in ('camera_info', 'marker')]])
     # The cameras log one timeline; it maps every replayed stamp onto a recorded one (exactly
     # at 1x, to the ns at 2x).
-    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
-    assert len(logged) == 1, pipe.stderr[-2000:]
-    origin, start_ns = (int(v) for v in logged.pop())
-    timeline = ReplayTimeline(origin, start_ns, rate)
     every = np.array(sorted(set().union(*stamps.values())))
 
     def recorded_stamp(replay_ns):
@@ -207,7 +214,7 @@ def test_replay_through_the_pipeline_gives_the_recorded_leg_lengths(session, tmp
                    for c in CAMERAS}
         poses = len(read_topic(replayed, '/stewart/pose', PoseStamped))
         pytest.fail(f'{len(legs)} leg lengths for {sets} frame sets (markers {markers}, '
-                    f'poses {poses}); estimator: {pipe.stderr[-1500:]}')
+                    f'poses {poses}); estimator: {stderr[-1500:]}')
     if FREE_RUNNING:
         # The truth between its recorded samples; a leg length stamped before the first one
         # the recorder caught (it subscribes as topics appear) or after the last is not judged
@@ -417,25 +424,10 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
     truth = {stamp_ns(m.header): np.array(m.position) for _, m in
              read_topic(bag, '/stewart/ground_truth/leg_lengths', JointState)}
 
-    params = tmp_path / 'replay.yaml'
-    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'backend': 'bag', 'bag': {'path': str(bag)}}}}))
     replayed = tmp_path / 'replayed'
-    rec = start(module('record', '--output', str(replayed), '--quiet', 'leg_lengths'))
-    try:
-        span_s = (stamp_ns(frames[-1][1].header) - stamp_ns(frames[0][1].header)) / 1e9
-        pipe = subprocess.run(module('pipeline', '--no-sim', '--quiet', '--duration',
-                                     str(span_s + 8.0), '--ros-args', '--params-file',
-                                     str(params)),
-                              cwd=ROOT, capture_output=True, text=True, timeout=240)
-        assert pipe.returncode == 0, pipe.stderr[-2000:]
-    finally:
-        rc, _, err = stop(rec, signal.SIGTERM)
-    assert rc == 0, err[-2000:]
-    logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
-    assert len(logged) == 1, pipe.stderr[-2000:]
-    origin, start_ns = (int(v) for v in logged.pop())
-    timeline = ReplayTimeline(origin, start_ns)
+    span_s = (stamp_ns(frames[-1][1].header) - stamp_ns(frames[0][1].header)) / 1e9
+    _, timeline = replay_recorded(tmp_path, {'path': str(bag)}, span_s + 8.0, replayed,
+                                  ['leg_lengths'])
     msgs = [m for _, m in read_topic(replayed, '/stewart/leg_lengths', JointState)]
     legs = [(timeline.recorded_ns(stamp_ns(m.header)), np.array(m.position)) for m in msgs]
     errors = [lg - truth[s] for s, lg in legs if s in truth]
