@@ -86,7 +86,12 @@ def test_one_marker_per_image_with_the_image_header(ros_context, tmp_path):
             best = min(np.sqrt(np.mean(np.sum((np.sort(pts, 0) - np.sort(t, 0)) ** 2, 1)))
                        for t in truth[n])
             assert best < 0.1
-        assert [stamp_to_ns(c.header.stamp) for c in centroids[n]] == marker_stamps
+        # One centroid per marker from the first the probe was matched for (a topic nobody
+        # has matched yet is not published, as DDS would drop it).
+        centroid_stamps = [stamp_to_ns(c.header.stamp) for c in centroids[n]]
+        assert centroid_stamps and centroid_stamps[0] in marker_stamps
+        first = marker_stamps.index(centroid_stamps[0])
+        assert first <= 2 and centroid_stamps == marker_stamps[first:]
         assert all(c.point.z > 1000 for c in centroids[n])                 # area, px^2
     statuses = [s for a in diags for s in a.status if 'marker_detector' in s.name]
     keys = {kv.key for s in statuses for kv in s.values}
