@@ -1,9 +1,11 @@
 """The Jazzy-style entry point shared by every node's executable, and its --help.
 
-Before ``rclpy.init`` every executable (``run_node`` and ``pipeline``) does three things:
+Before ``rclpy.init`` every executable (``run_node`` and ``pipeline``) does four things:
 
 * loads the shipped Fast DDS transport profile (``transport.apply_transport_profile``: unless
   the user set FASTRTPS_DEFAULT_PROFILES_FILE; it must precede the first DDS participant);
+* pins the C allocator's thresholds so frame-sized buffers are reused
+  (``transport.reuse_frame_memory``: unless the user set glibc's MALLOC_* variables);
 * checks each ``--params-file``: a missing, unreadable, malformed or empty file is one error
   line and exit code 2 (an empty file is refused: it would silently apply nothing);
 * gives a remapped namespace its own clock (``clock_remap_args``): with ``-r __ns:=/stewart_2``
@@ -19,7 +21,7 @@ import signal
 import sys
 
 from stewart_vision.ros.node_specs import Param, markdown_table
-from stewart_vision.ros.transport import apply_transport_profile
+from stewart_vision.ros.transport import apply_transport_profile, reuse_frame_memory
 
 
 def print_help(summary: str, specs: tuple[Param, ...]) -> None:
@@ -114,13 +116,14 @@ def _on_sigint(signum, frame) -> None:
 
 def prepare(argv) -> tuple[list[str] | None, str | None]:
     """What every executable does before rclpy.init: (argv to init with, or None, and the
-    one-line error). Sets the transport profile in this process's environment and the SIGINT
-    handler (see _on_sigint)."""
+    one-line error). Sets the transport profile in this process's environment, the allocator's
+    thresholds (reuse_frame_memory) and the SIGINT handler (see _on_sigint)."""
     global _ROS_STARTED
     _ROS_STARTED = False
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _on_sigint)
     apply_transport_profile()
+    reuse_frame_memory()
     for path in params_files(argv):
         problem = params_file_problem(path)
         if problem:

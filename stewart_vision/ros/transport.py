@@ -1,5 +1,5 @@
-"""The Fast DDS transport profile the package's executables load, and a two-process probe of
-image delivery.
+"""The Fast DDS transport profile the package's executables load, the C allocator's settings
+for frame-sized buffers, and a two-process probe of image delivery.
 
 :func:`apply_transport_profile` points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at the shipped
 ``config/fastdds_profile.xml`` (a 64 MiB shared-memory segment, so 640x480 and larger frames
@@ -7,6 +7,11 @@ survive the trip between processes) unless the user has set that variable (or
 ``FASTDDS_DEFAULT_PROFILES_FILE``) already. Fast DDS reads the variable when the process
 creates its first participant, so it must run before ``rclpy.init``: ``entry.run_node`` and
 ``pipeline.main`` call it first thing.
+
+:func:`reuse_frame_memory` fixes glibc's malloc thresholds so that the few buffers of a frame's
+size that each message taken or published allocates (a 1280x960 rgb8 image is 3.7 MB, copied
+three times on the way into Python) are reused from the heap instead of being mapped fresh
+and page-faulted in every time; ``entry.prepare`` calls it too (docs/design/frame-memory.md).
 
 ``python -m stewart_vision.ros.transport pub|sub --width W --height H --frames N --rate HZ
 [--no-profile]`` is one side of a delivery check: the publisher sends N rgb8 frames on
@@ -18,6 +23,7 @@ when the publisher has finished. Both sides use ROS's sensor-data QoS (best effo
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import sys
 import time
@@ -54,6 +60,32 @@ def apply_transport_profile(environ=os.environ) -> str | None:
     if path:
         environ[PROFILE_ENV] = path
     return path
+
+
+# mallopt(3) parameters (glibc's malloc.h) and the values reuse_frame_memory sets.
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD_BYTES = 32 << 20     # glibc's largest: buffers below it come from the heap
+TRIM_THRESHOLD_BYTES = 128 << 20    # free heap top kept for reuse before it is given back
+MALLOC_ENVS = ('MALLOC_MMAP_THRESHOLD_', 'MALLOC_TRIM_THRESHOLD_')
+
+
+def reuse_frame_memory(environ=os.environ) -> bool:
+    """Pin glibc's mmap threshold (32 MiB) and trim threshold (128 MiB) in this process, so
+    that a freed frame-sized buffer is reused by the next message instead of each one being
+    mapped (or grown on the heap's top) afresh and faulted in page by page; return whether
+    they were set. Left alone (False) when the user set ``MALLOC_MMAP_THRESHOLD_``,
+    ``MALLOC_TRIM_THRESHOLD_`` or a ``glibc.malloc`` tunable, and where the C library has no
+    ``mallopt`` (not glibc). Call early, before the first frames; it may be called again."""
+    if any(environ.get(name) for name in MALLOC_ENVS) or 'glibc.malloc.' in environ.get(
+            'GLIBC_TUNABLES', ''):
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(
+        mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
 
 
 TOPIC = 'transport_probe/image'
@@ -129,6 +161,7 @@ def main(argv=None) -> int:
             os.environ.pop(name, None)
     else:
         apply_transport_profile()
+    reuse_frame_memory()
     return _publish(args) if args.role == 'pub' else _subscribe(args)
 
 
