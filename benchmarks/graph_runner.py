@@ -169,6 +169,8 @@ def run_graph(mode, platform, cameras, sets, rate, n_sets, namespaces=('/stewart
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = shm_profile_file(w * h * 3)
     from stewart_vision.ros import intra_process, topics
     from stewart_vision.ros.spinning import NodeThreads
+    from stewart_vision.ros.transport import reuse_frame_memory
+    reuse_frame_memory()        # as entry.prepare does in every executable (and node process)
     intra_process.set_enabled(mode == 'inprocess')
     import rclpy
     from geometry_msgs.msg import PoseStamped
