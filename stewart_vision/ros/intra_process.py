@@ -105,6 +105,7 @@ class Publisher:
         self._latched = self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._seen: list | None = None
         self._matched: list = []
+        self._matched_dds = 0           # of _matched, those with a DDS side of their own
 
     def get_subscription_count(self) -> int:
         return self.publisher.get_subscription_count()
@@ -116,6 +117,7 @@ class Publisher:
         subs = self.hub._subscribers.get(self.topic_name, ())
         if subs is not self._seen:      # the lists are replaced, never changed in place
             self._matched = [s for s in subs if compatible(self.qos, s.qos)]
+            self._matched_dds = sum(s.has_dds for s in self._matched)
             self._seen = subs
         return self._matched
 
@@ -127,8 +129,8 @@ class Publisher:
         for sub in subs:
             sub.offer(item)
         self.local += len(subs)
-        if self._latched or (self.publisher.get_subscription_count()
-                             > sum(s.has_dds for s in subs)):
+        if self._latched or self.publisher.get_subscription_count() > (
+                self._matched_dds if subs else 0):
             self.publisher.publish(self.to_msg(item) if msg is None else msg)
             self.dds += 1
         for sub in subs:         # polled subscribers hear of it after the DDS publish
@@ -193,11 +195,8 @@ class Subscription:
         """An in-process item with this header waits in the queue (it was offered before its
         DDS publish, so it is delivered and the DDS copy is not)."""
         key = header_key(header)
-        try:
-            waiting = [header_key(item.header) for item in self.queue]
-        except RuntimeError:            # changed by the publisher meanwhile
-            waiting = [header_key(item.header) for item in list(self.queue)]
-        if key in waiting:
+        # list() copies the deque in one step, so a publisher appending meanwhile is harmless
+        if any(header_key(item.header) == key for item in list(self.queue)):
             self.duplicates += 1
             return True
         return False

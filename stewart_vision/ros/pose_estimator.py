@@ -165,8 +165,9 @@ class PoseEstimatorNode(BaseNode):
             self.poses[c] for c in self.cameras)
         if self._sources is not None and all(a is b for a, b in zip(sources, self._sources)):
             return True
-        key = tuple((tuple(self.infos[c].k), tuple(self.infos[c].d), tuple(self.poses[c].position),
-                     tuple(self.poses[c].quaternion)) for c in self.cameras)
+        key = tuple(self._info_keys[c] + (tuple(self.poses[c].position),
+                                          tuple(self.poses[c].quaternion))
+                    for c in self.cameras)
         if key != self._estimator_key:
             self.models = models = {c: camera_from_info(self.infos[c], c, self.poses[c])
                                     for c in self.cameras}

@@ -27,8 +27,8 @@ from stewart_vision.geometry.platform import LEG_NAMES, Platform
 from stewart_vision.geometry.pose import Pose
 from stewart_vision.ros import intra_process
 from stewart_vision.ros.conversions import (corners_to_polygon, decode_compressed,
-                                            image_to_msg, msg_to_image, polygon_corners,
-                                            pose_to_msg)
+                                            image_to_msg, msg_to_image, msg_to_pose,
+                                            polygon_corners, pose_to_msg)
 
 # |q| of a PoseStamped may differ from 1 by this fraction (a float64 normalised quaternion is
 # within ~1e-15); a larger difference is refused, never silently normalised.
@@ -132,8 +132,7 @@ def estimate_from_msg(msg: PoseStamped, twist: Twist | None = None) -> Estimate:
     problem = pose_problem(msg)
     if problem:
         raise ValueError(problem)
-    o, p = msg.pose.orientation, msg.pose.position
-    return Estimate(msg.header, Pose([p.x, p.y, p.z], [o.x, o.y, o.z, o.w]), twist=twist)
+    return Estimate(msg.header, msg_to_pose(msg.pose), twist=twist)
 
 
 def estimate_to_msg(estimate: Estimate) -> PoseStamped:
