@@ -136,22 +136,21 @@ def _weights64_cached(weights):
     return np.asarray(weights, dtype=np.float64)
 
 
+def _as64(weights):
+    try:
+        return _weights64_cached(tuple(weights))
+    except TypeError:
+        return np.asarray(weights, dtype=np.float64)
+
+
 def weights64(cfg):
     """The config's colour weights as float64 (what the compiled kernels take)."""
-    try:
-        return _weights64_cached(tuple(cfg.colour_weights))
-    except TypeError:
-        return np.asarray(cfg.colour_weights, dtype=np.float64)
+    return _as64(cfg.colour_weights)
 
 
 def edge_weights64(cfg):
     """The weights of the signal whose edges are fitted, as float64."""
-    if cfg.edge_weights is None:
-        return weights64(cfg)
-    try:
-        return _weights64_cached(tuple(cfg.edge_weights))
-    except TypeError:
-        return np.asarray(cfg.edge_weights, dtype=np.float64)
+    return _as64(cfg.colour_weights if cfg.edge_weights is None else cfg.edge_weights)
 
 
 def validated_weights(cfg):

@@ -196,8 +196,9 @@ class SkewCompensatedFusion:
             supports), and its pose may be wrong however well it fits the corners.
     """
 
-    def __init__(self, estimator, compensate: bool = True, window_sets: int = WINDOW_SETS,
-                 horizon_s: float = 1.0, min_sets: int = 3,
+    def __init__(self, estimator, compensate: bool = True,
+                 window_sets: int = MotionConfig.window_sets,
+                 horizon_s: float = MotionConfig.horizon_s, min_sets: int = 3,
                  max_prediction_m: float = MAX_PREDICTION_M):
         MotionConfig(window_sets=window_sets, horizon_s=horizon_s).validate()
         if not 1 <= min_sets <= window_sets:
@@ -207,7 +208,6 @@ class SkewCompensatedFusion:
         self.horizon_ns = int(horizon_s * 1e9)
         self.min_sets = int(min_sets)
         self.max_prediction_m = float(max_prediction_m)
-        self.prediction_miss_m = float('nan')   # the last skewed set's (module doc)
         self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
         self._state: tuple | None = None   # (ref_ns, rot, t, motion at its origin, full window)
         self._restarted = False            # the model failed since the last checked set
@@ -290,11 +290,11 @@ class SkewCompensatedFusion:
             if predicted is None and self._restarted:
                 return rejected('skewed set not published: the motion model failed and has '
                                 'not predicted a set since'), None
-            self.prediction_miss_m = self._miss(predicted, fit.estimate.pose)
-            if self.prediction_miss_m > self.max_prediction_m:
+            miss = self._miss(predicted, fit.estimate.pose)
+            if miss > self.max_prediction_m:
                 return rejected(
                     'skewed set not published: the motion model does not follow the plate '
-                    f'(its prediction missed a leg by {self.prediction_miss_m * 1e3:.2f} mm > '
+                    f'(its prediction missed a leg by {miss * 1e3:.2f} mm > '
                     f'{self.max_prediction_m * 1e3:g} mm)'), None
             self._restarted = False
             self.compensated = True
