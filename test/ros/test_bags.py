@@ -6,7 +6,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -18,7 +17,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from repo_paths import ROOT
-from ros_helpers import Spinner
+from ros_helpers import Spinner, module, stamp_ns
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.estimation.motion import WINDOW_SETS
 from stewart_vision.geometry.platform import load_platform
@@ -47,10 +46,6 @@ COMPRESSED_RMS_MM = 0.1
 COMPRESSED_MAX_MM = 0.3
 
 
-def module(name, *args):
-    return [sys.executable, '-m', f'stewart_vision.ros.{name}', *args]
-
-
 def start(cmd):
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -60,10 +55,6 @@ def stop(proc, sig=signal.SIGINT, timeout=30.0):
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
-
-
-def stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def read_topic(bag, topic, msg_type):

@@ -9,7 +9,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -21,6 +20,7 @@ from sensor_msgs.msg import CompressedImage, JointState
 from std_msgs.msg import Header
 
 from repo_paths import ROOT
+from ros_helpers import module, stamp_ns
 from stewart_vision.camera.model import extrinsics_to_yaml, save_camera_info
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.recording.replay import ReplayTimeline
@@ -39,14 +39,6 @@ RMS_MM, MAX_MM = 0.1, 0.3
 
 def driver_topic(cam):
     return f'/usb_cam_{cam[-1]}/image_raw/compressed'
-
-
-def module(name, *args):
-    return [sys.executable, '-m', f'stewart_vision.ros.{name}', *args]
-
-
-def stamp_ns(header):
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 @pytest.fixture(scope='module')

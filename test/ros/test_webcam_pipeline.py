@@ -4,11 +4,11 @@ test/unit/sim/test_webcam_formats.py)."""
 
 import numpy as np
 
+from pipeline_run import LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors, run_pipeline
+
 
 def test_mjpeg_sim_cameras_through_pipeline_give_leg_lengths_within_the_tolerance(
         ros_context, tmp_path):
-    from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
-                                      run_pipeline)
     observer, t0 = run_pipeline(ros_context, tmp_path, {'/**': {'ros__parameters': {
         'width': 320, 'height': 240, 'mujoco': {'encoding': 'mjpeg', 'jpeg_quality': 80}}}},
         run_s=8.0)
@@ -23,8 +23,6 @@ def test_rolling_shutter_sim_cameras_through_pipeline_give_leg_lengths_within_th
     """Free-running 10 Hz cameras with a 25 ms rolling shutter (sim time at 0.2x wall time,
     so that the renders of every row keep up on a loaded machine: a late capture is dropped),
     the estimator told each camera's readout."""
-    from test_camera_overload import (LEG_RMS_TOLERANCE_M, LEG_TOLERANCE_M, leg_errors,
-                                      run_pipeline)
     readout = 0.025
     observer, t0 = run_pipeline(ros_context, tmp_path, {
         '/**': {'ros__parameters': {
