@@ -10,8 +10,9 @@ trip between processes, and whether a long pipeline run stays flat.
 3. Soak: ``pipeline`` as a subprocess for --soak-s: its RSS at start and end, leg lengths
    published against frame sets rendered, the longest gap between two leg lengths.
 
-Full size: ``--soak-s 600`` (10 min), delivery at 320x240, 640x480 and 1280x960. CI:
-``--soak-s 60 --sizes 320x240 --frames 10``. DDS stays on loopback, in its own domain.
+Full size: ``--soak-s 600`` (10 min), delivery at 320x240, 640x480 and 1280x960. CI (what
+dev/test.sh runs): ``--soak-s 20 --sizes 320x240,640x480 --frames 10``, which checks that the
+paths run, not the memory trend. DDS stays on loopback, in its own domain.
 """
 
 from __future__ import annotations

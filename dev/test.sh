@@ -35,7 +35,7 @@ step python -m benchmarks.profile_callbacks --no-results --width 320 --height 24
 step python -m benchmarks.bench_viewer --no-results --frames 20 --block 10 --width 320 \
     --height 240
 step python -m benchmarks.bench_faults --no-results --fault-s 1 --sizes 320x240,640x480 \
-    --frames 10 --soak-s 60 --width 320 --height 240
+    --frames 10 --soak-s 20 --width 320 --height 240
 step python -m benchmarks.bench_sync --no-results --width 320 --height 240 --duration 4 \
     --readout-ms 25 --check
 echo "== tests"
