@@ -9,9 +9,11 @@ Gaussian noise (sigma 2 grey levels) after the effect, as a sensor adds it.
 Rows: plain; yuyv (4:2:2 chroma); mjpeg at quality 95, 80 and 60 (4:2:0 chroma, libjpeg);
 a 5 px box motion blur along the rows; a warm white-balance cast; vignetting (35 % darker in
 the corners); and "webcam": mjpeg 80 with the cast, the vignetting and the blur at once.
+Each row's ratio to plain comes with its 90 % bootstrap interval over the poses (the same
+resampled poses for the row and for plain), which says how far the pose set decides it.
 A plate at rest shows no rolling shutter and no skew: bench_sync has those rows.
 
-    python -m benchmarks.bench_webcam                          # 640x480 and 1280x960, 20 poses
+    python -m benchmarks.bench_webcam                          # 640x480 and 1280x960, 60 poses
     python -m benchmarks.bench_webcam --sizes 320x240 --poses 3 --check    # CI size
 
 ``--check`` exits 1 when a row misses its target: every single-effect row within 1.5x the
@@ -21,6 +23,7 @@ plain row's legs RMS and the webcam row within 2x, with at least 95 % of the pos
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -43,6 +46,8 @@ from stewart_vision.sim.webcam import deliver  # noqa: E402
 
 NOISE_SIGMA = 2.0
 SINGLE_EFFECT_RATIO, WEBCAM_RATIO, MIN_FITTED = 1.5, 2.0, 0.95
+DEFAULT_POSES = 60
+BOOTSTRAP_DRAWS = 2000
 
 
 def blur(img):
@@ -53,11 +58,15 @@ def cast(img):
     return np.clip(img * np.array([1.08, 1.0, 0.9]), 0, 255).astype(np.uint8)
 
 
-def vignette(img):
-    h, w = img.shape[:2]
+@functools.lru_cache(maxsize=4)
+def _vignette_gain(h, w):
     y, x = np.mgrid[0:h, 0:w]
     r2 = ((x - (w - 1) / 2) ** 2 + (y - (h - 1) / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
-    return np.clip(img * (1.0 - 0.35 * r2)[..., None], 0, 255).astype(np.uint8)
+    return (1.0 - 0.35 * r2)[..., None]
+
+
+def vignette(img):
+    return np.clip(img * _vignette_gain(*img.shape[:2]), 0, 255).astype(np.uint8)
 
 
 ROWS = {
@@ -84,34 +93,64 @@ def render(platform, width, height, poses):
     return cameras, frames
 
 
-def measure_row(platform, cameras, frames, effect, rng):
+def measure_rows(platform, cameras, frames, rows, rng):
+    """Every row on every pose: per row the pose, rotation and legs errors, and the
+    legs errors of each pose (None where the set was not fitted). Each camera's noise is
+    drawn once per pose and added after every row's effect, so rows differ by their effect
+    only."""
     cfg = DetectorConfig()
-    estimator = MultiviewEstimator(platform, cameras)
-    pos, rot, legs, failed = [], [], [], 0
+    estimators = {name: MultiviewEstimator(platform, cameras) for name in rows}
+    out = {name: {'pos': [], 'rot': [], 'legs': [], 'failed': 0, 'per_pose': []}
+           for name in rows}
     for gt, images in frames:
-        meas = {}
-        for n, img in images.items():
-            img = effect(img)
-            img = np.clip(np.rint(img + rng.normal(0.0, NOISE_SIGMA, img.shape)), 0, 255)
-            det = detect_marker(img.astype(np.uint8), cfg)
-            meas[n] = measurement_from_detection(n, det)
-        r = estimator.estimate(meas)
-        if not r.valid:
-            failed += 1
-            continue
-        t, a = gt.distance_to(r.pose)
-        pos.append(t * 1e3)
-        rot.append(np.degrees(a))
-        legs.extend((inverse_kinematics(platform, r.pose).extensions_m[0] -
-                     inverse_kinematics(platform, gt).extensions_m[0]) * 1e3)
-    return {'pos': pos, 'rot': rot, 'legs': legs, 'failed': failed}
+        noise = {n: rng.normal(0.0, NOISE_SIGMA, img.shape) for n, img in images.items()}
+        true_legs = inverse_kinematics(platform, gt).extensions_m[0]
+        for name, effect in rows.items():
+            meas = {}
+            for n, img in images.items():
+                img = np.clip(np.rint(effect(img) + noise[n]), 0, 255)
+                det = detect_marker(img.astype(np.uint8), cfg)
+                meas[n] = measurement_from_detection(n, det)
+            s = out[name]
+            r = estimators[name].estimate(meas)
+            if not r.valid:
+                s['failed'] += 1
+                s['per_pose'].append(None)
+                continue
+            t, a = gt.distance_to(r.pose)
+            s['pos'].append(t * 1e3)
+            s['rot'].append(np.degrees(a))
+            legs = (inverse_kinematics(platform, r.pose).extensions_m[0] - true_legs) * 1e3
+            s['legs'].extend(legs)
+            s['per_pose'].append(np.asarray(legs))
+    return out
+
+
+def ratio_interval(per_pose, plain_per_pose, rng, draws=BOOTSTRAP_DRAWS):
+    """The 5th and 95th percentiles of the legs-RMS ratio of a row to plain over bootstrap
+    resamples of the poses (the same poses for both rows; poses a row did not fit are left
+    out of that row's RMS)."""
+    n = len(per_pose)
+
+    def sq(pp):
+        s = np.array([0.0 if v is None else float(np.sum(v ** 2)) for v in pp])
+        k = np.array([0 if v is None else len(v) for v in pp])
+        return s, k
+    s1, k1 = sq(per_pose)
+    s0, k0 = sq(plain_per_pose)
+    idx = rng.integers(0, n, size=(draws, n))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        r = np.sqrt((s1[idx].sum(1) / k1[idx].sum(1)) / (s0[idx].sum(1) / k0[idx].sum(1)))
+    r = r[np.isfinite(r)]
+    return (float('nan'), float('nan')) if r.size == 0 else tuple(np.percentile(r, [5, 95]))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--sizes', default='640x480,1280x960', help='WxH,... (default 640x480,'
                     '1280x960)')
-    ap.add_argument('--poses', type=int, default=20, help='random envelope poses (default 20)')
+    ap.add_argument('--poses', type=int, default=DEFAULT_POSES,
+                    help=f'random envelope poses (default {DEFAULT_POSES})')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--check', action='store_true', help='exit 1 if a row misses its target')
     add_results_args(ap)
@@ -133,18 +172,20 @@ def main(argv=None) -> int:
         print(f'\n{width}x{height}, {args.poses} poses, seed {args.seed}, noise sigma '
               f'{NOISE_SIGMA:g}; synchronised cameras, plate at rest')
         print('\n| frames | legs RMS / max (mm) | position RMS / max (mm) | '
-              'rotation RMS / max (deg) | vs plain (legs RMS) | not fitted |')
-        print('|---|---|---|---|---|---|')
-        plain = None
-        for name, effect in ROWS.items():
-            s = measure_row(platform, cameras, frames, effect, np.random.default_rng(1))
+              'rotation RMS / max (deg) | vs plain (legs RMS) | 90 % interval | not fitted |')
+        print('|---|---|---|---|---|---|---|')
+        stats = measure_rows(platform, cameras, frames, ROWS, np.random.default_rng(1))
+        plain = rms(stats['plain']['legs'])
+        boot = np.random.default_rng(2)
+        for name, s in stats.items():
             legs = rms(s['legs'])
-            plain = legs if plain is None else plain
             ratio = legs / plain
+            lo, hi = ratio_interval(s['per_pose'], stats['plain']['per_pose'], boot)
+            interval = '—' if name == 'plain' else f'{lo:.2f}–{hi:.2f}x'
             print(f"| {name} | {legs:.4f} / {amax(s['legs']):.4f} | "
                   f"{rms(s['pos']):.4f} / {amax(s['pos']):.4f} | "
                   f"{rms(s['rot']):.4f} / {amax(s['rot']):.4f} | {ratio:.2f}x | "
-                  f"{s['failed']} / {args.poses} |")
+                  f"{interval} | {s['failed']} / {args.poses} |")
             bound = WEBCAM_RATIO if name == 'webcam' else SINGLE_EFFECT_RATIO
             if name != 'plain' and not ratio <= bound:
                 failures.append(f'{width}x{height} {name}: {ratio:.2f}x plain > {bound}x')
