@@ -9,6 +9,8 @@ Gaussian noise (sigma 2 grey levels) after the effect, as a sensor adds it.
 Rows: plain; yuyv (4:2:2 chroma); mjpeg at quality 95, 80 and 60 (4:2:0 chroma, libjpeg);
 a 5 px box motion blur along the rows; a warm white-balance cast; vignetting (35 % darker in
 the corners); and "webcam": mjpeg 80 with the cast, the vignetting and the blur at once.
+The detector is told each MJPEG row's quality (``jpeg_quality``), as the pipeline tells it a
+simulated MJPEG camera's, so those rows use the compression-aware corner fit.
 Each row's ratio to plain comes with its 90 % bootstrap interval over the poses (the same
 resampled poses for the row and for plain), which says how far the pose set decides it.
 A plate at rest shows no rolling shutter and no skew: bench_sync has those rows.
@@ -69,16 +71,17 @@ def vignette(img):
     return np.clip(img * _vignette_gain(*img.shape[:2]), 0, 255).astype(np.uint8)
 
 
+# name: (effect, the JPEG quality the detector is told: detector.jpeg_quality)
 ROWS = {
-    'plain': lambda img: img,
-    'yuyv': lambda img: deliver(img, 'yuyv'),
-    'mjpeg 95': lambda img: deliver(img, 'mjpeg', 95),
-    'mjpeg 80': lambda img: deliver(img, 'mjpeg', 80),
-    'mjpeg 60': lambda img: deliver(img, 'mjpeg', 60),
-    'blur 5 px': blur,
-    'colour cast': cast,
-    'vignetting': vignette,
-    'webcam': lambda img: deliver(vignette(cast(blur(img))), 'mjpeg', 80),
+    'plain': (lambda img: img, 0),
+    'yuyv': (lambda img: deliver(img, 'yuyv'), 0),
+    'mjpeg 95': (lambda img: deliver(img, 'mjpeg', 95), 95),
+    'mjpeg 80': (lambda img: deliver(img, 'mjpeg', 80), 80),
+    'mjpeg 60': (lambda img: deliver(img, 'mjpeg', 60), 60),
+    'blur 5 px': (blur, 0),
+    'colour cast': (cast, 0),
+    'vignetting': (vignette, 0),
+    'webcam': (lambda img: deliver(vignette(cast(blur(img))), 'mjpeg', 80), 80),
 }
 
 
@@ -98,18 +101,18 @@ def measure_rows(platform, cameras, frames, rows, rng):
     legs errors of each pose (None where the set was not fitted). Each camera's noise is
     drawn once per pose and added after every row's effect, so rows differ by their effect
     only."""
-    cfg = DetectorConfig()
+    configs = {name: DetectorConfig(jpeg_quality=q) for name, (_, q) in rows.items()}
     estimators = {name: MultiviewEstimator(platform, cameras) for name in rows}
     out = {name: {'pos': [], 'rot': [], 'legs': [], 'failed': 0, 'per_pose': []}
            for name in rows}
     for gt, images in frames:
         noise = {n: rng.normal(0.0, NOISE_SIGMA, img.shape) for n, img in images.items()}
         true_legs = inverse_kinematics(platform, gt).extensions_m[0]
-        for name, effect in rows.items():
+        for name, (effect, _) in rows.items():
             meas = {}
             for n, img in images.items():
                 img = np.clip(np.rint(effect(img) + noise[n]), 0, 255)
-                det = detect_marker(img.astype(np.uint8), cfg)
+                det = detect_marker(img.astype(np.uint8), configs[name])
                 meas[n] = measurement_from_detection(n, det)
             s = out[name]
             r = estimators[name].estimate(meas)

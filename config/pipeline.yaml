@@ -109,6 +109,7 @@
       edge_weights: [-0.299, -0.587, -0.114]
       min_area_px: 200.0
       roi_margin_px: 8
+      jpeg_quality: 0
 /**/pose_estimator:
   ros__parameters:
     method: multiview

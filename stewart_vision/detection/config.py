@@ -54,6 +54,11 @@ class DetectorConfig:
     # around it: the darkness (minus BT.601 luma) of a dark marker on a light plate, which a
     # webcam keeps at full resolution; None: the colour score.
     edge_weights: Optional[Tuple[float, float, float]] = DARK_MARKER_EDGE_WEIGHTS
+    jpeg_quality: int = ranged(
+        0, ge=0, le=100, doc='JPEG quality of the frames (an MJPEG webcam\'s); 0: not JPEG. '
+        'Above 0 the corners are refined by the compression-aware fit',
+        hint='0 for rgb8 and yuyv frames; for MJPEG the quality the camera encodes at, e.g. '
+        '80 (a V4L2 camera node logs it)')
 
     def validate(self) -> None:
         """Raise ``ValueError`` with a fix-it message if a value is unusable: a field outside

@@ -14,8 +14,10 @@ The detector runs in two stages, one module each besides this one:
    row and approximated by a rough quadrilateral (:mod:`.outline`); each side is then measured
    at sub-pixel precision in the edge signal ``edge_weights . rgb`` and adjacent fitted sides
    are intersected to give the corners (:mod:`.edge_fit`); the quadrilateral must pass the
-   square checks (:mod:`.square`).  The reported ROI is the traced blob's bounding box grown
-   by ``roi_margin_px``.
+   square checks (:mod:`.square`).  With ``jpeg_quality`` set (an MJPEG stream) the corners
+   are refined before those checks by a fit that knows the JPEG's quantisation
+   (:mod:`.jpeg_fit`); where that fit cannot be trusted the edge fit's corners stand.  The
+   reported ROI is the traced blob's bounding box grown by ``roi_margin_px``.
 
 :class:`~stewart_vision.detection.tracker.MarkerTracker` keeps the state between a camera's
 frames; the configuration and result types are in :mod:`.config`, the compiled kernels in
@@ -66,6 +68,7 @@ from stewart_vision.detection.config import (NO_POINTS, DetectionStatus, Detecto
                                              validated_weights)
 from stewart_vision.detection.edge_fit import (RECENTRE_HALF_WINDOW_PX, Reject, finish,
                                                measure_quad)
+from stewart_vision.detection.jpeg_fit import refine_corners
 from stewart_vision.detection.outline import trace_quad
 from stewart_vision.detection.square import check_square
 
@@ -148,6 +151,10 @@ def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):
             corners_u, edges = measure_quad(image, quad, lens, cfg, near_border)
         except Reject as r2:
             return failed(r2.status, r2.message, roi, hits, r2.edges)
+    if cfg.jpeg_quality:
+        refined = refine_corners(image, corners_u, cfg.jpeg_quality, lens)
+        if refined is not None:
+            corners_u = refined.tolist()
     corners_raw = None if lens is None else \
         np.asarray(lens.distort_pixels(np.array(corners_u)), dtype=float).tolist()
     why = check_square(corners_u, cfg.max_side_ratio, blob_area, perim, corners_raw)

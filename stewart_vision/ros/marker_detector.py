@@ -65,6 +65,7 @@ SPECS = (
           'marker darker than the plate)', read_only=False),
     Param.of(DetectorConfig, 'min_area_px', 'detector.min_area_px', read_only=False),
     Param.of(DetectorConfig, 'roi_margin_px', 'detector.roi_margin_px', read_only=False),
+    Param.of(DetectorConfig, 'jpeg_quality', 'detector.jpeg_quality', read_only=False),
 )
 SUMMARY = 'marker_detector: sub-pixel square marker detection for the three cameras.'
 NAN = float('nan')
@@ -137,7 +138,8 @@ class MarkerDetectorNode(BaseNode):
             edge_weights=tuple(float(v) for v in p['detector.edge_weights']),
             score_threshold=float(p['detector.score_threshold']),
             min_area_px=float(p['detector.min_area_px']),
-            roi_margin_px=int(p['detector.roi_margin_px']))
+            roi_margin_px=int(p['detector.roi_margin_px']),
+            jpeg_quality=int(p['detector.jpeg_quality']))
 
     def _apply(self, candidate: dict) -> None:
         """Swap in a validated configuration (on_dynamic_update updates self.p after)."""

@@ -67,6 +67,15 @@ def pipeline_platform_file(context=None, overrides=()) -> str:
         probe.destroy_node()
 
 
+def cameras_jpeg_quality(camera_params) -> int:
+    """The ``detector.jpeg_quality`` that the cameras' parameters (one {name: value} per
+    camera) call for: the simulated cameras' ``mujoco.jpeg_quality`` when every camera is a
+    ``mujoco`` one with ``mujoco.encoding`` mjpeg at one quality, else 0."""
+    qualities = {int(p['mujoco.jpeg_quality']) if p.get('backend') == 'mujoco' and
+                 p.get('mujoco.encoding') == 'mjpeg' else 0 for p in camera_params}
+    return qualities.pop() if len(qualities) == 1 else 0
+
+
 def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     """The pipeline's nodes. ``overrides`` (rclpy Parameters) go to every node; a node uses
     those it declares."""
@@ -92,7 +101,13 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     for name in load_platform(platform_file or None).cameras.names:
         nodes.append(CameraNode(camera_name=name, context=context, parameter_overrides=[
             *sim_time, Parameter('camera_name', value=name)]))
-    for factory in (MarkerDetectorNode, PoseEstimatorNode, InverseKinematicsNode) + (
+    detector = MarkerDetectorNode(context=context, parameter_overrides=sim_time)
+    quality = cameras_jpeg_quality([n.p for n in nodes if isinstance(n, CameraNode)])
+    if quality and not detector.p['detector.jpeg_quality']:
+        # simulated MJPEG webcams: the detector learns their compression (unless told one)
+        detector.set_parameters([Parameter('detector.jpeg_quality', value=quality)])
+    nodes.append(detector)
+    for factory in (PoseEstimatorNode, InverseKinematicsNode) + (
             (LegControllerNode,) if opts.closed_loop else ()):
         nodes.append(factory(context=context, parameter_overrides=sim_time))
     if getattr(opts, 'foxglove', False):

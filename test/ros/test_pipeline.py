@@ -119,3 +119,20 @@ def test_paper_method_runs_in_the_pipeline(ros_context):
     # The paper's method is coarser than multiview (docs/performance.md: legs 0.08 mm RMS at
     # 1280x960).
     assert np.sqrt(np.mean(np.square(errors))) < 1e-3
+
+
+def test_the_detector_learns_the_sim_cameras_jpeg_quality(ros_context):
+    def quality(overrides):
+        nodes = build_nodes(opts(), context=ros_context, overrides=SMALL + overrides)
+        try:
+            det = next(n for n in nodes if n.get_name() == 'marker_detector')
+            return det.p['detector.jpeg_quality'], det.config.jpeg_quality
+        finally:
+            for n in nodes:
+                n.destroy_node()
+    mjpeg = [Parameter('mujoco.encoding', value='mjpeg'), Parameter('mujoco.jpeg_quality',
+                                                                    value=60)]
+    assert quality(mjpeg) == (60, 60)
+    assert quality([Parameter('mujoco.encoding', value='yuyv')]) == (0, 0)
+    # a quality the detector is told itself stands
+    assert quality(mjpeg + [Parameter('detector.jpeg_quality', value=70)]) == (70, 70)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from stewart_vision.camera.sources import CameraSourceError, V4l2Source
 from stewart_vision.camera.v4l2_device import CONTROLS, PIXEL_FORMATS, SWITCH
+from stewart_vision.detection.jpeg_fit import jpeg_quality
 from stewart_vision.monitoring.status import ERROR, OK, WARN, Status
 from stewart_vision.ros.camera_backends.timed import camera_of, publish_frame
 from stewart_vision.ros.node_specs import Param
@@ -55,6 +56,7 @@ class V4l2Backend:
                  f'{report.height} at {report.fps:g} Hz')
         for warning in report.warnings:
             log.warn(f'{node.name}: {warning}')
+        self.jpeg_quality = None          # the MJPEG stream's quality, from its first frame
         self._wake = node.create_guard_condition(self._on_frame)
         source.start(on_frame=self._wake.trigger,
                      log=lambda message: log.warn(f'{node.name}: {source.device}: {message}'))
@@ -63,8 +65,16 @@ class V4l2Backend:
         """On the executor: publish the newest frame the capture thread has (if any)."""
         node = self.node
         frame = self.source.next_frame()
-        if frame is not None:
-            publish_frame(node, self.camera, frame)
+        if frame is None:
+            return
+        if frame.jpeg is not None and self.jpeg_quality is None:
+            self.jpeg_quality = jpeg_quality(frame.jpeg) or 0
+            if self.jpeg_quality:
+                node.get_logger().info(
+                    f'{node.name}: MJPEG at JPEG quality {self.jpeg_quality} (its DQT table); '
+                    f'set marker_detector\'s detector.jpeg_quality: {self.jpeg_quality} for '
+                    'the compression-aware corner fit')
+        publish_frame(node, self.camera, frame)
 
     def status(self, now: float) -> Status:
         """The device: ERROR while it is lost or silent, WARN for a control or format that did
@@ -72,6 +82,8 @@ class V4l2Backend:
         health = self.source.health()
         report = self.source.report
         values = {'device': self.source.device, **report.values(), **health.values}
+        if self.jpeg_quality:
+            values['jpeg_quality'] = self.jpeg_quality
         if health.error:
             return Status(ERROR, f'{self.source.device}: {health.error}', values)
         if report.warnings:
