@@ -10,7 +10,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
-from fake_v4l2 import YUYV, FakeDevice
+from fake_v4l2 import MJPG, YUYV, FakeDevice
 from ros_helpers import Spinner
 from stewart_vision.camera.model import save_camera_info
 from stewart_vision.camera.rig import nominal_cameras
@@ -105,5 +105,20 @@ def test_a_missing_control_and_auto_exposure_are_warnings_naming_them(
         assert 'v4l2.focus_auto: the device has no such control' in warn[2]
         assert 'exposure_auto is auto' in warn[2]
         assert warn[3]['gain'] == 'n/a' and warn[3]['exposure_auto'] == 'auto (3)'
+    finally:
+        g.spin.stop()
+
+
+def test_an_mjpeg_stream_shows_its_jpeg_quality_for_the_detector(
+        ros_context, tmp_path, monkeypatch):
+    # the fake device's JPEGs are OpenCV's at quality 100; the node reads it from the DQT
+    g = Graph(ros_context, tmp_path, monkeypatch, FakeDevice(formats=(MJPG,)),
+              pixel_format='mjpeg', **MANUAL)
+    try:
+        assert g.spin.wait_for(lambda: any(s[3].get('jpeg_quality') for s in g.statuses),
+                               10.0), g.statuses[-1:]
+        values = next(s[3] for s in g.statuses if s[3].get('jpeg_quality'))
+        assert values['jpeg_quality'] == '100'
+        assert g.cam.backend.jpeg_quality == 100
     finally:
         g.spin.stop()
