@@ -12,8 +12,8 @@ the decoded luma in the block-DCT domain, each coefficient's residual weighted b
 which trusts the coarse, finely quantised content of a block and not the coarsely quantised
 detail. The model: the luma ``y_out + (y_in - y_out) * prod_k Phi(d_k / s_k)``, ``d_k`` the
 signed distance (px, positive inside) from side ``k`` (corner ``k`` to corner ``k + 1``),
-``s_k`` that side's edge width, ``Phi`` the normal CDF, and the levels ``y_in``, ``y_out``
-planes (uneven light, vignetting); 18 unknowns (the four corners, four widths, two planes),
+``s_k`` that side's edge width, ``Phi`` the normal CDF, and the levels ``y_in`` and ``y_out``
+each a plane (uneven light, vignetting); 18 unknowns (the four corners, four widths, two planes),
 solved by Gauss-Newton from the edge fit's corners on the blocks an edge crosses (a pixel
 centre within 1 px of a side). Why and what it gains: docs/design/edge-fit.md.
 
@@ -39,7 +39,7 @@ _MAX_MOVE_PX = 0.5        # a refined corner this far from the edge fit's is not
 _BAND_PX = 1.0            # blocks with a pixel centre this close to a side are fitted
 _WIDTH0_PX = 0.45         # initial edge width (an area-sampled edge is ~0.3-0.5)
 _LUMA = np.array([0.299, 0.587, 0.114])
-NPARAM = 18
+_NPARAM = 18
 
 # libjpeg's (IJG, JPEG standard Annex K) luminance quantisation table, natural order.
 STD_LUMA_TABLE = np.array([
@@ -149,7 +149,7 @@ def _model(p, px, py, centre):
                    sign * (ux / length - cross * ey / (n2 * length))))
     cov = phi[0] * phi[1] * phi[2] * phi[3]
     contrast = y_in - y_out
-    jac = np.zeros((NPARAM,) + np.shape(px))
+    jac = np.zeros((_NPARAM,) + np.shape(px))
     for k in range(4):
         others = phi[(k + 1) % 4] * phi[(k + 2) % 4] * phi[(k + 3) % 4]
         g = contrast * others * dens[k]                   # model by d_k
@@ -165,9 +165,12 @@ def _model(p, px, py, centre):
     return y_out + contrast * cov, jac
 
 
-def _levels(luma, corners, x0, y0, x1, y1):
-    """Median luma well inside (> 3 px) and just outside (3..8 px) the quadrilateral."""
-    yy, xx = np.mgrid[y0:y1, x0:x1]
+def _levels(luma, corners):
+    """The median luma well inside (> 3 px) and just outside (3..8 px) the quadrilateral
+    ``corners`` (px of the patch ``luma``), and the signed distance (px, positive inside) of
+    every pixel of the patch from the quadrilateral's nearest side line; None when either
+    region is empty."""
+    yy, xx = np.mgrid[0:luma.shape[0], 0:luma.shape[1]]
     c = np.asarray(corners, dtype=np.float64)
     cen = c.mean(axis=0)
     inside = np.full(xx.shape, np.inf)
@@ -178,9 +181,8 @@ def _levels(luma, corners, x0, y0, x1, y1):
         if np.dot(cen - a, n) < 0:
             n = -n
         inside = np.minimum(inside, (xx - a[0]) * n[0] + (yy - a[1]) * n[1])
-    patch = luma[y0:y1, x0:x1]
-    ring = patch[(inside < -3) & (inside > -8)]
-    core = patch[inside > 3]
+    ring = luma[(inside < -3) & (inside > -8)]
+    core = luma[inside > 3]
     if ring.size == 0 or core.size == 0:
         return None
     return float(np.median(core)), float(np.median(ring)), inside
@@ -209,7 +211,7 @@ def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
     if x0 < 0 or y0 < 0 or x1 > W - W % 8 or y1 > H - H % 8:
         return None                   # partial blocks at the border: JPEG pads them
     luma = image[y0:y1, x0:x1].astype(np.float64) @ _LUMA
-    got = _levels(luma, raw - (x0, y0), 0, 0, x1 - x0, y1 - y0)
+    got = _levels(luma, raw - (x0, y0))
     if got is None:
         return None
     y_in, y_out, inside = got
@@ -232,7 +234,7 @@ def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
     for _ in range(_ITERATIONS):
         model, jac = _model(p, px, py, centre)
         r = ((obs - _DCT @ model @ _DCT.T) * w).ravel()
-        a = ((_DCT @ jac @ _DCT.T) * w).reshape(NPARAM, -1)
+        a = ((_DCT @ jac @ _DCT.T) * w).reshape(_NPARAM, -1)
         try:
             step = np.linalg.solve(a @ a.T, a @ r)
         except np.linalg.LinAlgError:
