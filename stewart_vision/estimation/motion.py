@@ -43,6 +43,7 @@ from collections import deque
 import copy
 import dataclasses
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -70,6 +71,10 @@ WINDOW_SETS = 8
 # the 1 Hz trajectory); one that does not misses it by 1.5 mm median (10 Hz, 0.68 Hz and up:
 # docs/performance.md#motion-bandwidth).
 MAX_PREDICTION_M = 0.5e-3
+# The span of the age weights of the joint fit (s): 0.9 s keeps the 0.8 s of eight sets at
+# 10 Hz in the fit with their far end down-weighted, and the 0.27 s of eight at 30 Hz within 5 %
+# of equal weights (docs/design/time-and-sync.md#the-age-weights).
+WEIGHT_SPAN_S = 0.9
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 # What each entry of readout_s (s) may be; 0 is a global shutter.
@@ -149,6 +154,16 @@ def predict(pose: Pose, twist: Twist, dt_s: float) -> Pose:
     return skew_motion(twist, pose.position, dt_s).compose(pose)
 
 
+def age_weights(dts_s, span_s: float) -> np.ndarray | None:
+    """The weight of each observation of a joint fit seen ``dts_s`` (s) from the reference
+    time: the tricube ``(1 - (|dt| / span_s)^3)^3``, 0 from ``span_s`` on; None (all 1) for
+    an infinite span."""
+    if math.isinf(span_s):
+        return None
+    age = np.minimum(np.abs(np.asarray(dts_s, dtype=float)) / span_s, 1.0)
+    return (1.0 - age ** 3) ** 3
+
+
 def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
     """Raise ValueError unless ``readout_s`` holds one finite readout >= 0 (s) per camera (all
     zeros, a global shutter, may have any length) and ``stamp_row`` is one of
@@ -194,13 +209,19 @@ class SkewCompensatedFusion:
             carried to this set's time, misses its fitted pose by more than this on any leg
             length (m): the model does not follow the motion (faster than the camera rate
             supports), and its pose may be wrong however well it fits the corners.
+        weight_span_s: the joint fit weighs each image by its age (s before the set's
+            reference time) as :func:`age_weights` (inf: every image the same).
     """
 
     def __init__(self, estimator, compensate: bool = True,
                  window_sets: int = MotionConfig.window_sets,
                  horizon_s: float = MotionConfig.horizon_s, min_sets: int = 3,
-                 max_prediction_m: float = MAX_PREDICTION_M):
+                 max_prediction_m: float = MAX_PREDICTION_M,
+                 weight_span_s: float = WEIGHT_SPAN_S):
         MotionConfig(window_sets=window_sets, horizon_s=horizon_s).validate()
+        if not weight_span_s > 0:
+            raise ValueError(f'weight_span_s must be > 0 s (inf: no weighting), got '
+                             f'{weight_span_s}')
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
         self.estimator = estimator
@@ -211,6 +232,7 @@ class SkewCompensatedFusion:
         self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
         self._state: tuple | None = None   # (ref_ns, rot, t, motion at its origin, full window)
         self._restarted = False            # the model failed since the last checked set
+        self.weight_span_s = float(weight_span_s)
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
@@ -262,10 +284,12 @@ class SkewCompensatedFusion:
         if len(self._window) >= 2:
             # Constant jerk from four sets on (four instants per camera), constant
             # acceleration from three, constant velocity from two.
+            observations = [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners)
+                            for t0, ts, m in self._window for c, corners in m.items()]
             fit = self.estimator.fit_motion(
-                [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners) for t0, ts, m in self._window
-                 for c, corners in m.items()], rot, t,
-                motion[:6 * min(len(self._window) - 1, 3)])
+                observations, rot, t, motion[:6 * min(len(self._window) - 1, 3)],
+                age_weights([float(np.mean(dt)) for _, dt, _ in observations],
+                            self.weight_span_s))
             if not fit.estimate.valid:        # the model does not fit: start over
                 restarted, fit = fit.estimate.reason, None
                 self._restarted = True

@@ -38,6 +38,14 @@ from stewart_vision.ranges import check_ranges, ranged
 
 _NO_JAC = np.empty((0, 6))
 _AT_REST = np.zeros(0)          # no motion: every corner seen at the reference time
+_UNWEIGHTED = np.zeros(0)       # every corner weighs the same
+
+
+def _unweighted(r: np.ndarray, sw: np.ndarray) -> np.ndarray:
+    """The residuals (2N,) of a fit weighted by ``sw`` (N,) per corner, unscaled; 0 for the
+    corners of weight 0 (not in the fit)."""
+    scale = np.divide(1.0, sw, out=np.zeros_like(sw), where=sw > 0)
+    return r * np.repeat(scale, 2)
 
 
 def _writable(a) -> np.ndarray:
@@ -223,7 +231,8 @@ class MultiviewEstimator:
         t0 = _writable(t)
         rot, t, _, r, j, it, converged = kernels.levenberg_marquardt(
             st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],
-            st['at_rest'], obs, _writable(rot), t0, t0, _AT_REST, self.config.max_iterations)
+            st['at_rest'], obs, _writable(rot), t0, t0, _AT_REST, self.config.max_iterations,
+            _UNWEIGHTED)
         u, _, vt = np.linalg.svd(rot)            # re-orthonormalise
         rot = u @ vt
         if not (np.isfinite(rot).all() and np.isfinite(t).all()):
@@ -291,7 +300,8 @@ class MultiviewEstimator:
         return self._match(observed, rot, t)
 
     def fit_motion(self, observations: list[tuple[str, float, np.ndarray]], rot: np.ndarray,
-                   t: np.ndarray, start_motion: np.ndarray) -> MotionFit:
+                   t: np.ndarray, start_motion: np.ndarray,
+                   weights: np.ndarray | None = None) -> MotionFit:
         """The pose at the reference time and the plate's motion about it, fitted jointly to
         corners seen at other times (multiview_kernels.project with a motion).
 
@@ -301,8 +311,10 @@ class MultiviewEstimator:
         the start pose. ``start_motion``: [v, w] (constant velocity, 6),
         [v, w, a, alpha] (constant acceleration, 12) or [v, w, a, alpha, j, beta] (constant
         jerk, 18) in base axes about the start position,
-        which stays the centre of the motion during the fit. Never raises: a failed fit's
-        estimate is rejected.
+        which stays the centre of the motion during the fit. ``weights``: one per observation
+        (>= 0, the factor of its squared residuals in the cost; None: all 1); the residual
+        limit applies to the unweighted residuals. Never raises: a failed fit's estimate is
+        rejected.
         """
         names, times, corners = zip(*observations)
         st = self._stack(names)
@@ -312,18 +324,21 @@ class MultiviewEstimator:
             dts = np.concatenate([np.broadcast_to(np.asarray(dt, dtype=float), (4,))
                                   for dt in times])
         obs = np.ascontiguousarray(np.concatenate(corners), dtype=float)
+        sw = _UNWEIGHTED if weights is None else \
+            np.repeat(np.sqrt(np.asarray(weights, dtype=float)), 4)
         centre = _writable(t)
         rot, t, motion, r, j, it, conv = kernels.levenberg_marquardt(
             st['model'], st['rcb'], st['tcb'], st['kk'], st['cc'], st['d'], st['distorted'],
             dts, obs, _writable(rot), centre.copy(), centre, _writable(start_motion),
-            self.config.max_iterations)
+            self.config.max_iterations, sw)
         u, _, vt = np.linalg.svd(rot)
         rot = u @ vt
         finite = bool(np.isfinite(rot).all() and np.isfinite(t).all()
                       and np.isfinite(motion).all() and np.isfinite(r).all())
         if not finite:
             return MotionFit(rejected('no finite solution', iterations=it), motion, centre)
-        per_obs = np.sqrt(np.add.reduce(r.reshape(-1, 8) ** 2, axis=1) / 8 * 2)   # np.mean's
+        raw = r if weights is None else _unweighted(r, sw)
+        per_obs = np.sqrt(np.add.reduce(raw.reshape(-1, 8) ** 2, axis=1) / 8 * 2)   # np.mean's
         worst = float(per_obs.max())
         limit = self.config.max_rms_residual_px
         if not conv:
@@ -333,7 +348,8 @@ class MultiviewEstimator:
             estimate = rejected(f'joint fit: rms residual {worst:.3g} px > {limit} px '
                                 f'({cam} at {np.mean(dt) * 1e3:+.1f} ms)', worst, it)
         else:
-            estimate = self._result(rot, t, r, j, float(np.sqrt(r @ r * 2 / len(r))), it)
+            fitted = len(raw) if weights is None else 8 * int(np.count_nonzero(weights))
+            estimate = self._result(rot, t, r, j, float(np.sqrt(raw @ raw * 2 / fitted)), it)
         return MotionFit(estimate, motion, centre)
 
     def _fit(self, observed, start: Pose):

@@ -212,10 +212,26 @@ def _rodrigues_times(w, rot, out):
 
 
 @njit(cache=True, nogil=True)
+def _residual(px, obs, sw, r, jac, want_jac):
+    """r (2N,) = px - obs, and with ``sw`` (N,) each corner's two residuals and (with
+    ``want_jac``) its two Jacobian rows scaled by ``sw[i]``."""
+    for i in range(px.shape[0]):
+        r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+    for i in range(sw.shape[0]):
+        r[2 * i] *= sw[i]
+        r[2 * i + 1] *= sw[i]
+        if want_jac:
+            for q in range(jac.shape[1]):
+                jac[2 * i, q] *= sw[i]
+                jac[2 * i + 1, q] *= sw[i]
+
+
+@njit(cache=True, nogil=True)
 def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, dts, obs, rot0, t0, centre,
-                        motion0, max_iterations):
+                        motion0, max_iterations, sw):
     """Levenberg-Marquardt from (rot0, t0) and ``motion0`` over the corners ``obs`` (N, 2) px
-    (:func:`project`; an empty ``motion0`` fits the pose alone). The cost has a ridge
+    (:func:`project`; an empty ``motion0`` fits the pose alone), corner i's residual scaled by
+    ``sw[i]`` (the square root of its weight; an empty ``sw``: all 1). The cost has a ridge
     ``rho |motion|^2`` with rho 1e-12 of the mean pose curvature (part of the cost, so the
     steps stay consistent with it): a
     window whose stamps cannot tell the motion parameters apart still solves.
@@ -231,8 +247,7 @@ def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, dts, obs, rot0, t
     r = np.empty(2 * n)
     r_n = np.empty(2 * n)
     project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px, jac, True)
-    for i in range(n):
-        r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+    _residual(px, obs, sw, r, jac, True)
     rho = 0.0
     for q in range(6):
         for k in range(2 * n):
@@ -274,8 +289,7 @@ def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, dts, obs, rot0, t
             motion_n[:] = motion + step[6:]
             project(model, rcb, tcb, kk, cc, d, distorted, dts, rot_n, t_n, centre, motion_n,
                     px, jac_n, False)
-            for i in range(n):
-                r_n[2 * i], r_n[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+            _residual(px, obs, sw, r_n, jac_n, False)
             cost_n = r_n @ r_n + rho * (motion_n @ motion_n)
             if np.isfinite(cost_n) and cost_n <= cost:
                 accepted = True
@@ -289,8 +303,7 @@ def levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, dts, obs, rot0, t
         motion[:] = motion_n
         project(model, rcb, tcb, kk, cc, d, distorted, dts, rot, t, centre, motion, px, jac,
                 True)
-        for i in range(n):
-            r[2 * i], r[2 * i + 1] = px[i, 0] - obs[i, 0], px[i, 1] - obs[i, 1]
+        _residual(px, obs, sw, r, jac, True)
         cost = r @ r + rho * (motion @ motion)
         lam = max(lam / 10, 1e-9)
         if np.max(np.abs(step)) < 1e-12:
@@ -350,5 +363,7 @@ def _exercise_kernels() -> None:
         project(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), np.eye(3), np.zeros(3),
                 np.zeros(3), np.zeros(0), px, jac, True)       # called from Python (matching)
         for n_motion in (0, 6, 12, 18):
-            levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), obs,
-                                np.eye(3), np.zeros(3), np.zeros(3), np.zeros(n_motion), 2)
+            for sw in (np.zeros(0), np.ones(n)):
+                levenberg_marquardt(model, rcb, tcb, kk, cc, d, distorted, np.zeros(n), obs,
+                                    np.eye(3), np.zeros(3), np.zeros(3), np.zeros(n_motion), 2,
+                                    sw)

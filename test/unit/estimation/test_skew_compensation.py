@@ -4,7 +4,7 @@ import numpy as np
 
 from stewart_vision.estimation import multiview_kernels as kernels
 from stewart_vision.estimation.motion import (ConstantVelocityModel, SkewCompensatedFusion,
-                                              Twist, predict)
+                                              Twist, age_weights, predict)
 from stewart_vision.estimation.multiview import MultiviewEstimator
 from stewart_vision.estimation.types import synthetic_measurements
 from stewart_vision.geometry.kinematics import inverse_kinematics
@@ -252,7 +252,7 @@ def test_a_rolling_shutter_plate_at_constant_velocity_is_followed_to_the_static_
 
 def test_motion_faster_than_the_window_follows_is_refused_not_published(platform):
     """At 10 Hz the demo trajectory at 6x its speed (up to 1 Hz) is no cubic over the 0.8 s
-    window: fits still meet the residual limit with poses millimetres off. The prediction
+    window: fits still meet the residual limit with poses a millimetre off. The prediction
     check refuses nearly all of them (not every one: the first set of a window that filled
     from a start has no prediction to meet, and a bias the previous window shares passes)."""
     from stewart_vision.camera.rig import nominal_cameras
@@ -277,5 +277,74 @@ def test_motion_faster_than_the_window_follows_is_refused_not_published(platform
         return np.array(out)
 
     unchecked, checked = errors(float('inf')), errors(0.5e-3)
-    assert np.isfinite(unchecked).sum() >= 10 and np.nanmax(unchecked) > 2e-3, unchecked
-    assert np.isfinite(checked).sum() <= 2 and np.nanmax(checked) < 1e-3, checked
+    assert np.isfinite(unchecked).sum() >= 10 and np.nanmax(unchecked) > 1e-3, unchecked
+    assert np.isfinite(checked).sum() <= 2 and np.all(np.nan_to_num(checked) < 1e-3), checked
+
+
+# --- age weights ---------------------------------------------------------------------------
+def test_age_weights_are_the_tricube_of_the_age_over_the_span():
+    np.testing.assert_allclose(age_weights([0.0, -0.45, 0.45, -0.9, -1.5], 0.9),
+                               [1.0, (1 - 0.125) ** 3, (1 - 0.125) ** 3, 0.0, 0.0], atol=1e-15)
+    assert age_weights([0.0, -0.5], float('inf')) is None
+
+
+def test_a_weighted_fit_ignores_a_zero_weight_and_a_common_scale(platform, cameras):
+    """The weights are the factors of the squared residuals: a misdetection of weight 0 moves
+    nothing (and its residual is not checked), and scaling every weight changes nothing."""
+    est = MultiviewEstimator(platform, cameras)
+    observations = []
+    for k in range(6):
+        t = 1000 * MS + k * PERIOD
+        meas = synthetic_measurements(platform, cameras, truth(platform, t), 0.05,
+                                      np.random.default_rng(k))
+        corners = est.matched_corners(meas, platform.home_pose.rotation,
+                                      platform.home_pose.position)
+        observations += [(c, (t - 1000 * MS - 5 * PERIOD) * 1e-9, x) for c, x in corners.items()]
+    ref = truth(platform, 1000 * MS + 5 * PERIOD)
+    start = (ref.rotation, ref.position, np.zeros(18))
+    weights = np.linspace(1.0, 0.3, len(observations))
+    base = est.fit_motion(observations, *start, weights)
+    assert base.estimate.valid, base.estimate.reason
+    scaled = est.fit_motion(observations, *start, 4.0 * weights)
+    np.testing.assert_allclose(scaled.estimate.pose.position, base.estimate.pose.position,
+                               atol=1e-10)
+    bad = list(observations) + [(observations[0][0], -0.2, observations[0][2] + 30.0)]
+    ignored = est.fit_motion(bad, *start, np.append(weights, 0.0))
+    assert ignored.estimate.valid, ignored.estimate.reason
+    np.testing.assert_allclose(ignored.estimate.pose.position, base.estimate.pose.position,
+                               atol=1e-10)
+    assert not est.fit_motion(bad, *start, np.append(weights, 1.0)).estimate.valid
+
+
+def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_weights(
+        platform):
+    """Three cameras at 10 Hz, 14, 51 and 95 ms into the period, see the demo trajectory
+    (closed form: demo_pose, 0.05-0.17 Hz) without noise, so every error is the model's: a
+    cubic over the 0.8 s of eight sets. Weighting the images by their age cuts it by more
+    than a quarter (9.5 to 6.8 um RMS of leg over these 5 s)."""
+    from stewart_vision.camera.rig import nominal_cameras
+    from stewart_vision.sim.simulation import demo_pose
+    cameras = nominal_cameras(platform, 1280, 960)
+    phases = {'camera_a': 51 * MS, 'camera_b': 95 * MS, 'camera_c': 14 * MS}
+
+    def errors(weight_span_s):
+        fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
+                                       weight_span_s=weight_span_s)
+        out = []
+        for k in range(60):
+            stamps = {c: 1000 * MS + k * 100 * MS + ph for c, ph in phases.items()}
+            meas = {c: synthetic_measurements(platform, {c: cameras[c]},
+                                              demo_pose(platform, t * 1e-9))[c]
+                    for c, t in stamps.items()}
+            ref = max(stamps.values())
+            result, _ = fusion.fuse(meas, stamps, ref)
+            if k >= 8:
+                assert result.valid, (k, result.reason)
+                out.append(leg_error(platform, result.pose, demo_pose(platform, ref * 1e-9)))
+        return np.array(out)
+
+    equal, weighted = errors(float('inf')), errors(0.9)
+    rms = {k: float(np.sqrt(np.mean(v ** 2))) for k, v in (('equal', equal),
+                                                           ('weighted', weighted))}
+    assert rms['weighted'] < 0.75 * rms['equal'], rms
+    assert rms['weighted'] < 8e-6 and weighted.max() < 1.5e-5, (rms, weighted.max())
