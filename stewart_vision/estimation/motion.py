@@ -11,7 +11,9 @@ their own times:
   about it: linear and angular velocity, acceleration and jerk in base_link axes, 24 unknowns
   from 8 residuals per camera image (192 with eight sets of three cameras; fewer sets fit
   fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
-  the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md). Every fit
+  the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md); each
+  image's residuals are weighted by its age (:func:`age_weights` over ``weight_span_s``), which
+  halves the weight of the far end of a long window and leaves a short one as it is. Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -72,7 +74,7 @@ WINDOW_SETS = 8
 # docs/performance.md#motion-bandwidth).
 MAX_PREDICTION_M = 0.5e-3
 # The span of the age weights of the joint fit (s): 0.9 s keeps the 0.8 s of eight sets at
-# 10 Hz in the fit with their far end down-weighted, and the 0.27 s of eight at 30 Hz within 5 %
+# 10 Hz in the fit with their far end down-weighted, and the 0.27 s of eight at 30 Hz within 8 %
 # of equal weights (docs/design/time-and-sync.md#the-age-weights).
 WEIGHT_SPAN_S = 0.9
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
