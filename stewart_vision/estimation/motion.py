@@ -13,7 +13,7 @@ their own times:
   fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
   the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md); each
   image's residuals are weighted by its age (:func:`age_weights` over ``weight_span_s``), which
-  down-weights the far end of a long window and leaves a short one nearly as it is. Every fit
+  halves the weight of the far end of a long window and leaves a short one as it is. Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -25,11 +25,10 @@ their own times:
   pose; the window then only gives the twist. A window that the motion model does not fit
   (an observation's residual above ``max_rms_residual_px``: a jolt, a misdetection) is cut
   back to the newest set. A skewed set whose fitted pose the previous full window's motion
-  did not predict (``max_prediction_m`` on a leg) is refused, and so are the next
-  ``window_sets`` sets; after a restart so is every set until one is predicted: a cubic
-  over the window that does not follow the plate (motion faster than the camera rate
-  supports) can still fit the corners within the residual limit with a pose a millimetre
-  off, and between the sets it misses by more than the limit it misses others by less.
+  did not predict (``max_prediction_m`` on a leg) is refused, and after a restart so is every
+  set until one is predicted: a cubic over the window that does not follow the plate (motion
+  faster than the camera rate supports) can still fit the corners within the residual limit
+  with a pose a millimetre off.
 * Estimators without a corner model (the paper method) fuse every set uncompensated, and
   their twist comes from :class:`ConstantVelocityModel`: a least-squares line through the
   positions and rotation vectors of the last ``samples`` estimates.
@@ -211,9 +210,7 @@ class SkewCompensatedFusion:
         max_prediction_m: a skewed set is refused when the previous full window's motion,
             carried to this set's time, misses its fitted pose by more than this on any leg
             length (m): the model does not follow the motion (faster than the camera rate
-            supports), and its pose may be wrong however well it fits the corners. So are
-            the ``window_sets`` sets after it, predicted or not: where the model misses one
-            set it misses others by less.
+            supports), and its pose may be wrong however well it fits the corners.
         weight_span_s: the joint fit weighs each image by its age (s before the set's
             reference time) as :func:`age_weights` (inf: every image the same).
     """
@@ -237,7 +234,6 @@ class SkewCompensatedFusion:
         self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
         self._state: tuple | None = None   # (ref_ns, rot, t, motion at its origin, full window)
         self._restarted = False            # the model failed since the last checked set
-        self._to_recover = 0               # predicted sets still to refuse after a miss
         self.weight_span_s = float(weight_span_s)
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
@@ -245,7 +241,7 @@ class SkewCompensatedFusion:
 
     def reset(self) -> None:
         self._window.clear()
-        self._state, self._restarted, self._to_recover = None, False, 0
+        self._state, self._restarted = None, False
         self.model.reset()
         reset = getattr(self.estimator, 'reset', None)
         if reset is not None:
@@ -322,15 +318,10 @@ class SkewCompensatedFusion:
                                 'not predicted a set since'), None
             miss = self._miss(predicted, fit.estimate.pose)
             if miss > self.max_prediction_m:
-                self._to_recover = self._window.maxlen
                 return rejected(
                     'skewed set not published: the motion model does not follow the plate '
                     f'(its prediction missed a leg by {miss * 1e3:.2f} mm > '
                     f'{self.max_prediction_m * 1e3:g} mm)'), None
-            if self._to_recover > 0:
-                self._to_recover -= 1
-                return rejected('skewed set not published: the motion model missed a recent '
-                                f'set ({self._to_recover + 1} more to predict)'), None
             self._restarted = False
             self.compensated = True
             return fit.estimate, twist

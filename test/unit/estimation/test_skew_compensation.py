@@ -348,29 +348,3 @@ def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_we
                                                            ('weighted', weighted))}
     assert rms['weighted'] < 0.75 * rms['equal'], rms
     assert rms['weighted'] < 8e-6 and weighted.max() < 1.5e-5, (rms, weighted.max())
-
-
-def test_after_a_missed_prediction_a_window_of_sets_is_refused(platform, cameras):
-    """The constant acceleration is followed exactly, except that one set's corners are moved
-    by 0.3 px: within the residual limit, but its pose misses the prediction by more than the
-    limit (0.15 mm here), and so may the next set, whose window holds it. After the last miss,
-    window_sets (8) sets are refused although they are predicted, then publishing resumes."""
-    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
-                                   max_prediction_m=0.15e-3)
-    reasons = []
-    for k in range(22):
-        stamps = {c: 1000 * MS + k * PERIOD + ph for c, ph in PHASES.items()}
-        meas = {c: synthetic_measurements(platform, {c: cameras[c]},
-                                          accelerating(platform, t)[0])[c]
-                for c, t in stamps.items()}
-        if k == 6:
-            m = meas['camera_a']
-            meas['camera_a'] = type(m)(m.camera, m.corners + 0.3, m.centroid + 0.3, m.area)
-        result, _ = fusion.fuse(meas, stamps, max(stamps.values()))
-        reasons.append('' if result.valid else result.reason)
-    assert all(not r for r in reasons[2:6]), reasons
-    missed = [k for k, r in enumerate(reasons) if 'missed a leg' in r]
-    assert missed and missed[0] == 6 and missed[-1] < 9, reasons
-    last = missed[-1]
-    assert all('missed a recent set' in r for r in reasons[last + 1:last + 9]), reasons
-    assert all(not r for r in reasons[last + 9:]), reasons
