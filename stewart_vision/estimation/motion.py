@@ -12,8 +12,8 @@ their own times:
   from 8 residuals per camera image (192 with eight sets of three cameras; fewer sets fit
   fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
   the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md); each
-  image's residuals are weighted by its age (:func:`age_weights` over ``weight_span_s``), which
-  halves the weight of the far end of a long window and leaves a short one as it is. Every fit
+  image's residuals may be weighted by its age (:func:`age_weights` over ``weight_span_s``;
+  by default every image weighs the same). Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -73,10 +73,12 @@ WINDOW_SETS = 8
 # the 1 Hz trajectory); one that does not misses it by 1.5 mm median (10 Hz, 0.68 Hz and up:
 # docs/performance.md#motion-bandwidth).
 MAX_PREDICTION_M = 0.5e-3
-# The span of the age weights of the joint fit (s): 0.9 s keeps the 0.8 s of eight sets at
-# 10 Hz in the fit with their far end down-weighted, and the 0.27 s of eight at 30 Hz within 8 %
-# of equal weights (docs/design/time-and-sync.md#the-age-weights).
-WEIGHT_SPAN_S = 0.9
+# The span of the age weights of the joint fit (s); inf: every image weighs the same. A span of
+# 0.9 s cuts the cubic's truncation at 10 Hz and wins where the corners are precise (1280x960:
+# 1.52x to 1.44x synchronised), but loses where they are not (640x480 1.37x to 1.39x, 320x240
+# 1.40x to 1.45x and more sets refused):
+# docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
+WEIGHT_SPAN_S = float('inf')
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 # What each entry of readout_s (s) may be; 0 is a global shutter.
@@ -212,7 +214,8 @@ class SkewCompensatedFusion:
             length (m): the model does not follow the motion (faster than the camera rate
             supports), and its pose may be wrong however well it fits the corners.
         weight_span_s: the joint fit weighs each image by its age (s before the set's
-            reference time) as :func:`age_weights` (inf: every image the same).
+            reference time) as :func:`age_weights` (inf, the default: every image the
+            same).
     """
 
     def __init__(self, estimator, compensate: bool = True,

@@ -252,7 +252,7 @@ def test_a_rolling_shutter_plate_at_constant_velocity_is_followed_to_the_static_
 
 def test_motion_faster_than_the_window_follows_is_refused_not_published(platform):
     """At 10 Hz the demo trajectory at 6x its speed (up to 1 Hz) is no cubic over the 0.8 s
-    window: fits still meet the residual limit with poses a millimetre off. The prediction
+    window: fits still meet the residual limit with poses millimetres off. The prediction
     check refuses nearly all of them (not every one: the first set of a window that filled
     from a start has no prediction to meet, and a bias the previous window shares passes)."""
     from stewart_vision.camera.rig import nominal_cameras
@@ -277,8 +277,8 @@ def test_motion_faster_than_the_window_follows_is_refused_not_published(platform
         return np.array(out)
 
     unchecked, checked = errors(float('inf')), errors(0.5e-3)
-    assert np.isfinite(unchecked).sum() >= 10 and np.nanmax(unchecked) > 1e-3, unchecked
-    assert np.isfinite(checked).sum() <= 2 and np.all(np.nan_to_num(checked) < 1e-3), checked
+    assert np.isfinite(unchecked).sum() >= 10 and np.nanmax(unchecked) > 2e-3, unchecked
+    assert np.isfinite(checked).sum() <= 2 and np.nanmax(checked) < 1e-3, checked
 
 
 # --- age weights ---------------------------------------------------------------------------
