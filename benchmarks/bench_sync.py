@@ -20,9 +20,10 @@ plus the motion fit for the twist, skewed ones the motion fit).
 
 Rows (d), with ``--readout-ms``: synchronised rolling-shutter cameras (each row rendered at its
 own instant, the stamp marking the first row, the estimator told each camera's readout); (e)
-a webcam: free-running, the longest readout, MJPEG at quality 80.
+a webcam: free-running, the longest readout, MJPEG at quality 80. Row (f), with
+``--weight-span-s``: (b)'s images with pose_estimator's ``motion_weight_span_s`` set.
 
-Targets: (b) and (d) leg RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets give legs;
+Targets: (b), (d) and (f) leg RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets give legs;
 ``--check`` exits 1 if missed.
 """
 
@@ -124,11 +125,12 @@ def capture(platform, truth, width, height, times: dict, readout_s: float = 0.0,
 
 
 def run_row(platform, cameras, events, truth, twists, compensate: bool, periods: int,
-            readout_s: float = 0.0):
+            readout_s: float = 0.0, weight_span_s: float = 0.0):
     names = platform.cameras.names
     rows = {c: RowTiming(readout_s, cameras[c].height) for c in names} if readout_s else None
     sync = FrameSetSynchronizer(names, 500 * MS)
-    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), compensate)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), compensate,
+                                   weight_span_s=weight_span_s)
     legs, pos, rot, lin, ang, skews, fuse_s = [], [], [], [], [], [], []
     for t, cam, meas in events:
         frame_set = sync.add(cam, t, meas, t + LATENCY_NS)
@@ -164,7 +166,8 @@ def run_row(platform, cameras, events, truth, twists, compensate: bool, periods:
 
 
 def bench(width: int, height: int, duration: float, rate: float, seed: int,
-          readouts_ms=(), speed: float = 1.0, fraction: float = 0.8) -> dict:
+          readouts_ms=(), speed: float = 1.0, fraction: float = 0.8,
+          weight_span_s: float = 0.0) -> dict:
     platform = load_platform()
     truth, twists = physics(platform, WARM_UP_S + duration + 0.1, speed, fraction)
     period = int(round(1e9 / rate))
@@ -183,6 +186,9 @@ def bench(width: int, height: int, duration: float, rate: float, seed: int,
                                                     True, len(k))
     rows['(c) free-running, uncompensated'] = run_row(platform, cameras, events, truth,
                                                       twists, False, len(k))
+    if weight_span_s:
+        rows[f'(f) free-running, compensated, age weights {weight_span_s:g} s'] = run_row(
+            platform, cameras, events, truth, twists, True, len(k), 0.0, weight_span_s)
     for ms in readouts_ms:
         cameras, events = capture(platform, truth, width, height, triggered, ms * 1e-3)
         rows[f'(d) rolling shutter {ms:g} ms, synchronised'] = run_row(
@@ -209,6 +215,8 @@ def main(argv=None) -> int:
                     help='multiplies the demo trajectory\'s frequencies (default 1)')
     ap.add_argument('--fraction', type=float, default=0.8,
                     help='the demo trajectory\'s fraction of the envelope (default 0.8)')
+    ap.add_argument('--weight-span-s', type=float, default=0.0,
+                    help='adds row (f): (b) with these age weights (motion_weight_span_s)')
     ap.add_argument('--check', action='store_true', help='exit 1 when a target is missed')
     add_results_args(ap)
     args = ap.parse_args(argv)
@@ -229,7 +237,7 @@ def main(argv=None) -> int:
     ok = True
     for w, h in sizes:
         out = bench(w, h, args.duration, args.rate, args.seed, readouts, args.speed,
-                    args.fraction)
+                    args.fraction, args.weight_span_s)
         for name, r in out['rows'].items():
             print(f'| {w}x{h} | {name} | {r["legs_rms_mm"]:.4f} | {r["legs_max_mm"]:.4f} | '
                   f'{r["pos_rms_mm"]:.4f} | {r["rot_rms_deg"]:.5f} | {r["vel_rms_mm_s"]:.2f} | '
@@ -238,10 +246,10 @@ def main(argv=None) -> int:
         a = out['rows']['(a) triggered, synchronised']
         ok &= all(r['legs_rms_mm'] <= (2.0 if n.startswith('(e)') else 1.5) * a['legs_rms_mm']
                   and r['sets_pct'] >= 95.0 for n, r in out['rows'].items()
-                  if n[:3] in ('(b)', '(d)', '(e)'))
+                  if n[:3] in ('(b)', '(d)', '(e)', '(f)'))
         phases = ', '.join(f'{c} {p:.1f}' for c, p in out['phases_ms'].items())
         print(f'|  | phases (ms): {phases} | | | | | | | | | |')
-    print(f'\ntargets ((b), (d) legs RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets): '
+    print(f'\ntargets ((b), (d), (f) legs RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets): '
           f'{"met" if ok else "MISSED"}')
     return 0 if ok or not args.check else 1
 

@@ -45,7 +45,6 @@ from collections import deque
 import copy
 import dataclasses
 from dataclasses import dataclass
-import math
 
 import numpy as np
 
@@ -73,12 +72,6 @@ WINDOW_SETS = 8
 # the 1 Hz trajectory); one that does not misses it by 1.5 mm median (10 Hz, 0.68 Hz and up:
 # docs/performance.md#motion-bandwidth).
 MAX_PREDICTION_M = 0.5e-3
-# The span of the age weights of the joint fit (s); inf: every image weighs the same. A span of
-# 0.9 s cuts the cubic's truncation at 10 Hz and wins where the corners are precise (1280x960:
-# 1.52x to 1.44x synchronised), but loses where they are not (640x480 1.37x to 1.39x, 320x240
-# 1.40x to 1.45x and more sets refused):
-# docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
-WEIGHT_SPAN_S = float('inf')
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 # What each entry of readout_s (s) may be; 0 is a global shutter.
@@ -161,8 +154,8 @@ def predict(pose: Pose, twist: Twist, dt_s: float) -> Pose:
 def age_weights(dts_s, span_s: float) -> np.ndarray | None:
     """The weight of each observation of a joint fit seen ``dts_s`` (s) from the reference
     time: the tricube ``(1 - (|dt| / span_s)^3)^3``, 0 from ``span_s`` on; None (all 1) for
-    an infinite span."""
-    if math.isinf(span_s):
+    a span of 0 (no weighting)."""
+    if span_s == 0:
         return None
     age = np.minimum(np.abs(np.asarray(dts_s, dtype=float)) / span_s, 1.0)
     return (1.0 - age ** 3) ** 3
@@ -185,7 +178,8 @@ def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """The motion window of :class:`SkewCompensatedFusion` (its ``window_sets``, ``horizon_s``)."""
+    """The motion window of :class:`SkewCompensatedFusion` (its ``window_sets``, ``horizon_s``,
+    ``weight_span_s``)."""
     window_sets: int = ranged(
         WINDOW_SETS, ge=3, le=30, doc='Frame sets in the joint fit of the pose and the plate\'s '
         'motion (it gives the twist; skewed sets publish from three sets on)',
@@ -193,6 +187,14 @@ class MotionConfig:
     horizon_s: float = ranged(1.0, ge=0.01, le=10.0, unit='s', doc='Sets older than this '
                               'before the newest leave the motion window (a longer gap starts '
                               'it again)')
+    # 0.9 s cuts the cubic's truncation at 10 Hz and wins where the corners are precise
+    # (1280x960: 1.52x to 1.44x synchronised), but loses where they are not (640x480 1.37x to
+    # 1.39x, 320x240 1.40x to 1.45x and more sets refused), so it is off by default:
+    # docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
+    weight_span_s: float = ranged(0.0, ge=0.0, le=10.0, unit='s', doc='The joint fit weighs '
+                                  'each image by the tricube of its age over this span; 0: '
+                                  'every image the same. About 0.9 helps 10 Hz cameras with '
+                                  'precise corners (1280x960 and up)')
 
     def validate(self) -> None:
         """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
@@ -214,7 +216,7 @@ class SkewCompensatedFusion:
             length (m): the model does not follow the motion (faster than the camera rate
             supports), and its pose may be wrong however well it fits the corners.
         weight_span_s: the joint fit weighs each image by its age (s before the set's
-            reference time) as :func:`age_weights` (inf, the default: every image the
+            reference time) as :func:`age_weights` (0, the default: every image the
             same).
     """
 
@@ -222,11 +224,9 @@ class SkewCompensatedFusion:
                  window_sets: int = MotionConfig.window_sets,
                  horizon_s: float = MotionConfig.horizon_s, min_sets: int = 3,
                  max_prediction_m: float = MAX_PREDICTION_M,
-                 weight_span_s: float = WEIGHT_SPAN_S):
-        MotionConfig(window_sets=window_sets, horizon_s=horizon_s).validate()
-        if not weight_span_s > 0:
-            raise ValueError(f'weight_span_s must be > 0 s (inf: no weighting), got '
-                             f'{weight_span_s}')
+                 weight_span_s: float = MotionConfig.weight_span_s):
+        MotionConfig(window_sets=window_sets, horizon_s=horizon_s,
+                     weight_span_s=weight_span_s).validate()
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
         self.estimator = estimator

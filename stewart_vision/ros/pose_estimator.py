@@ -64,6 +64,7 @@ SPECS = (
           'stamps)'),
     Param.of(MotionConfig, 'window_sets', name='motion_window_sets'),
     Param.of(MotionConfig, 'horizon_s', name='velocity_window_s'),
+    Param.of(MotionConfig, 'weight_span_s', name='motion_weight_span_s'),
     Param('readout_s', (0.0, 0.0, 0.0), 'Rolling shutter: per camera (cameras order) the '
           'time from the first row\'s exposure to the last row\'s; 0: a global shutter. Each '
           'corner is fitted at its own row\'s instant', range=READOUT_RANGE, read_only=False,
@@ -183,7 +184,8 @@ class PoseEstimatorNode(BaseNode):
             self.estimator = make_estimator(self.p['method'], self.platform, models, **options)
             self.fusion = SkewCompensatedFusion(self.estimator, self.p['skew_compensation'],
                                                 window_sets=self.p['motion_window_sets'],
-                                                horizon_s=self.p['velocity_window_s'])
+                                                horizon_s=self.p['velocity_window_s'],
+                                                weight_span_s=self.p['motion_weight_span_s'])
             self._estimator_key = key
         self._sources = sources
         return True

@@ -285,7 +285,7 @@ def test_motion_faster_than_the_window_follows_is_refused_not_published(platform
 def test_age_weights_are_the_tricube_of_the_age_over_the_span():
     np.testing.assert_allclose(age_weights([0.0, -0.45, 0.45, -0.9, -1.5], 0.9),
                                [1.0, (1 - 0.125) ** 3, (1 - 0.125) ** 3, 0.0, 0.0], atol=1e-15)
-    assert age_weights([0.0, -0.5], float('inf')) is None
+    assert age_weights([0.0, -0.5], 0.0) is None
 
 
 def test_a_weighted_fit_ignores_a_zero_weight_and_a_common_scale(platform, cameras):
@@ -343,7 +343,7 @@ def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_we
                 out.append(leg_error(platform, result.pose, demo_pose(platform, ref * 1e-9)))
         return np.array(out)
 
-    equal, weighted = errors(float('inf')), errors(0.9)
+    equal, weighted = errors(0.0), errors(0.9)
     rms = {k: float(np.sqrt(np.mean(v ** 2))) for k, v in (('equal', equal),
                                                            ('weighted', weighted))}
     assert rms['weighted'] < 0.75 * rms['equal'], rms
