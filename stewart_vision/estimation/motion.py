@@ -11,7 +11,9 @@ their own times:
   about it: linear and angular velocity, acceleration and jerk in base_link axes, 24 unknowns
   from 8 residuals per camera image (192 with eight sets of three cameras; fewer sets fit
   fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
-  the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md). Every fit
+  the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md); each
+  image's residuals may be weighted by its age (:func:`age_weights` over ``weight_span_s``;
+  by default every image weighs the same). Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -149,6 +151,16 @@ def predict(pose: Pose, twist: Twist, dt_s: float) -> Pose:
     return skew_motion(twist, pose.position, dt_s).compose(pose)
 
 
+def age_weights(dts_s, span_s: float) -> np.ndarray | None:
+    """The weight of each observation of a joint fit seen ``dts_s`` (s) from the reference
+    time: the tricube ``(1 - (|dt| / span_s)^3)^3``, 0 from ``span_s`` on; None (all 1) for
+    a span of 0 (no weighting)."""
+    if span_s == 0:
+        return None
+    age = np.minimum(np.abs(np.asarray(dts_s, dtype=float)) / span_s, 1.0)
+    return (1.0 - age ** 3) ** 3
+
+
 def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
     """Raise ValueError unless ``readout_s`` holds one finite readout >= 0 (s) per camera (all
     zeros, a global shutter, may have any length) and ``stamp_row`` is one of
@@ -166,7 +178,8 @@ def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """The motion window of :class:`SkewCompensatedFusion` (its ``window_sets``, ``horizon_s``)."""
+    """The motion window of :class:`SkewCompensatedFusion` (its ``window_sets``, ``horizon_s``,
+    ``weight_span_s``)."""
     window_sets: int = ranged(
         WINDOW_SETS, ge=3, le=30, doc='Frame sets in the joint fit of the pose and the plate\'s '
         'motion (it gives the twist; skewed sets publish from three sets on)',
@@ -174,6 +187,14 @@ class MotionConfig:
     horizon_s: float = ranged(1.0, ge=0.01, le=10.0, unit='s', doc='Sets older than this '
                               'before the newest leave the motion window (a longer gap starts '
                               'it again)')
+    # 0.9 s cuts the cubic's truncation at 10 Hz and wins where the corners are precise
+    # (1280x960: 1.52x to 1.44x synchronised), but loses where they are not (640x480 1.37x to
+    # 1.39x, 320x240 1.40x to 1.45x and more sets refused), so it is off by default:
+    # docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
+    weight_span_s: float = ranged(0.0, ge=0.0, le=10.0, unit='s', doc='The joint fit weighs '
+                                  'each image by the tricube of its age over this span; 0: '
+                                  'every image the same. About 0.9 helps 10 Hz cameras with '
+                                  'precise corners (1280x960 and up)')
 
     def validate(self) -> None:
         """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
@@ -194,13 +215,18 @@ class SkewCompensatedFusion:
             carried to this set's time, misses its fitted pose by more than this on any leg
             length (m): the model does not follow the motion (faster than the camera rate
             supports), and its pose may be wrong however well it fits the corners.
+        weight_span_s: the joint fit weighs each image by its age (s before the set's
+            reference time) as :func:`age_weights` (0, the default: every image the
+            same).
     """
 
     def __init__(self, estimator, compensate: bool = True,
                  window_sets: int = MotionConfig.window_sets,
                  horizon_s: float = MotionConfig.horizon_s, min_sets: int = 3,
-                 max_prediction_m: float = MAX_PREDICTION_M):
-        MotionConfig(window_sets=window_sets, horizon_s=horizon_s).validate()
+                 max_prediction_m: float = MAX_PREDICTION_M,
+                 weight_span_s: float = MotionConfig.weight_span_s):
+        MotionConfig(window_sets=window_sets, horizon_s=horizon_s,
+                     weight_span_s=weight_span_s).validate()
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
         self.estimator = estimator
@@ -211,6 +237,7 @@ class SkewCompensatedFusion:
         self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
         self._state: tuple | None = None   # (ref_ns, rot, t, motion at its origin, full window)
         self._restarted = False            # the model failed since the last checked set
+        self.weight_span_s = float(weight_span_s)
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
@@ -262,10 +289,12 @@ class SkewCompensatedFusion:
         if len(self._window) >= 2:
             # Constant jerk from four sets on (four instants per camera), constant
             # acceleration from three, constant velocity from two.
+            observations = [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners)
+                            for t0, ts, m in self._window for c, corners in m.items()]
             fit = self.estimator.fit_motion(
-                [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners) for t0, ts, m in self._window
-                 for c, corners in m.items()], rot, t,
-                motion[:6 * min(len(self._window) - 1, 3)])
+                observations, rot, t, motion[:6 * min(len(self._window) - 1, 3)],
+                age_weights([float(np.mean(dt)) for _, dt, _ in observations],
+                            self.weight_span_s))
             if not fit.estimate.valid:        # the model does not fit: start over
                 restarted, fit = fit.estimate.reason, None
                 self._restarted = True
