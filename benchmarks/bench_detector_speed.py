@@ -3,9 +3,12 @@
 Single-threaded OpenCV (cv2.setNumThreads(1)).  Rows: the detector with a fresh coarse scan per
 frame, the per-camera tracker, the same detector scanning every pixel (coarse_enabled=False),
 cv2.aruco.ArucoDetector (DICT_4X4_50) on a same-size frame with a same-size ArUco marker (grey
-and RGB input), and one full-frame ``img.copy()`` for scale.  Each method runs on blocks of 50
-consecutive frames, the blocks of all methods alternating so that machine load affects them
-alike; the table gives the median and the 90th percentile per frame.
+and RGB input), one full-frame ``img.copy()`` for scale, and the detector on the same frames
+through an MJPEG webcam's JPEG at quality 60 (4:2:0), with the edge fit alone and told the
+quality (``jpeg_quality=60``: the compression-aware fit, docs/design/edge-fit.md); the
+difference of those two rows is what the compression-aware fit costs per marker.  Each method
+runs on blocks of 50 consecutive frames, the blocks of all methods alternating so that machine
+load affects them alike; the table gives the median and the 90th percentile per frame.
 
     python -m benchmarks.bench_detector_speed --frames 200
     python -m benchmarks.bench_detector_speed --frames-dir bench_frames/ --check
@@ -31,9 +34,11 @@ from stewart_vision.detection import synthetic as sm  # noqa: E402
 from stewart_vision.detection.config import DetectorConfig  # noqa: E402
 from stewart_vision.detection.detector import detect_marker  # noqa: E402
 from stewart_vision.detection.tracker import MarkerTracker  # noqa: E402
+from stewart_vision.sim.webcam import jpeg_round_trip  # noqa: E402
 
 TARGET_FULL_RES = 20.0     # coarse-to-fine at least this many times faster than full-res scan
 TARGET_ARUCO = 10.0        # ... than cv2.aruco
+MJPEG_QUALITY = 60         # the MJPEG rows' JPEG quality
 # ... and faster than one img.copy() of the frame
 
 
@@ -136,15 +141,21 @@ def main(argv=None):
     aruco = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50),
                                     cv2.aruco.DetectorParameters())
     full_cfg = DetectorConfig(coarse_enabled=False)
+    jpeg_frames = [jpeg_round_trip(f, MJPEG_QUALITY) for f in frames]
+    jpeg_cfg = DetectorConfig(jpeg_quality=MJPEG_QUALITY)
     tracker = MarkerTracker(cfg)
     n_full = args.full_res_frames or min(args.frames, 50)
 
-    times = {k: [] for k in ('c2f', 'track', 'full', 'aruco_grey', 'aruco_rgb', 'copy')}
-    found = {k: 0 for k in ('c2f', 'track', 'full', 'aruco_grey', 'aruco_rgb')}
+    times = {k: [] for k in ('c2f', 'track', 'full', 'aruco_grey', 'aruco_rgb', 'copy',
+                             'mjpeg_edge', 'mjpeg_fit')}
+    found = {k: 0 for k in ('c2f', 'track', 'full', 'aruco_grey', 'aruco_rgb', 'mjpeg_edge',
+                            'mjpeg_fit')}
+    refined = 0          # MJPEG frames whose corners the compression-aware fit replaced
     used_tracking = 0
     corner_err = []
     for f in frames[:3]:                                   # warm-up (imports, caches)
         detect_marker(f, cfg)
+        detect_marker(jpeg_round_trip(f, MJPEG_QUALITY), jpeg_cfg)
         aruco.detectMarkers(aruco_grey[0])
         f.copy()
     c2f = lambda x: detect_marker(x, cfg)                  # noqa: E731
@@ -175,6 +186,15 @@ def main(argv=None):
                 dt, det = timed(full, frames[i])
                 times['full'].append(dt)
                 found['full'] += det.found
+        for i in idx:
+            dt, edge = timed(c2f, jpeg_frames[i])
+            times['mjpeg_edge'].append(dt)
+            found['mjpeg_edge'] += edge.found
+            dt, det = timed(detect_marker, jpeg_frames[i], jpeg_cfg)
+            times['mjpeg_fit'].append(dt)
+            found['mjpeg_fit'] += det.found
+            refined += bool(edge.found and det.found
+                            and not np.array_equal(edge.corners, det.corners))
         for j in range(b0, b0 + len(idx)):
             k = j % len(aruco_rgb)
             dt, res = timed(aruco.detectMarkers, aruco_grey[k])
@@ -195,6 +215,9 @@ def main(argv=None):
         ('cv2.aruco ArucoDetector, DICT_4X4_50 (grey input)', 'aruco_grey'),
         ('cv2.aruco ArucoDetector, DICT_4X4_50 (RGB input)', 'aruco_rgb'),
         ('img.copy() of the frame', 'copy'),
+        (f'coarse-to-fine, MJPEG {MJPEG_QUALITY} frames, edge fit alone', 'mjpeg_edge'),
+        (f'coarse-to-fine, MJPEG {MJPEG_QUALITY} frames, jpeg_quality {MJPEG_QUALITY} '
+         '(compression-aware fit)', 'mjpeg_fit'),
     ]
     print(f'CPU: {cpu_model()}; OpenCV {cv2.__version__}, numpy {np.__version__}, '
           f'cv2.setNumThreads(1)')
@@ -210,7 +233,10 @@ def main(argv=None):
     print(f'Detection rate: coarse-to-fine {found["c2f"]}/{n}, tracking {found["track"]}/{n} '
           f'({used_tracking} from the tracked state), full-resolution '
           f'{found["full"]}/{len(times["full"])}, ArUco {found["aruco_grey"]}/{n} (grey) '
-          f'{found["aruco_rgb"]}/{n} (RGB)')
+          f'{found["aruco_rgb"]}/{n} (RGB), MJPEG {MJPEG_QUALITY} {found["mjpeg_edge"]}/{n} '
+          f'(edge fit) {found["mjpeg_fit"]}/{n} (compression-aware, {refined} refined)')
+    print(f'The compression-aware fit costs {med["mjpeg_fit"] - med["mjpeg_edge"]:.2f} ms a '
+          f'marker (median difference of the two MJPEG rows)')
     if corner_err:
         print(f'Corner RMS error vs truth (coarse-to-fine): median '
               f'{np.median(corner_err):.4f} px, max {np.max(corner_err):.4f} px')

@@ -219,7 +219,7 @@ def compile_notice(what: str, seconds: float) -> str:
 GROUPS = {
     'detector': (('detection/edge_kernels.py', 'detection/detector.py', 'detection/config.py',
                   'detection/coarse.py', 'detection/outline.py', 'detection/edge_fit.py',
-                  'detection/tracker.py'),
+                  'detection/tracker.py', 'detection/jpeg_fit.py'),
                  'the detector kernels', 10.0),
     'estimator': (('estimation/multiview_kernels.py',), 'the estimator kernels', 30.0),
 }

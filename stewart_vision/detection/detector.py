@@ -210,8 +210,8 @@ def warm_up(log=None) -> bool:
     Every kernel is compiled for the one image type the detector hands them
     (``kernel_layout``: read-only C-contiguous uint8; any other layout is converted first),
     through every path that reaches a kernel: the coarse scan, the tracked refinement and the
-    search in the tracked region (after a refinement failed), so no frame compiles at run
-    time."""
+    search in the tracked region (after a refinement failed) and the compression-aware fit
+    of a JPEG stream, so no frame compiles at run time."""
     return kernel_cache.warm_up_group('detector', _exercise_kernels, log)
 
 
@@ -228,3 +228,4 @@ def _exercise_kernels() -> None:
     tracker = MarkerTracker(cfg)
     tracker.detect(img)
     tracker.detect(img)       # the tracked path
+    detect_marker(img, DetectorConfig(scale_factor=10, jpeg_quality=80))  # the JPEG fit

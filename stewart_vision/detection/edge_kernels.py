@@ -18,6 +18,10 @@ side's edge width (measured in the first pass), so that a defocused or motion-bl
 fits between the level pixels, and on such a side the window is re-centred twice on its own
 result: a spread that reaches the level pixels then spills into both ends alike, and a
 symmetric spread moves the levels but not the crossing.
+
+The compression-aware fit of a JPEG frame (``jpeg_fit``) has two kernels here: the marker's
+levels and edge blocks (``jpeg_levels``) and the normal equations of a Gauss-Newton step in the
+block-DCT domain (``jpeg_normal_equations``).
 """
 
 from __future__ import annotations
@@ -457,3 +461,223 @@ def trace_blob(img, sxl, sxr, sy, x_lo, y_lo, x_hi, y_hi, step, weights, thr):
         if rs[i] == x_hi - 1:
             touch |= 4
     return ys[first:last + 1], ls[first:last + 1], rs[first:last + 1], touch
+
+
+# The compression-aware fit (jpeg_fit): the marker's levels, and the normal equations of one
+# Gauss-Newton step in the block-DCT domain (the fit's per-pixel model and per-block transforms).
+
+_SQRT2 = math.sqrt(2.0)
+_SQRT2PI = math.sqrt(2.0 * math.pi)
+
+
+@numba.njit(cache=True, nogil=True)
+def jpeg_levels(luma, corners, band):
+    """(inside level, outside level, near) of the quadrilateral ``corners`` (4, 2) (px of the
+    patch ``luma`` (H, W), H and W multiples of 8): the medians of the luma well inside (> 3 px)
+    and just outside (3..8 px) by the signed distance from the nearest side line, NaN when a
+    region is empty; ``near`` (H/8, W/8): the 8x8 blocks with a pixel centre within ``band``
+    px of a side line."""
+    h, w = luma.shape
+    cx = (corners[0, 0] + corners[1, 0] + corners[2, 0] + corners[3, 0]) / 4.0
+    cy = (corners[0, 1] + corners[1, 1] + corners[2, 1] + corners[3, 1]) / 4.0
+    nrm = np.empty((4, 2))
+    for k in range(4):
+        k1 = (k + 1) % 4
+        ex = corners[k1, 0] - corners[k, 0]
+        ey = corners[k1, 1] - corners[k, 1]
+        length = math.hypot(ex, ey)
+        nx, ny = -ey / length, ex / length
+        if (cx - corners[k, 0]) * nx + (cy - corners[k, 1]) * ny < 0:
+            nx, ny = -nx, -ny
+        nrm[k, 0], nrm[k, 1] = nx, ny
+    core = np.empty(h * w)
+    ring = np.empty(h * w)
+    nc = nr = 0
+    near = np.zeros((h // 8, w // 8), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            inside = np.inf
+            for k in range(4):
+                v = (x - corners[k, 0]) * nrm[k, 0] + (y - corners[k, 1]) * nrm[k, 1]
+                if v < inside:
+                    inside = v
+            if -8.0 < inside < -3.0:
+                ring[nr] = luma[y, x]
+                nr += 1
+            elif inside > 3.0:
+                core[nc] = luma[y, x]
+                nc += 1
+            if abs(inside) < band:
+                near[y // 8, x // 8] = True
+    if nc == 0 or nr == 0:
+        return np.nan, np.nan, near
+    return np.median(core[:nc]), np.median(ring[:nr]), near
+
+
+# A pixel farther than this many edge widths from a side line takes that side as a step:
+# its normal CDF 0 or 1, its density 0 (both within 1e-22 of the exact values).
+_FAR_Z = 10.0
+
+
+@numba.njit(cache=True, nogil=True, fastmath={'reassoc', 'contract', 'nsz', 'arcp'})
+def jpeg_normal_equations(p, px, py, centre, obs, wq, dct, dct_xn, dct_yn):
+    """(J^T J (18, 18), J^T r (18,)) of jpeg_fit's weighted block-DCT residuals
+    ``(obs - DCT(model)) * wq`` over nb blocks, ``J`` their derivatives by the 18 parameters
+    ``p`` (the corners' x, y, the four edge widths, the inside and the outside level planes:
+    level at ``centre``, slopes per 100 px), the model evaluated at the pixel centres ``px``,
+    ``py`` (nb, 8, 8). ``obs`` (nb, 8, 8): the blocks' DCT coefficients; ``wq`` (8, 8): each
+    coefficient's weight; ``dct`` (8, 8): the orthonormal DCT-II matrix (a block B's
+    coefficients are dct @ B @ dct.T); ``dct_xn``, ``dct_yn`` (nb, 8, 8): the coefficients of
+    the blocks' (px - centre) / 100 and (py - centre) / 100.
+
+    The planes enter linearly, so their columns and the model's coefficients are combinations
+    of those of the covered fraction (times 1, xn, yn), the constant block and dct_xn, dct_yn:
+    each block takes the DCT of those three and of the columns of the corners and widths of the
+    sides near it (a side whose normal density is 0 at all 64 pixels has zero columns). Sums
+    are reassociated (vectorised): the result differs from numpy's order in the last bits."""
+    nb = px.shape[0]
+    ata = np.zeros((18, 18))
+    atr = np.zeros(18)
+    cx = (p[0] + p[2] + p[4] + p[6]) / 4.0
+    cy = (p[1] + p[3] + p[5] + p[7]) / 4.0
+    # per side k (corner k to corner k + 1): a, e = b - a, 1/|e|, 1/|e|^3, sign, 1/width
+    side = np.empty((4, 8))
+    for k in range(4):
+        k1 = (k + 1) % 4
+        ax, ay = p[2 * k], p[2 * k + 1]
+        ex, ey = p[2 * k1] - ax, p[2 * k1 + 1] - ay
+        n2 = ex * ex + ey * ey
+        length = math.sqrt(n2)
+        side[k, 0], side[k, 1], side[k, 2], side[k, 3] = ax, ay, ex, ey
+        side[k, 4], side[k, 5] = 1.0 / length, 1.0 / (n2 * length)
+        side[k, 6] = 1.0 if ((cx - ax) * ey - (cy - ay) * ex) > 0 else -1.0
+        side[k, 7] = 1.0 / p[8 + k]
+    dct_t = np.ascontiguousarray(dct.T)
+    one = np.zeros((8, 8))                    # the constant block's coefficients
+    one[0, 0] = dct[0, 0] * dct[0, 0] * 64.0
+    # pixel-domain columns: 0..11 corners and widths, 12..14 cov, cov xn, cov yn
+    pix = np.empty((15, 8, 8))
+    sel = np.empty(15, np.int64)              # the columns a block transforms
+    tmp = np.empty((8, 8))
+    co = np.empty((15, 8, 8))                 # their DCT coefficients
+    arow = np.empty((18, 8, 8))               # the block's weighted nonzero columns
+    loc = np.empty(18, np.int64)              # and their parameters
+    res = np.empty((8, 8))
+    phi = np.empty(4)
+    dens = np.empty(4)
+    dist = np.empty(4)
+    dd = np.empty((4, 4))
+    active = np.empty(4, np.bool_)
+    for blk in range(nb):
+        active[:] = False
+        for i in range(8):
+            for j in range(8):
+                x, y = px[blk, i, j], py[blk, i, j]
+                xn, yn = (x - centre[0]) / 100.0, (y - centre[1]) / 100.0
+                contrast = (p[12] - p[15]) + (p[13] - p[16]) * xn + (p[14] - p[17]) * yn
+                for k in range(4):
+                    ax, ay, ex, ey = side[k, 0], side[k, 1], side[k, 2], side[k, 3]
+                    il, il3, sign, iw = side[k, 4], side[k, 5], side[k, 6], side[k, 7]
+                    ux, uy = x - ax, y - ay
+                    cross = ux * ey - uy * ex
+                    d = sign * cross * il
+                    z = d * iw
+                    dist[k] = d
+                    if z > _FAR_Z or z < -_FAR_Z:
+                        phi[k] = 1.0 if z > 0 else 0.0
+                        dens[k] = 0.0
+                        continue
+                    active[k] = True
+                    phi[k] = 0.5 * math.erfc(-z / _SQRT2)
+                    dens[k] = math.exp(-0.5 * z * z) * iw / _SQRT2PI
+                    bx, by = ax + ex, ay + ey
+                    dd[k, 0] = sign * ((y - by) * il + cross * ex * il3)
+                    dd[k, 1] = sign * ((bx - x) * il + cross * ey * il3)
+                    dd[k, 2] = sign * (-uy * il - cross * ex * il3)
+                    dd[k, 3] = sign * (ux * il - cross * ey * il3)
+                cov = phi[0] * phi[1] * phi[2] * phi[3]
+                for c in range(12):
+                    pix[c, i, j] = 0.0
+                for k in range(4):
+                    if dens[k] == 0.0:
+                        continue
+                    g = contrast * phi[(k + 1) % 4] * phi[(k + 2) % 4] * phi[(k + 3) % 4] \
+                        * dens[k]
+                    ia, ib = 2 * k, 2 * ((k + 1) % 4)
+                    pix[ia, i, j] += g * dd[k, 0]
+                    pix[ia + 1, i, j] += g * dd[k, 1]
+                    pix[ib, i, j] += g * dd[k, 2]
+                    pix[ib + 1, i, j] += g * dd[k, 3]
+                    pix[8 + k, i, j] = -g * dist[k] * side[k, 7]
+                pix[12, i, j], pix[13, i, j], pix[14, i, j] = cov, cov * xn, cov * yn
+        ns = 0
+        for k in range(4):
+            if active[k] or active[(k + 3) % 4]:
+                sel[ns], sel[ns + 1] = 2 * k, 2 * k + 1
+                ns += 2
+        for k in range(4):
+            if active[k]:
+                sel[ns] = 8 + k
+                ns += 1
+        for c in range(12, 15):
+            sel[ns] = c
+            ns += 1
+        # the selected columns' DCT: dct @ X @ dct.T
+        for m in range(ns):
+            src = pix[sel[m]]
+            for u in range(8):
+                for v in range(8):
+                    tmp[u, v] = 0.0
+                for i in range(8):
+                    f = dct[u, i]
+                    for v in range(8):
+                        tmp[u, v] += f * src[i, v]
+            dst = co[m]
+            for u in range(8):
+                for v in range(8):
+                    dst[u, v] = 0.0
+                for j in range(8):
+                    f = tmp[u, j]
+                    for v in range(8):
+                        dst[u, v] += f * dct_t[j, v]
+        # the block's parameters: its corners and widths, then the six plane levels
+        nl = ns - 3
+        cc, ccx, ccy = co[nl], co[nl + 1], co[nl + 2]
+        cxn, cyn, ob = dct_xn[blk], dct_yn[blk], obs[blk]
+        for m in range(nl):
+            loc[m] = sel[m]
+            for u in range(8):
+                for v in range(8):
+                    arow[m, u, v] = co[m, u, v] * wq[u, v]
+        for m in range(6):
+            loc[nl + m] = 12 + m
+        for u in range(8):
+            for v in range(8):
+                wt = wq[u, v]
+                model = p[15] * one[u, v] + p[16] * cxn[u, v] + p[17] * cyn[u, v] \
+                    + (p[12] - p[15]) * cc[u, v] + (p[13] - p[16]) * ccx[u, v] \
+                    + (p[14] - p[17]) * ccy[u, v]
+                res[u, v] = (ob[u, v] - model) * wt
+                arow[nl, u, v] = cc[u, v] * wt
+                arow[nl + 1, u, v] = ccx[u, v] * wt
+                arow[nl + 2, u, v] = ccy[u, v] * wt
+                arow[nl + 3, u, v] = (one[u, v] - cc[u, v]) * wt
+                arow[nl + 4, u, v] = (cxn[u, v] - ccx[u, v]) * wt
+                arow[nl + 5, u, v] = (cyn[u, v] - ccy[u, v]) * wt
+        na = nl + 6
+        a64 = arow.reshape(18, 64)
+        r64 = res.reshape(64)
+        for m in range(na):
+            s = 0.0
+            for c in range(64):
+                s += a64[m, c] * r64[c]
+            atr[loc[m]] += s
+            for n in range(m, na):
+                s = 0.0
+                for c in range(64):
+                    s += a64[m, c] * a64[n, c]
+                ata[loc[m], loc[n]] += s
+    for m in range(18):
+        for n in range(m):
+            ata[m, n] = ata[n, m]
+    return ata, atr

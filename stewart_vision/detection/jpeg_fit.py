@@ -15,7 +15,8 @@ signed distance (px, positive inside) from side ``k`` (corner ``k`` to corner ``
 ``s_k`` that side's edge width, ``Phi`` the normal CDF, and the levels ``y_in`` and ``y_out``
 each a plane (uneven light, vignetting); 18 unknowns (the four corners, four widths, two planes),
 solved by Gauss-Newton from the edge fit's corners on the blocks an edge crosses (a pixel
-centre within 1 px of a side). Why and what it gains: docs/design/edge-fit.md.
+centre within 1 px of a side). Each step's normal equations are a compiled kernel
+(``edge_kernels.jpeg_normal_equations``). Why and what it gains: docs/design/edge-fit.md.
 
 :func:`quant_table` is libjpeg's (IJG) luma table at a quality, :func:`jpeg_quality` the
 quality an IJG encoder used for a JPEG, read back from the luma table of its DQT segment.
@@ -27,7 +28,8 @@ import math
 from typing import Optional
 
 import numpy as np
-from scipy.special import ndtr
+
+from stewart_vision.detection import edge_kernels
 
 __all__ = ['NOISE_SIGMA', 'jpeg_quality', 'quant_table', 'refine_corners']
 
@@ -39,7 +41,6 @@ _MAX_MOVE_PX = 0.5        # a refined corner this far from the edge fit's is not
 _BAND_PX = 1.0            # blocks with a pixel centre this close to a side are fitted
 _WIDTH0_PX = 0.45         # initial edge width (an area-sampled edge is ~0.3-0.5)
 _LUMA = np.array([0.299, 0.587, 0.114])
-_NPARAM = 18
 
 # libjpeg's (IJG, JPEG standard Annex K) luminance quantisation table, natural order.
 STD_LUMA_TABLE = np.array([
@@ -60,6 +61,9 @@ _ZIGZAG = np.array(sorted(range(64), key=lambda k: (
 # Orthonormal 8-point DCT-II: JPEG's coefficients of a block B are DCT @ B @ DCT.T.
 _DCT = np.array([[math.sqrt((1 if u == 0 else 2) / 8) * math.cos((2 * x + 1) * u * math.pi / 16)
                   for x in range(8)] for u in range(8)])
+_DCT.setflags(write=False)
+_COL = np.arange(8.0)[None, :]     # a block's pixel columns and rows from its corner
+_ROW = np.arange(8.0)[:, None]
 
 
 def quant_table(quality: int) -> np.ndarray:
@@ -118,76 +122,6 @@ def _blocks(a, by, bx):
     return a.reshape(a.shape[0] // 8, 8, a.shape[1] // 8, 8).transpose(0, 2, 1, 3)[by, bx]
 
 
-def _model(p, px, py, centre):
-    """The model luma at the points (px, py) and its derivatives (18, ...) by ``p``: the
-    corners' x, y, the four widths, then the inside and the outside level, each as a plane
-    (level at ``centre``, its slopes in x and y per 100 px)."""
-    c = p[:8].reshape(4, 2)
-    s = p[8:12]
-    xn, yn = (px - centre[0]) / 100.0, (py - centre[1]) / 100.0
-    y_in = p[12] + p[13] * xn + p[14] * yn
-    y_out = p[15] + p[16] * xn + p[17] * yn
-    cen = c.mean(axis=0)
-    phi, dens, dist, dd = [], [], [], []
-    for k in range(4):
-        a, b = c[k], c[(k + 1) % 4]
-        ex, ey = b[0] - a[0], b[1] - a[1]
-        n2 = ex * ex + ey * ey
-        length = math.sqrt(n2)
-        sign = 1.0 if ((cen[0] - a[0]) * ey - (cen[1] - a[1]) * ex) > 0 else -1.0
-        ux, uy = px - a[0], py - a[1]
-        cross = ux * ey - uy * ex
-        d = sign * cross / length
-        z = d / s[k]
-        phi.append(ndtr(z))
-        dens.append(np.exp(-0.5 * z * z) / (math.sqrt(2.0 * math.pi) * s[k]))
-        dist.append(d)
-        # d_k by a_x, a_y, b_x, b_y (d = sign * cross / |b - a|)
-        dd.append((sign * ((py - b[1]) / length + cross * ex / (n2 * length)),
-                   sign * ((b[0] - px) / length + cross * ey / (n2 * length)),
-                   sign * (-uy / length - cross * ex / (n2 * length)),
-                   sign * (ux / length - cross * ey / (n2 * length))))
-    cov = phi[0] * phi[1] * phi[2] * phi[3]
-    contrast = y_in - y_out
-    jac = np.zeros((_NPARAM,) + np.shape(px))
-    for k in range(4):
-        others = phi[(k + 1) % 4] * phi[(k + 2) % 4] * phi[(k + 3) % 4]
-        g = contrast * others * dens[k]                   # model by d_k
-        ia, ib = 2 * k, 2 * ((k + 1) % 4)
-        jac[ia] += g * dd[k][0]
-        jac[ia + 1] += g * dd[k][1]
-        jac[ib] += g * dd[k][2]
-        jac[ib + 1] += g * dd[k][3]
-        jac[8 + k] = -g * dist[k] / s[k]
-    jac[12], jac[13], jac[14] = cov, cov * xn, cov * yn
-    out = 1.0 - cov
-    jac[15], jac[16], jac[17] = out, out * xn, out * yn
-    return y_out + contrast * cov, jac
-
-
-def _levels(luma, corners):
-    """The median luma well inside (> 3 px) and just outside (3..8 px) the quadrilateral
-    ``corners`` (px of the patch ``luma``), and the signed distance (px, positive inside) of
-    every pixel of the patch from the quadrilateral's nearest side line; None when either
-    region is empty."""
-    yy, xx = np.mgrid[0:luma.shape[0], 0:luma.shape[1]]
-    c = np.asarray(corners, dtype=np.float64)
-    cen = c.mean(axis=0)
-    inside = np.full(xx.shape, np.inf)
-    for k in range(4):
-        a, b = c[k], c[(k + 1) % 4]
-        e = b - a
-        n = np.array([-e[1], e[0]]) / math.hypot(e[0], e[1])
-        if np.dot(cen - a, n) < 0:
-            n = -n
-        inside = np.minimum(inside, (xx - a[0]) * n[0] + (yy - a[1]) * n[1])
-    ring = luma[(inside < -3) & (inside > -8)]
-    core = luma[inside > 3]
-    if ring.size == 0 or core.size == 0:
-        return None
-    return float(np.median(core)), float(np.median(ring)), inside
-
-
 def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
                    sigma: float = NOISE_SIGMA) -> Optional[np.ndarray]:
     """The marker's corners (4, 2) refined by the quantisation-aware fit of the module doc,
@@ -210,33 +144,35 @@ def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
     y1 = int(math.ceil((raw[:, 1].max() + m) / 8)) * 8
     if x0 < 0 or y0 < 0 or x1 > W - W % 8 or y1 > H - H % 8:
         return None                   # partial blocks at the border: JPEG pads them
-    luma = image[y0:y1, x0:x1].astype(np.float64) @ _LUMA
-    got = _levels(luma, raw - (x0, y0))
-    if got is None:
+    luma = np.ascontiguousarray(image[y0:y1, x0:x1] @ _LUMA, dtype=np.float64)
+    y_in, y_out, near = edge_kernels.jpeg_levels(luma, raw - (x0, y0), _BAND_PX)
+    if not (math.isfinite(y_in) and math.isfinite(y_out)):
         return None
-    y_in, y_out, inside = got
     # the blocks that hold an edge: a pixel centre within _BAND_PX of a side
-    near = np.abs(inside) < _BAND_PX
-    nby, nbx = near.shape[0] // 8, near.shape[1] // 8
-    by, bx = np.nonzero(near.reshape(nby, 8, nbx, 8).any(axis=(1, 3)))
+    by, bx = np.nonzero(near)
     if by.size == 0:
         return None
-    yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
-    px, py = _blocks(xx, by, bx), _blocks(yy, by, bx)
+    obs = _DCT @ _blocks(luma, by, bx) @ _DCT.T
+    # the pixel centres, C-contiguous float64 (the one layout the kernel is compiled for)
+    px = np.ascontiguousarray(np.broadcast_to((bx * 8 + x0)[:, None, None] + _COL, obs.shape),
+                              dtype=np.float64)
+    py = np.ascontiguousarray(np.broadcast_to((by * 8 + y0)[:, None, None] + _ROW, obs.shape),
+                              dtype=np.float64)
     if lens is not None:
         und = np.asarray(lens.undistort_pixels(np.stack((px.ravel(), py.ravel()), 1)),
                          dtype=np.float64)
-        px, py = und[:, 0].reshape(px.shape), und[:, 1].reshape(py.shape)
-    obs = _DCT @ _blocks(luma, by, bx) @ _DCT.T
+        px = np.ascontiguousarray(und[:, 0].reshape(obs.shape))
+        py = np.ascontiguousarray(und[:, 1].reshape(obs.shape))
     w = 1.0 / np.sqrt(quant_table(quality) ** 2 / 12.0 + sigma ** 2)
     p = np.concatenate([c0.ravel(), np.full(4, _WIDTH0_PX), [y_in, 0, 0, y_out, 0, 0]])
     centre = c0.mean(axis=0)
+    dct_xn = _DCT @ ((px - centre[0]) / 100.0) @ _DCT.T
+    dct_yn = _DCT @ ((py - centre[1]) / 100.0) @ _DCT.T
     for _ in range(_ITERATIONS):
-        model, jac = _model(p, px, py, centre)
-        r = ((obs - _DCT @ model @ _DCT.T) * w).ravel()
-        a = ((_DCT @ jac @ _DCT.T) * w).reshape(_NPARAM, -1)
+        ata, atr = edge_kernels.jpeg_normal_equations(p, px, py, centre, obs, w, _DCT,
+                                                      dct_xn, dct_yn)
         try:
-            step = np.linalg.solve(a @ a.T, a @ r)
+            step = np.linalg.solve(ata, atr)
         except np.linalg.LinAlgError:
             return None
         if not np.all(np.isfinite(step)):

@@ -5,8 +5,9 @@ exact area coverage and put through OpenCV's (libjpeg's) encoder, and OpenCV's o
 import cv2
 import numpy as np
 import pytest
+from scipy.special import ndtr
 
-from stewart_vision.detection import jpeg_fit
+from stewart_vision.detection import edge_kernels, jpeg_fit
 from stewart_vision.detection.config import DetectorConfig
 from stewart_vision.detection.detector import detect_marker
 from stewart_vision.detection.synthetic import random_square, render_marker
@@ -37,18 +38,53 @@ def test_quality_of_what_is_no_jpeg_is_none():
         jpeg_fit.quant_table(0)
 
 
-def test_model_derivatives_match_finite_differences():
-    p = np.array([10.3, 12.1, 40.2, 14.7, 38.1, 44.9, 8.2, 41.3,
+def _model_coefficients(p, px, py, centre):
+    """jpeg_fit's model written out directly: the luma of the product of four blurred
+    half-planes between two level planes at the pixel centres, then each block's DCT."""
+    c = p[:8].reshape(4, 2)
+    cen = c.mean(axis=0)
+    xn, yn = (px - centre[0]) / 100.0, (py - centre[1]) / 100.0
+    cov = np.ones_like(px)
+    for k in range(4):
+        a, b = c[k], c[(k + 1) % 4]
+        e = b - a
+        n = np.array([-e[1], e[0]]) / np.hypot(*e)
+        if np.dot(cen - a, n) < 0:
+            n = -n
+        cov = cov * ndtr(((px - a[0]) * n[0] + (py - a[1]) * n[1]) / p[8 + k])
+    y_in = p[12] + p[13] * xn + p[14] * yn
+    y_out = p[15] + p[16] * xn + p[17] * yn
+    return jpeg_fit._DCT @ (y_out + (y_in - y_out) * cov) @ jpeg_fit._DCT.T
+
+
+def test_normal_equations_match_finite_differences_of_the_model():
+    # a 40 px square over 7x7 blocks, one of them bent by a lens (pixel centres off the grid)
+    p = np.array([10.3, 12.1, 50.2, 14.7, 48.1, 52.9, 8.2, 50.3,
                   0.5, 0.6, 0.4, 0.45, 60.0, 3.0, -2.0, 200.0, 1.0, 4.0])
     yy, xx = np.mgrid[0:56, 0:56].astype(float)
-    centre = np.array([25.0, 28.0])
-    model, jac = jpeg_fit._model(p, xx, yy, centre)
+    blocks = lambda a: a.reshape(7, 8, 7, 8).transpose(0, 2, 1, 3).reshape(49, 8, 8)  # noqa
+    px, py = blocks(xx), blocks(yy)
+    px[3] += 0.3 * np.sin(py[3])
+    centre = np.array([29.0, 31.0])
+    w = 1.0 / np.sqrt(jpeg_fit.quant_table(60) ** 2 / 12.0 + 4.0)
+    obs = _model_coefficients(p, px, py, centre) + np.random.default_rng(0).normal(
+        0.0, 5.0, (49, 8, 8))
+    dct_xn = jpeg_fit._DCT @ ((px - centre[0]) / 100.0) @ jpeg_fit._DCT.T
+    dct_yn = jpeg_fit._DCT @ ((py - centre[1]) / 100.0) @ jpeg_fit._DCT.T
+    ata, atr = edge_kernels.jpeg_normal_equations(p, px, py, centre, obs, w, jpeg_fit._DCT,
+                                                  dct_xn, dct_yn)
+    jac = []
     for i in range(p.size):
-        h = 1e-6
-        q = p.copy()
-        q[i] += h
-        numeric = (jpeg_fit._model(q, xx, yy, centre)[0] - model) / h
-        assert np.abs(numeric - jac[i]).max() < 1e-3 * max(1.0, np.abs(jac[i]).max()), i
+        h = 1e-5
+        hi, lo = p.copy(), p.copy()
+        hi[i] += h
+        lo[i] -= h
+        jac.append(((_model_coefficients(hi, px, py, centre)
+                     - _model_coefficients(lo, px, py, centre)) / (2 * h) * w).ravel())
+    jac = np.array(jac)
+    r = ((obs - _model_coefficients(p, px, py, centre)) * w).ravel()
+    np.testing.assert_allclose(ata, jac @ jac.T, rtol=1e-5, atol=1e-6 * np.abs(ata).max())
+    np.testing.assert_allclose(atr, jac @ r, rtol=1e-5, atol=1e-6 * np.abs(atr).max())
 
 
 def _corner_rms(detected, truth):
