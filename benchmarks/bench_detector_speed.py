@@ -160,6 +160,7 @@ def main(argv=None):
         f.copy()
     c2f = lambda x: detect_marker(x, cfg)                  # noqa: E731
     full = lambda x: detect_marker(x, full_cfg)            # noqa: E731
+    told = lambda x: detect_marker(x, jpeg_cfg)            # noqa: E731
     # Each method runs on a block of consecutive frames (as in a per-camera loop); the blocks
     # of all methods alternate so that machine load drifts affect them alike.
     block = 50
@@ -190,7 +191,7 @@ def main(argv=None):
             dt, edge = timed(c2f, jpeg_frames[i])
             times['mjpeg_edge'].append(dt)
             found['mjpeg_edge'] += edge.found
-            dt, det = timed(detect_marker, jpeg_frames[i], jpeg_cfg)
+            dt, det = timed(told, jpeg_frames[i])
             times['mjpeg_fit'].append(dt)
             found['mjpeg_fit'] += det.found
             refined += bool(edge.found and det.found

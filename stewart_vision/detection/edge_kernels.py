@@ -471,13 +471,19 @@ _SQRT2PI = math.sqrt(2.0 * math.pi)
 
 
 @numba.njit(cache=True, nogil=True)
-def jpeg_levels(luma, corners, band):
-    """(inside level, outside level, near) of the quadrilateral ``corners`` (4, 2) (px of the
-    patch ``luma`` (H, W), H and W multiples of 8): the medians of the luma well inside (> 3 px)
-    and just outside (3..8 px) by the signed distance from the nearest side line, NaN when a
-    region is empty; ``near`` (H/8, W/8): the 8x8 blocks with a pixel centre within ``band``
-    px of a side line."""
-    h, w = luma.shape
+def jpeg_levels(img, x0, y0, x1, y1, corners, band):
+    """(luma, inside level, outside level, near) of the patch [y0:y1, x0:x1] of the RGB image
+    ``img`` (x1 - x0 and y1 - y0 multiples of 8): its luma (BT.601, JPEG's Y) as float64;
+    the medians of that luma well inside (> 3 px) and just outside (3..8 px) the
+    quadrilateral ``corners`` (4, 2) (px of the patch) by the signed distance from the
+    nearest side line, NaN when a region is empty; ``near`` (H/8, W/8): the patch's 8x8 blocks
+    with a pixel centre within ``band`` px of a side line."""
+    h, w = y1 - y0, x1 - x0
+    luma = np.empty((h, w))
+    for y in range(h):
+        for x in range(w):
+            luma[y, x] = 0.299 * img[y0 + y, x0 + x, 0] + 0.587 * img[y0 + y, x0 + x, 1] \
+                + 0.114 * img[y0 + y, x0 + x, 2]
     cx = (corners[0, 0] + corners[1, 0] + corners[2, 0] + corners[3, 0]) / 4.0
     cy = (corners[0, 1] + corners[1, 1] + corners[2, 1] + corners[3, 1]) / 4.0
     nrm = np.empty((4, 2))
@@ -510,8 +516,8 @@ def jpeg_levels(luma, corners, band):
             if abs(inside) < band:
                 near[y // 8, x // 8] = True
     if nc == 0 or nr == 0:
-        return np.nan, np.nan, near
-    return np.median(core[:nc]), np.median(ring[:nr]), near
+        return luma, np.nan, np.nan, near
+    return luma, np.median(core[:nc]), np.median(ring[:nr]), near
 
 
 # A pixel farther than this many edge widths from a side line takes that side as a step:

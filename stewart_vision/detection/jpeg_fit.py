@@ -40,7 +40,6 @@ _CONVERGED_PX = 1e-4      # largest corner step that ends the iteration
 _MAX_MOVE_PX = 0.5        # a refined corner this far from the edge fit's is not trusted
 _BAND_PX = 1.0            # blocks with a pixel centre this close to a side are fitted
 _WIDTH0_PX = 0.45         # initial edge width (an area-sampled edge is ~0.3-0.5)
-_LUMA = np.array([0.299, 0.587, 0.114])
 
 # libjpeg's (IJG, JPEG standard Annex K) luminance quantisation table, natural order.
 STD_LUMA_TABLE = np.array([
@@ -144,8 +143,13 @@ def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
     y1 = int(math.ceil((raw[:, 1].max() + m) / 8)) * 8
     if x0 < 0 or y0 < 0 or x1 > W - W % 8 or y1 > H - H % 8:
         return None                   # partial blocks at the border: JPEG pads them
-    luma = np.ascontiguousarray(image[y0:y1, x0:x1] @ _LUMA, dtype=np.float64)
-    y_in, y_out, near = edge_kernels.jpeg_levels(luma, raw - (x0, y0), _BAND_PX)
+    if not image.flags.c_contiguous:        # the one image type the kernels see (detector's
+        image = np.ascontiguousarray(image)    # kernel_layout): read-only C-contiguous uint8
+    if image.flags.writeable:
+        image = image.view()
+        image.flags.writeable = False
+    luma, y_in, y_out, near = edge_kernels.jpeg_levels(image, x0, y0, x1, y1, raw - (x0, y0),
+                                                       _BAND_PX)
     if not (math.isfinite(y_in) and math.isfinite(y_out)):
         return None
     # the blocks that hold an edge: a pixel centre within _BAND_PX of a side
