@@ -220,7 +220,7 @@ GROUPS = {
     'detector': (('detection/edge_kernels.py', 'detection/detector.py', 'detection/config.py',
                   'detection/coarse.py', 'detection/outline.py', 'detection/edge_fit.py',
                   'detection/tracker.py', 'detection/jpeg_fit.py'),
-                 'the detector kernels', 10.0),
+                 'the detector kernels', 20.0),
     'estimator': (('estimation/multiview_kernels.py',), 'the estimator kernels', 30.0),
 }
 
