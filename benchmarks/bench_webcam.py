@@ -56,8 +56,12 @@ def blur(img):
     return cv2.blur(img, (5, 1))
 
 
+# The cast and the vignetting round to the nearest grey level, as a camera's gain stage does:
+# truncating (astype alone) would take 0.5 grey levels off on average, unevenly (the plate's and
+# the marker's flat levels lose their own fractions, the edge pixels about 0.5), a bias no
+# camera has (docs/design/edge-fit.md).
 def cast(img):
-    return np.clip(img * np.array([1.08, 1.0, 0.9]), 0, 255).astype(np.uint8)
+    return np.clip(np.rint(img * np.array([1.08, 1.0, 0.9])), 0, 255).astype(np.uint8)
 
 
 @functools.lru_cache(maxsize=4)
@@ -68,7 +72,7 @@ def _vignette_gain(h, w):
 
 
 def vignette(img):
-    return np.clip(img * _vignette_gain(*img.shape[:2]), 0, 255).astype(np.uint8)
+    return np.clip(np.rint(img * _vignette_gain(*img.shape[:2])), 0, 255).astype(np.uint8)
 
 
 # name: (effect, the JPEG quality the detector is told: detector.jpeg_quality)
