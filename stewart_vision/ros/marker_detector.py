@@ -123,8 +123,8 @@ class MarkerDetectorNode(BaseNode):
             else:
                 topics.subscribe(self, topics.FRAME, f'{cam}/image_raw', qos, on_image,
                                  on_error)
-            self.create_subscription(CameraInfo, f'{cam}/camera_info',
-                                     lambda m, c=cam: self._on_info(c, m), qos)
+            topics.subscribe(self, topics.CAMERA_INFO, f'{cam}/camera_info', qos,
+                             lambda m, c=cam: self._on_info(c, m))
         self.diagnostics = Updater(self)
         for cam in self.cameras:
             self.diagnostics.add(cam, lambda now, c=cam: self._camera_status(c, now))

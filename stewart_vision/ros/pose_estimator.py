@@ -126,8 +126,8 @@ class PoseEstimatorNode(BaseNode):
         for cam in self.cameras:
             topics.subscribe(self, topics.MARKER, f'{cam}/marker', RESULT_QOS,
                              lambda m, c=cam: self._on_marker(c, m))
-            self.create_subscription(CameraInfo, f'{cam}/camera_info',
-                                     lambda m, c=cam: self._on_info(c, m), SENSOR_QOS)
+            topics.subscribe(self, topics.CAMERA_INFO, f'{cam}/camera_info', SENSOR_QOS,
+                             lambda m, c=cam: self._on_info(c, m))
             if self.fixed_poses is None:
                 self.create_subscription(
                     PoseStamped, f'{cam}/camera_pose',
