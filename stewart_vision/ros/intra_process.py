@@ -17,17 +17,22 @@ it, never patched afterwards:
   that raises ValueError is counted in ``bad`` and goes to ``on_error(header, exc)`` instead,
   by default a warning at most every 5 s: it is skipped). In-process items are
   queued (bounded by the subscription's KEEP_LAST depth, the oldest dropped and counted) and
-  delivered on the subscriber's executor through a guard condition, never on the publisher's
-  thread. Every in-process item is delivered. While the topic has an in-process publisher, a
-  DDS message whose header (stamp and frame_id) is that of an in-process item delivered
-  recently, or waiting in the queue, is dropped, so a message that came both ways is
-  delivered once, as the in-process item.
+  delivered on the subscriber's executor, never on the publisher's thread: woken through a
+  guard condition of the node, or, once :meth:`Hub.wake_with` gave the node a task
+  submitter (an executor without guard conditions, rclpy's EventsExecutor), through a task
+  on that executor. Every in-process item is delivered. While the topic has an in-process
+  publisher, a DDS message whose header (stamp and frame_id) is that of an in-process item
+  delivered recently, or waiting in the queue, is dropped, so a message that came both ways
+  is delivered once, as the in-process item.
 * :meth:`Hub.polled` registers a :class:`PolledSubscription`: no DDS side and no wake; a
   publisher only queues ``(item, monotonic time of the hand-over)``, and ``drain()`` delivers
   them on the calling thread; ``notify()``, if given, runs on the publisher's thread after its
   DDS publish. Use it only where :meth:`Hub.has_publisher` says a publisher exists.
 * :meth:`Hub.forget_node` drops a node's endpoints from the registry (BaseNode.destroy_node
   calls it).
+* :meth:`Hub.wake_with` makes a node's subscriptions wake its executor with a task instead
+  of a guard condition (their guard conditions are destroyed: an executor without guard
+  conditions refuses a node that has any).
 
 Items are shared, not copied: a publisher must not change an array it has published
 (:func:`readonly` makes the view that travels). ``set_enabled(False)``, or
@@ -166,9 +171,14 @@ class Subscription:
         self.recent: collections.deque = collections.deque(maxlen=_RECENT_STAMPS)
         self.delivered = self.dropped = self.duplicates = self.bad = 0
         self.guard = None
+        self._submit = None
         if _ENABLED:
-            self.guard = node.create_guard_condition(
-                self._drain, callback_group=self.dds_subscription.callback_group)
+            submit = hub._submitters.get(node)
+            if submit is None:
+                self.guard = node.create_guard_condition(
+                    self._drain, callback_group=self.dds_subscription.callback_group)
+            else:
+                self._submit = submit
             hub._register(node, self)
 
     def offer(self, item) -> None:
@@ -176,10 +186,26 @@ class Subscription:
         if len(self.queue) == self.queue.maxlen:
             self.dropped += 1
         self.queue.append(item)
+        self._wake()
+
+    def _wake(self) -> None:
         try:
-            self.guard.trigger()
+            if self._submit is not None:
+                self._submit(self._drain)
+            else:
+                self.guard.trigger()
         except Exception:  # noqa: BLE001 - the node was destroyed: forget it
             self.hub._forget(self)
+
+    def _use_submitter(self, node, submit) -> None:
+        """Wake with ``submit(self._drain)`` from now on (the guard condition goes), and at
+        once when items wait."""
+        if self.guard is not None:
+            node.destroy_guard_condition(self.guard)
+            self.guard = None
+        self._submit = submit
+        if self.queue:
+            self._wake()
 
     def _drain(self) -> None:
         while True:
@@ -260,6 +286,9 @@ class Hub:
         self._publishers: dict[str, int] = {}
         # node -> its publishers and subscriptions (a collected node's entry goes with it)
         self._by_node: 'weakref.WeakKeyDictionary[Any, list]' = weakref.WeakKeyDictionary()
+        # node -> submit(callable): a task on the executor spinning it (wake_with)
+        self._submitters: 'weakref.WeakKeyDictionary[Any, Callable]' = \
+            weakref.WeakKeyDictionary()
 
     def publisher(self, node, msg_type, topic: str, qos,
                   to_msg: Callable[[Any], Any] = lambda msg: msg) -> Publisher:
@@ -312,10 +341,22 @@ class Hub:
                 node.destroy_guard_condition(sub.guard)
             node.destroy_subscription(sub.dds_subscription)
 
+    def wake_with(self, node, submit: Callable[[Callable[[], None]], Any]) -> None:
+        """Wake ``node``'s subscriptions, present and later ones, with ``submit(drain)`` (a
+        thread-safe executor's ``create_task``) instead of guard conditions, whose guard
+        conditions are destroyed; queued items are submitted at once. Call it before the node
+        spins on an executor that refuses guard conditions, and again for a new executor."""
+        with self._lock:
+            self._submitters[node] = submit
+            subs = [e for e in self._by_node.get(node, []) if isinstance(e, Subscription)]
+        for sub in subs:
+            sub._use_submitter(node, submit)
+
     def forget_node(self, node) -> None:
         """Forget everything ``node`` registered."""
         with self._lock:
             entries = self._by_node.pop(node, [])
+            self._submitters.pop(node, None)
         for entry in entries:
             if isinstance(entry, Publisher):
                 with self._lock:

@@ -1,20 +1,32 @@
 """Each node on an executor thread of its own: the pipeline's threading model, in one place.
 
 :class:`NodeThreads` is what ``pipeline``, the benchmarks' graphs and the node tests run: one
-SingleThreadedExecutor per node (so a slow callback of one node never delays another's), each
-spinning on a daemon thread named after its node. A shutdown (a signal, the end of a run) ends
-a thread quietly; any other error while the context is up is printed once and kept in
-``errors``, so the caller can stop and report it.
+executor per node (so a slow callback of one node never delays another's), each spinning on a
+daemon thread named after its node. A shutdown (a signal, the end of a run) ends a thread
+quietly; any other error while the context is up is printed once and kept in ``errors``, so
+the caller can stop and report it.
+
+The executor (``executor=``, else ``STEWART_VISION_EXECUTOR``, else ``events``; why:
+docs/design/executors.md):
+
+* ``events``: rclpy's EventsExecutor (``rclpy.experimental``, C++): each subscription and
+  timer calls back from its own event, so a wake costs no wait set built in Python. It has
+  no guard conditions: the in-process hub wakes the node with a task on it instead
+  (:meth:`~stewart_vision.ros.intra_process.Hub.wake_with`), and a node given to it must
+  have no guard condition of its own. It ignores callback groups (one thread per node
+  needs none).
+* ``single``: rclpy's SingleThreadedExecutor, which rebuilds its wait set from every entity
+  of the node, in Python, on each wake.
 
 Stopping: rclpy's ``Executor.shutdown`` (Jazzy) does not wait for the callback in flight,
 although its docstring says it does: it destroys the executor's guard condition at once, and
 a handler already made then fails with ``InvalidHandle`` (CI saw ``pipeline`` exit 1 so). So
 no other thread calls it here. :meth:`NodeThreads.stop` sets each thread's stop flag and
-triggers a guard condition of the thread's node, which wakes its executor; the thread leaves
-its loop after the callback in flight and shuts its executor down itself. Then the nodes are
-destroyed, each only once its thread has ended: a callback still running at the deadline
-keeps its node (and stop says so), since destroying a node under a running callback fails
-that callback.
+wakes its executor (a guard condition of the thread's node, or with ``events`` a task on the
+executor); the thread leaves its loop after the callback in flight and shuts its executor
+down itself. Then the nodes are destroyed, each only once its thread has ended: a callback
+still running at the deadline keeps its node (and stop says so), since destroying a node
+under a running callback fails that callback.
 """
 
 from __future__ import annotations
@@ -25,23 +37,63 @@ import threading
 import time
 
 STOP_TIMEOUT_S = 5.0    # how long stop() waits for the callbacks in flight, all threads together
+EXECUTOR_ENV = 'STEWART_VISION_EXECUTOR'
+EXECUTORS = ('events', 'single')
+DEFAULT_EXECUTOR = 'events'
+# The EventsExecutor's spin_once always gets a timeout: in rclpy 7.1.5 one without a timeout
+# never returns, and a create_task from another thread meanwhile hangs that thread.
+EVENTS_POLL_S = 1.0
+
+
+def executor_kind(kind: str | None = None) -> str:
+    """``kind``, else ``$STEWART_VISION_EXECUTOR``, else ``events``; ValueError naming the
+    choices for another value."""
+    chosen = kind or os.environ.get(EXECUTOR_ENV, '') or DEFAULT_EXECUTOR
+    if chosen not in EXECUTORS:
+        where = 'executor' if kind else EXECUTOR_ENV
+        raise ValueError(f'{where}={chosen!r}: choose one of {", ".join(EXECUTORS)}')
+    return chosen
+
+
+def _noop() -> None:
+    pass
+
+
+def _events_executor(context):
+    """rclpy's EventsExecutor on ``context``. Its constructor enables faulthandler on
+    sys.stderr, which fails where that has no file descriptor (a captured stream): the
+    process's own stderr is used then."""
+    from rclpy.experimental import EventsExecutor
+    try:
+        sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        saved, sys.stderr = sys.stderr, sys.__stderr__
+        try:
+            return EventsExecutor(context=context)
+        finally:
+            sys.stderr = saved
+    return EventsExecutor(context=context)
 
 
 class NodeThreads:
-    """Spins ``nodes`` on executor threads of their own (see the module doc)."""
+    """Spins ``nodes`` on executor threads of their own (see the module doc); ``executor``:
+    ``events`` or ``single`` (default: :func:`executor_kind`)."""
 
-    def __init__(self, nodes, context=None):
+    def __init__(self, nodes, context=None, executor: str | None = None):
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         self.nodes = list(nodes)
         self.context = context
+        self.executor = executor_kind(executor)
         self.errors: list[str] = []
         n = len(self.nodes)
         self.threads: list = [None] * n
+        self._executors: list = [None] * n
+        self._failed: list = [None] * n     # an error a task raised, raised again by _spin
         self._stop_flags = [threading.Event() for _ in range(n)]
-        # The wake of each node's thread: a guard condition of the node, so it lives as long
-        # as the node (the executor's own guard is what shutdown destroys too early), in a
-        # group of its own (never left out of the wait set while another callback runs).
-        self._wakes = [node.create_guard_condition(
+        # The wake of each node's thread (single): a guard condition of the node, so it lives
+        # as long as the node (the executor's own guard is what shutdown destroys too early),
+        # in a group of its own (never left out of the wait set while another callback runs).
+        self._wakes = [None if self.executor == 'events' else node.create_guard_condition(
             lambda: None, callback_group=MutuallyExclusiveCallbackGroup())
             for node in self.nodes]
         for i in range(n):              # every executor first: a failure starts no thread
@@ -49,13 +101,36 @@ class NodeThreads:
         for t in self.threads:
             t.start()
 
+    def _new_executor(self, i: int, node):
+        if self.executor == 'events':
+            from stewart_vision.ros import intra_process
+            ex = _events_executor(self.context)
+            intra_process.hub(node.context).wake_with(node, self._submitter(i, ex))
+        else:
+            from rclpy.executors import SingleThreadedExecutor
+            ex = SingleThreadedExecutor(context=self.context)
+        ex.add_node(node)
+        return ex
+
+    def _submitter(self, i: int, executor):
+        """``submit(fn)``: ``fn`` as a task on node ``i``'s executor. What it raises is kept
+        and raised again on the node's thread once spin_once returns (rclpy 7.1.5's
+        EventsExecutor crashes the process on a task that raises)."""
+        def submit(fn):
+            def task():
+                try:
+                    fn()
+                except BaseException as exc:  # noqa: BLE001 - raised again by _spin
+                    self._failed[i] = exc
+            return executor.create_task(task)
+        return submit
+
     def _prepare(self, i: int) -> None:
-        from rclpy.executors import SingleThreadedExecutor
-        ex = SingleThreadedExecutor(context=self.context)
-        ex.add_node(self.nodes[i])
+        self._failed[i] = None
+        self._executors[i] = ex = self._new_executor(i, self.nodes[i])
         self._stop_flags[i] = stop = threading.Event()
         self.threads[i] = threading.Thread(target=self._spin,
-                                           args=(ex, self.nodes[i].get_name(), stop),
+                                           args=(i, ex, self.nodes[i].get_name(), stop),
                                            name=self.nodes[i].get_name(), daemon=True)
 
     def start_node(self, i: int) -> None:
@@ -65,11 +140,14 @@ class NodeThreads:
         self._prepare(i)
         self.threads[i].start()
 
-    def _spin(self, executor, name: str, stop: threading.Event) -> None:
+    def _spin(self, i: int, executor, name: str, stop: threading.Event) -> None:
         from rclpy.executors import ExternalShutdownException
+        poll_s = EVENTS_POLL_S if self.executor == 'events' else None
         try:
             while not stop.is_set() and executor.context.ok():
-                executor.spin_once()
+                executor.spin_once(timeout_sec=poll_s)
+                if self._failed[i] is not None:
+                    raise self._failed[i]
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception as exc:  # noqa: BLE001 - reported, and the caller stops
@@ -98,7 +176,10 @@ class NodeThreads:
     def _request_stop(self, i: int) -> None:
         self._stop_flags[i].set()
         try:
-            self._wakes[i].trigger()
+            if self._wakes[i] is None:
+                self._executors[i].create_task(_noop)   # spin_once returns after a task
+            else:
+                self._wakes[i].trigger()
         except Exception:  # noqa: BLE001 - the node is already destroyed: nothing spins it
             pass
 

@@ -1,4 +1,5 @@
-"""NodeThreads, the threading model of ``pipeline``: stopping it while callbacks are in flight.
+"""NodeThreads, the threading model of ``pipeline``: stopping it while callbacks are in flight,
+with either executor, and in-process delivery on the EventsExecutor (no guard conditions).
 
 The fault (CI, test_bags' session; reproduced locally under load): ``pipeline --duration`` ended
 with "node camera_a stopped: InvalidHandle('cannot use Destroyable because destruction was
@@ -15,9 +16,13 @@ import time
 import pytest
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from std_msgs.msg import Empty
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Empty, Header
 
-from stewart_vision.ros.spinning import NodeThreads
+from stewart_vision.ros import topics
+from stewart_vision.ros.conversions import ns_to_stamp, stamp_to_ns
+from stewart_vision.ros.qos import RESULT_QOS
+from stewart_vision.ros.spinning import EXECUTORS, NodeThreads, executor_kind
 
 
 class SlowToBegin(MutuallyExclusiveCallbackGroup):
@@ -34,26 +39,29 @@ class SlowToBegin(MutuallyExclusiveCallbackGroup):
         return super().beginning_execution(entity)
 
 
-def test_stopping_while_a_handler_is_in_flight_is_no_error(ros_context):
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_stopping_while_a_handler_is_in_flight_is_no_error(ros_context, executor):
     for round_ in range(3):
         nodes = [Node(f'busy_{round_}_{i}', context=ros_context) for i in range(2)]
         groups = [SlowToBegin() for _ in nodes]
         for node, group in zip(nodes, groups):
             node.create_timer(0.001, lambda: None, callback_group=group)
-        spin = NodeThreads(nodes, ros_context)
-        assert all(g.begun.wait(5.0) for g in groups)    # handlers are in flight from now on
+        spin = NodeThreads(nodes, ros_context, executor)
+        if executor == 'single':        # (the EventsExecutor ignores callback groups)
+            assert all(g.begun.wait(5.0) for g in groups)    # handlers are in flight from now
         time.sleep(0.02)
         spin.stop()
         assert spin.errors == [], spin.errors
         assert not any(t.is_alive() for t in spin.threads)
 
 
-def test_a_node_can_be_stopped_alone_and_spun_again(ros_context):
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_a_node_can_be_stopped_alone_and_spun_again(ros_context, executor):
     ticks = {'a': 0, 'b': 0}
-    nodes = [Node(f'one_{k}', context=ros_context) for k in ticks]
+    nodes = [Node(f'one_{k}_{executor}', context=ros_context) for k in ticks]
     for k, node in zip(ticks, nodes):
         node.create_timer(0.01, lambda k=k: ticks.__setitem__(k, ticks[k] + 1))
-    spin = NodeThreads(nodes, ros_context)
+    spin = NodeThreads(nodes, ros_context, executor)
     try:
         assert spin.wait_for(lambda: min(ticks.values()) >= 5, 5.0)
         assert spin.stop_node(0)
@@ -72,12 +80,13 @@ def test_a_node_can_be_stopped_alone_and_spun_again(ros_context):
     assert spin.errors == []
 
 
+@pytest.mark.parametrize('executor', EXECUTORS)
 def test_a_callback_that_outlasts_the_stop_is_left_running_not_destroyed_under_it(
-        ros_context, capsys):
+        ros_context, capsys, executor):
     """A callback still running at the stop's deadline keeps its node (destroying the node
     under it would fail the callback with InvalidHandle); stop says so and returns."""
     started, release = threading.Event(), threading.Event()
-    node = Node('stuck', context=ros_context)
+    node = Node(f'stuck_{executor}', context=ros_context)
     pub = node.create_publisher(Empty, 'x', 1)
     published = []
 
@@ -88,7 +97,7 @@ def test_a_callback_that_outlasts_the_stop_is_left_running_not_destroyed_under_i
             published.append(True)
 
     node.create_timer(0.01, stuck)
-    spin = NodeThreads([node], ros_context)
+    spin = NodeThreads([node], ros_context, executor)
     assert started.wait(5.0)
     t0 = time.monotonic()
     spin.stop(timeout_s=0.5)
@@ -98,3 +107,104 @@ def test_a_callback_that_outlasts_the_stop_is_left_running_not_destroyed_under_i
     spin.threads[0].join(2.0)
     assert published == [True] and spin.errors == []
     node.destroy_node()
+
+
+def test_the_executor_is_events_unless_chosen_otherwise(monkeypatch):
+    monkeypatch.delenv('STEWART_VISION_EXECUTOR', raising=False)
+    assert executor_kind() == 'events'
+    monkeypatch.setenv('STEWART_VISION_EXECUTOR', 'single')
+    assert executor_kind() == 'single'
+    assert executor_kind('events') == 'events'          # the argument wins
+    monkeypatch.setenv('STEWART_VISION_EXECUTOR', 'multi')
+    with pytest.raises(ValueError, match='STEWART_VISION_EXECUTOR.*events, single'):
+        executor_kind()
+
+
+def _talker_and_listener(ros_context, name):
+    talker = Node(f'talker_{name}', context=ros_context)
+    listener = Node(f'listener_{name}', context=ros_context)
+    pub = topics.publisher(talker, topics.LEGS, f'/{name}/legs', RESULT_QOS)
+    return talker, listener, pub
+
+
+def _legs(i):
+    return topics.LegLengths(Header(stamp=ns_to_stamp(1_000_000_000 + i)), (), ())
+
+
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_every_in_process_item_is_delivered_in_order_by_either_executor(ros_context, executor):
+    """The same hand-overs on both executors; on the EventsExecutor the listener has no guard
+    condition (it would refuse the node) and is woken by tasks, its subscription made before
+    the spinning began or while it spins."""
+    talker, listener, pub = _talker_and_listener(ros_context, f'order_{executor}')
+    got, later = [], []
+    sub = topics.subscribe(listener, topics.LEGS, f'/order_{executor}/legs', RESULT_QOS,
+                           lambda item: got.append(stamp_to_ns(item.header.stamp)))
+    spin = NodeThreads([talker, listener], ros_context, executor)
+    try:
+        late = topics.subscribe(listener, topics.LEGS, f'/order_{executor}/legs', RESULT_QOS,
+                                lambda item: later.append(stamp_to_ns(item.header.stamp)))
+        if executor == 'events':
+            assert list(listener.guards) == []
+            assert sub.guard is None and late.guard is None
+        else:
+            assert sub.guard is not None
+        for i in range(50):
+            pub.publish(_legs(i))
+            time.sleep(0.002)
+        want = [1_000_000_000 + i for i in range(50)]
+        done = spin.wait_for(lambda: len(got) == 50 and len(later) == 50, 5.0)
+        assert done, (len(got), len(later))
+        assert got == want and later == want
+        assert sub.dropped == 0 and spin.errors == []
+    finally:
+        spin.stop()
+    assert not any(t.is_alive() for t in spin.threads)
+
+
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_a_slow_listener_gets_the_newest_items_on_either_executor(ros_context, executor):
+    """Latest values, not a backlog: while the callback is busy, the queue keeps the newest
+    ``depth`` items and counts the rest as dropped."""
+    talker, listener, pub = _talker_and_listener(ros_context, f'slow_{executor}')
+    qos = QoSProfile(depth=2, reliability=RESULT_QOS.reliability,
+                     durability=RESULT_QOS.durability)
+    busy, release, got = threading.Event(), threading.Event(), []
+
+    def callback(item):
+        got.append(stamp_to_ns(item.header.stamp) - 1_000_000_000)
+        if len(got) == 1:
+            busy.set()
+            release.wait(5.0)
+    sub = topics.subscribe(listener, topics.LEGS, f'/slow_{executor}/legs', qos, callback)
+    spin = NodeThreads([talker, listener], ros_context, executor)
+    try:
+        pub.publish(_legs(0))
+        assert busy.wait(5.0)
+        for i in range(1, 8):
+            pub.publish(_legs(i))
+        release.set()
+        assert spin.wait_for(lambda: len(got) == 3, 5.0), got
+        time.sleep(0.1)
+        assert got == [0, 6, 7] and sub.dropped == 5
+    finally:
+        release.set()
+        spin.stop()
+
+
+def test_a_callback_error_on_the_events_executor_stops_its_thread_and_is_kept(
+        ros_context, capsys):
+    talker, listener, pub = _talker_and_listener(ros_context, 'error')
+
+    def fails(item):
+        raise RuntimeError('broken callback')
+    topics.subscribe(listener, topics.LEGS, '/error/legs', RESULT_QOS, fails)
+    spin = NodeThreads([talker, listener], ros_context, 'events')
+    try:
+        pub.publish(_legs(0))
+        assert spin.wait_for(lambda: spin.errors, 5.0)
+        assert 'broken callback' in spin.errors[0] and not spin.threads[1].is_alive()
+        assert spin.threads[0].is_alive()
+    finally:
+        spin.stop()
+    assert 'node listener_error stopped' in capsys.readouterr().err
