@@ -30,9 +30,11 @@ it, never patched afterwards:
   DDS publish. Use it only where :meth:`Hub.has_publisher` says a publisher exists.
 * :meth:`Hub.forget_node` drops a node's endpoints from the registry (BaseNode.destroy_node
   calls it).
-* :meth:`Hub.wake_with` makes a node's subscriptions wake its executor with a task instead
-  of a guard condition (their guard conditions are destroyed: an executor without guard
-  conditions refuses a node that has any).
+* :meth:`Hub.wake` gives a node a :class:`Wake`: ``trigger()`` from any thread runs a callback
+  on the node's executor (a capture thread's new frame), as the subscriptions are woken.
+* :meth:`Hub.wake_with` makes a node's subscriptions and wakes wake its executor with a task
+  instead of a guard condition (their guard conditions are destroyed: an executor without
+  guard conditions refuses a node that has any).
 
 Items are shared, not copied: a publisher must not change an array it has published
 (:func:`readonly` makes the view that travels). ``set_enabled(False)``, or
@@ -149,6 +151,38 @@ class Publisher:
         self.dds += 1
 
 
+class Wake:
+    """``trigger()``, from any thread, runs ``callback`` on the node's executor: through a guard
+    condition of the node, or, once the hub has a task submitter for the node
+    (:meth:`Hub.wake_with`), as a task."""
+
+    def __init__(self, hub: 'Hub', node, callback, callback_group=None):
+        self.hub = hub
+        self.callback = callback
+        self.guard = None
+        self._submit = hub._submitters.get(node)
+        if self._submit is None:
+            self.guard = node.create_guard_condition(callback, callback_group=callback_group)
+
+    def trigger(self) -> None:
+        if self._submit is not None:
+            self._submit(self.callback)
+        else:
+            self.guard.trigger()
+
+    def use(self, node, submit) -> None:
+        """Trigger with ``submit(callback)`` from now on; the guard condition is destroyed."""
+        if self.guard is not None:
+            node.destroy_guard_condition(self.guard)
+            self.guard = None
+        self._submit = submit
+
+    def close(self, node) -> None:
+        if self.guard is not None:
+            node.destroy_guard_condition(self.guard)
+            self.guard = None
+
+
 class Subscription:
     """A DDS subscription whose callback also receives in-process hand-overs (see the module
     doc); ``delivered``, ``dropped`` (queue overflow), ``duplicates`` (DDS copies of
@@ -170,16 +204,15 @@ class Subscription:
         self.queue: collections.deque = collections.deque(maxlen=_depth(self.qos))
         self.recent: collections.deque = collections.deque(maxlen=_RECENT_STAMPS)
         self.delivered = self.dropped = self.duplicates = self.bad = 0
-        self.guard = None
-        self._submit = None
+        self.wake = None
         if _ENABLED:
-            submit = hub._submitters.get(node)
-            if submit is None:
-                self.guard = node.create_guard_condition(
-                    self._drain, callback_group=self.dds_subscription.callback_group)
-            else:
-                self._submit = submit
+            self.wake = Wake(hub, node, self._drain, self.dds_subscription.callback_group)
             hub._register(node, self)
+
+    @property
+    def guard(self):
+        """The guard condition that wakes the executor (None: woken by tasks)."""
+        return None if self.wake is None else self.wake.guard
 
     def offer(self, item) -> None:
         """On the publisher's thread: queue (dropping the oldest) and wake the executor."""
@@ -190,20 +223,14 @@ class Subscription:
 
     def _wake(self) -> None:
         try:
-            if self._submit is not None:
-                self._submit(self._drain)
-            else:
-                self.guard.trigger()
+            self.wake.trigger()
         except Exception:  # noqa: BLE001 - the node was destroyed: forget it
             self.hub._forget(self)
 
     def _use_submitter(self, node, submit) -> None:
         """Wake with ``submit(self._drain)`` from now on (the guard condition goes), and at
         once when items wait."""
-        if self.guard is not None:
-            node.destroy_guard_condition(self.guard)
-            self.guard = None
-        self._submit = submit
+        self.wake.use(node, submit)
         if self.queue:
             self._wake()
 
@@ -289,6 +316,7 @@ class Hub:
         # node -> submit(callable): a task on the executor spinning it (wake_with)
         self._submitters: 'weakref.WeakKeyDictionary[Any, Callable]' = \
             weakref.WeakKeyDictionary()
+        self._wakes: 'weakref.WeakKeyDictionary[Any, list]' = weakref.WeakKeyDictionary()
 
     def publisher(self, node, msg_type, topic: str, qos,
                   to_msg: Callable[[Any], Any] = lambda msg: msg) -> Publisher:
@@ -337,26 +365,38 @@ class Hub:
             if sub in mine:
                 mine.remove(sub)
         if isinstance(sub, Subscription):
-            if sub.guard is not None:
-                node.destroy_guard_condition(sub.guard)
+            if sub.wake is not None:
+                sub.wake.close(node)
             node.destroy_subscription(sub.dds_subscription)
 
+    def wake(self, node, callback, callback_group=None) -> Wake:
+        """A :class:`Wake` of ``node`` running ``callback`` (on the node's executor)."""
+        with self._lock:
+            wake = Wake(self, node, callback, callback_group)
+            self._wakes.setdefault(node, []).append(wake)
+        return wake
+
     def wake_with(self, node, submit: Callable[[Callable[[], None]], Any]) -> None:
-        """Wake ``node``'s subscriptions, present and later ones, with ``submit(drain)`` (a
-        thread-safe executor's ``create_task``) instead of guard conditions, whose guard
-        conditions are destroyed; queued items are submitted at once. Call it before the node
-        spins on an executor that refuses guard conditions, and again for a new executor."""
+        """Wake ``node``'s subscriptions and wakes, present and later ones, with
+        ``submit(callback)`` (a thread-safe executor's ``create_task``) instead of guard
+        conditions, whose guard conditions are destroyed; queued items are submitted at once.
+        Call it before the node spins on an executor that refuses guard conditions, and again
+        for a new executor."""
         with self._lock:
             self._submitters[node] = submit
             subs = [e for e in self._by_node.get(node, []) if isinstance(e, Subscription)]
+            wakes = list(self._wakes.get(node, []))
         for sub in subs:
             sub._use_submitter(node, submit)
+        for wake in wakes:
+            wake.use(node, submit)
 
     def forget_node(self, node) -> None:
         """Forget everything ``node`` registered."""
         with self._lock:
             entries = self._by_node.pop(node, [])
             self._submitters.pop(node, None)
+            self._wakes.pop(node, None)
         for entry in entries:
             if isinstance(entry, Publisher):
                 with self._lock:

@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Empty, Header
 
-from stewart_vision.ros import topics
+from stewart_vision.ros import intra_process, topics
 from stewart_vision.ros.conversions import ns_to_stamp, stamp_to_ns
 from stewart_vision.ros.qos import RESULT_QOS
 from stewart_vision.ros.spinning import EXECUTORS, NodeThreads, executor_kind
@@ -208,3 +208,26 @@ def test_a_callback_error_on_the_events_executor_stops_its_thread_and_is_kept(
     finally:
         spin.stop()
     assert 'node listener_error stopped' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_a_wake_runs_its_callback_on_the_nodes_thread_on_either_executor(ros_context,
+                                                                         executor):
+    """Hub.wake (a capture thread's new frame): made before the spinning begins, triggered
+    from another thread, the callback runs on the node's own thread."""
+    node = Node(f'woken_{executor}', context=ros_context)
+    ran = []
+    wake = intra_process.hub(ros_context).wake(
+        node, lambda: ran.append(threading.current_thread().name))
+    spin = NodeThreads([node], ros_context, executor)
+    try:
+        assert (wake.guard is None) == (executor == 'events')
+        assert (list(node.guards) == []) == (executor == 'events')
+        trigger = threading.Thread(target=lambda: [wake.trigger() or time.sleep(0.01)
+                                                   for _ in range(3)])
+        trigger.start()
+        trigger.join()
+        assert spin.wait_for(lambda: len(ran) == 3, 5.0), ran
+        assert ran == [node.get_name()] * 3 and spin.errors == []
+    finally:
+        spin.stop()

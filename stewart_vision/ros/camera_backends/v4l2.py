@@ -3,7 +3,7 @@
 The pixel format and the camera controls (``v4l2.<control>``, the table
 ``stewart_vision.camera.v4l2_device.CONTROLS``) are set at open and read back into the camera's
 diagnostics. A capture thread owns the device and keeps only its newest frame; each new frame
-wakes the node's executor (a guard condition), which publishes it stamped with its driver
+wakes the node's executor (intra_process.Hub.wake), which publishes it stamped with its driver
 capture time, so no read ever blocks the executor and no stale frame is published. A device
 that is lost (unplugged, stopped) is an ERROR on /diagnostics within a second and is reopened
 with back-off (0.5 s doubling to 5 s), controls re-applied; the node never exits for it.
@@ -18,6 +18,7 @@ from stewart_vision.camera.sources import CameraSourceError, V4l2Source
 from stewart_vision.camera.v4l2_device import CONTROLS, PIXEL_FORMATS, SWITCH
 from stewart_vision.monitoring.status import ERROR, OK, WARN, Status
 from stewart_vision.ros.camera_backends.timed import camera_of, publish_frame
+from stewart_vision.ros import intra_process
 from stewart_vision.ros.node_specs import Param
 
 
@@ -55,7 +56,8 @@ class V4l2Backend:
                  f'{report.height} at {report.fps:g} Hz')
         for warning in report.warnings:
             log.warn(f'{node.name}: {warning}')
-        self._wake = node.create_guard_condition(self._on_frame)
+        # (a guard condition of the node, or a task on an executor without guard conditions)
+        self._wake = intra_process.hub(node.context).wake(node, self._on_frame)
         source.start(on_frame=self._wake.trigger,
                      log=lambda message: log.warn(f'{node.name}: {source.device}: {message}'))
 
