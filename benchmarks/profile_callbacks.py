@@ -12,6 +12,7 @@ import argparse
 import cProfile
 import os
 import pstats
+import sys
 import time
 
 os.environ.setdefault('MUJOCO_GL', 'egl')
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
     rclpy.init()
     det, est, ik = MarkerDetectorNode(), PoseEstimatorNode(), InverseKinematicsNode()
     for c in names:
-        est.infos[c] = camera_info_msg(cameras[c], Header())
+        est._on_info(c, camera_info_msg(cameras[c], Header()))     # checked, as it arrives
         est.poses[c] = cameras[c].pose
     markers, poses, legs = [], [], []
     det.marker_pub = {c: _Sink(markers, c) for c in names}
@@ -115,6 +116,9 @@ def main(argv=None) -> int:
         print(f'| {name} | {np.median(col):.3f} | {np.percentile(col, 99):.3f} |')
     print()
     pstats.Stats(profile).sort_stats('cumulative').print_stats(args.top)
+    if not legs:        # the estimator fused nothing: its rows time a set that fails early
+        print('MISSED: no leg lengths were published', file=sys.stderr)
+        return 1
     return 0
 
 
