@@ -137,12 +137,13 @@ def test_every_in_process_item_is_delivered_in_order_by_either_executor(ros_cont
     condition (it would refuse the node) and is woken by tasks, its subscription made before
     the spinning began or while it spins."""
     talker, listener, pub = _talker_and_listener(ros_context, f'order_{executor}')
+    deep = QoSProfile(depth=100, reliability=RESULT_QOS.reliability)   # nothing dropped
     got, later = [], []
-    sub = topics.subscribe(listener, topics.LEGS, f'/order_{executor}/legs', RESULT_QOS,
+    sub = topics.subscribe(listener, topics.LEGS, f'/order_{executor}/legs', deep,
                            lambda item: got.append(stamp_to_ns(item.header.stamp)))
     spin = NodeThreads([talker, listener], ros_context, executor)
     try:
-        late = topics.subscribe(listener, topics.LEGS, f'/order_{executor}/legs', RESULT_QOS,
+        late = topics.subscribe(listener, topics.LEGS, f'/order_{executor}/legs', deep,
                                 lambda item: later.append(stamp_to_ns(item.header.stamp)))
         if executor == 'events':
             assert list(listener.guards) == []
@@ -156,7 +157,7 @@ def test_every_in_process_item_is_delivered_in_order_by_either_executor(ros_cont
         done = spin.wait_for(lambda: len(got) == 50 and len(later) == 50, 5.0)
         assert done, (len(got), len(later))
         assert got == want and later == want
-        assert sub.dropped == 0 and spin.errors == []
+        assert sub.dropped == late.dropped == 0 and spin.errors == []
     finally:
         spin.stop()
     assert not any(t.is_alive() for t in spin.threads)
