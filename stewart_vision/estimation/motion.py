@@ -286,22 +286,26 @@ class SkewCompensatedFusion:
                  for c, corners in matched.items()}
         self._window.append((ref_ns, times, matched))
         fit, restarted = None, ''
+        live = len(self._window)          # sets that carry weight in the joint fit
         if len(self._window) >= 2:
-            # Constant jerk from four sets on (four instants per camera), constant
-            # acceleration from three, constant velocity from two.
             observations = [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners)
                             for t0, ts, m in self._window for c, corners in m.items()]
+            weights = age_weights([float(np.mean(dt)) for _, dt, _ in observations],
+                                  self.weight_span_s)
+            if weights is not None:
+                ends = np.cumsum([len(m) for _, _, m in self._window])
+                live = sum(bool(w.max() > 0) for w in np.split(weights, ends[:-1]))
+            # Constant jerk from four weighted sets on (four instants per camera), constant
+            # acceleration from three, constant velocity from two.
             fit = self.estimator.fit_motion(
-                observations, rot, t, motion[:6 * min(len(self._window) - 1, 3)],
-                age_weights([float(np.mean(dt)) for _, dt, _ in observations],
-                            self.weight_span_s))
+                observations, rot, t, motion[:6 * max(min(live - 1, 3), 0)], weights)
             if not fit.estimate.valid:        # the model does not fit: start over
                 restarted, fit = fit.estimate.reason, None
                 self._restarted = True
                 while len(self._window) > 1:
                     self._window.popleft()
                 self._state = None
-        full = len(self._window) >= self.min_sets
+        full = min(len(self._window), live) >= self.min_sets
         twist = None
         if fit is not None:
             v, w = fit.velocity()
@@ -314,7 +318,8 @@ class SkewCompensatedFusion:
         if skewed and self.compensate:
             if fit is None or not full:
                 why = (f'motion window restarted ({restarted})' if restarted else
-                       f'motion window filling ({len(self._window)} of {self.min_sets} sets)')
+                       f'motion window filling ({min(len(self._window), live)} of '
+                       f'{self.min_sets} sets)')
                 return rejected(f'skewed set not published: {why}'), None
             if predicted is None and self._restarted:
                 return rejected('skewed set not published: the motion model failed and has '

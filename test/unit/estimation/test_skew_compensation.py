@@ -348,3 +348,19 @@ def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_we
                                                            ('weighted', weighted))}
     assert rms['weighted'] < 0.75 * rms['equal'], rms
     assert rms['weighted'] < 8e-6 and weighted.max() < 1.5e-5, (rms, weighted.max())
+
+
+def test_a_span_shorter_than_the_window_counts_only_the_weighted_sets(platform, cameras):
+    """With the age weights of a 50 ms span, every set older than the newest weighs nothing:
+    the window holds one set's worth of images, too few for a twist (or for a skewed set), so
+    nothing may be published as if the window were full."""
+    rng = np.random.default_rng(3)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), weight_span_s=0.05)
+    published = []
+    for k in range(12):
+        meas, stamps, ref = skewed_set(platform, cameras, k, 0.1, rng, 1.0)
+        result, twist = fusion.fuse(meas, stamps, ref)
+        assert twist is None or np.linalg.norm(twist.linear - V) < 0.01, (k, twist)
+        if result.valid:
+            published.append(k)
+    assert published == [], published
