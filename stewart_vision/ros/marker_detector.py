@@ -92,11 +92,19 @@ class _CameraState:
         self.errors = 0
 
 
+def specs_with_jpeg_quality(quality: int) -> tuple:
+    """SPECS with ``detector.jpeg_quality`` defaulting to ``quality`` (the cameras' own, where
+    the pipeline knows it): a value the node is told, 0 included, still stands."""
+    return tuple(p.__class__(**{**p.__dict__, 'default': int(quality)})
+                 if p.name == 'detector.jpeg_quality' else p for p in SPECS)
+
+
 class MarkerDetectorNode(BaseNode):
-    def __init__(self, **kwargs):
+    def __init__(self, specs: tuple = SPECS, **kwargs):
+        """``specs``: SPECS, or :func:`specs_with_jpeg_quality`'s."""
         super().__init__('marker_detector', namespace=kwargs.pop('namespace', '/stewart'),
                          **kwargs)
-        self.p = declare_parameters(self, SPECS)
+        self.p = declare_parameters(self, specs)
         self.cameras = check_camera_names(self.p['cameras'])
         self.config = self._config_from(self.p)
         self.config.validate()

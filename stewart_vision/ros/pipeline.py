@@ -81,7 +81,7 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     those it declares."""
     from stewart_vision.ros.camera import CameraNode
     from stewart_vision.ros.leg_controller import LegControllerNode
-    from stewart_vision.ros.marker_detector import MarkerDetectorNode
+    from stewart_vision.ros.marker_detector import MarkerDetectorNode, specs_with_jpeg_quality
     from stewart_vision.ros.pose_estimator import PoseEstimatorNode
     from stewart_vision.ros.inverse_kinematics import InverseKinematicsNode
     from stewart_vision.ros.monitor import MonitorNode
@@ -101,12 +101,10 @@ def build_nodes(opts, printer=print, context=None, overrides=()) -> list:
     for name in load_platform(platform_file or None).cameras.names:
         nodes.append(CameraNode(camera_name=name, context=context, parameter_overrides=[
             *sim_time, Parameter('camera_name', value=name)]))
-    detector = MarkerDetectorNode(context=context, parameter_overrides=sim_time)
+    # simulated MJPEG webcams: the detector's default is their compression (a told one stands)
     quality = cameras_jpeg_quality([n.p for n in nodes if isinstance(n, CameraNode)])
-    if quality and not detector.p['detector.jpeg_quality']:
-        # simulated MJPEG webcams: the detector learns their compression (unless told one)
-        detector.set_parameters([Parameter('detector.jpeg_quality', value=quality)])
-    nodes.append(detector)
+    nodes.append(MarkerDetectorNode(specs=specs_with_jpeg_quality(quality), context=context,
+                                    parameter_overrides=sim_time))
     for factory in (PoseEstimatorNode, InverseKinematicsNode) + (
             (LegControllerNode,) if opts.closed_loop else ()):
         nodes.append(factory(context=context, parameter_overrides=sim_time))

@@ -134,5 +134,6 @@ def test_the_detector_learns_the_sim_cameras_jpeg_quality(ros_context):
                                                                     value=60)]
     assert quality(mjpeg) == (60, 60)
     assert quality([Parameter('mujoco.encoding', value='yuyv')]) == (0, 0)
-    # a quality the detector is told itself stands
+    # a quality the detector is told itself stands, 0 (the fit off) included
     assert quality(mjpeg + [Parameter('detector.jpeg_quality', value=70)]) == (70, 70)
+    assert quality(mjpeg + [Parameter('detector.jpeg_quality', value=0)]) == (0, 0)
