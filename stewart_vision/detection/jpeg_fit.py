@@ -40,6 +40,7 @@ _CONVERGED_PX = 1e-4      # largest corner step that ends the iteration
 _MAX_MOVE_PX = 0.5        # a refined corner this far from the edge fit's is not trusted
 _BAND_PX = 1.0            # blocks with a pixel centre this close to a side are fitted
 _WIDTH0_PX = 0.45         # initial edge width (an area-sampled edge is ~0.3-0.5)
+_MIN_SIDE_PX = 1.0        # a shorter side has no edge to fit (and no normal to divide by)
 
 # libjpeg's (IJG, JPEG standard Annex K) luminance quantisation table, natural order.
 STD_LUMA_TABLE = np.array([
@@ -131,11 +132,17 @@ def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
     fitted; ``quality``: the JPEG quality the frame was encoded at (1..100). Returns None
     when the fit cannot be trusted (the marker's blocks leave the image, the solve is
     singular or does not settle, or a corner moves more than 0.5 px from the edge fit's);
-    the caller keeps the edge fit's corners then.
+    the caller keeps the edge fit's corners then, as it does for corners that are not finite
+    or a side shorter than 1 px.
     """
     c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    if not np.isfinite(c0).all() or \
+            np.hypot(*(np.roll(c0, -1, axis=0) - c0).T).min() < _MIN_SIDE_PX:
+        return None
     H, W = image.shape[:2]
     raw = c0 if lens is None else np.asarray(lens.distort_pixels(c0), dtype=np.float64)
+    if not np.isfinite(raw).all():
+        return None
     m = _BAND_PX + 8
     x0 = int(math.floor((raw[:, 0].min() - m) / 8)) * 8
     y0 = int(math.floor((raw[:, 1].min() - m) / 8)) * 8

@@ -128,6 +128,17 @@ def test_quality_zero_leaves_the_edge_fit_and_a_square_at_the_border_falls_back(
     assert jpeg_fit.refine_corners(img, shifted, 60) is None
 
 
+@pytest.mark.parametrize('corners', [
+    [[100, 80], [160, 80], [160, np.nan], [100, 140]],          # a side's NaN rms upstream
+    [[100, 80], [np.inf, 80], [160, 140], [100, 140]],
+    [[100, 80], [100, 80], [160, 140], [100, 140]],             # two corners at one point
+], ids=['nan', 'inf', 'coincident'])
+def test_corners_with_no_square_to_fit_fall_back_without_an_exception(corners):
+    img = jpeg_round_trip(render_marker(320, 240, random_square(np.random.default_rng(5), 320,
+                                                                240, side_px=(60, 80))), 60)
+    assert jpeg_fit.refine_corners(img, np.array(corners, dtype=float), 60) is None
+
+
 @pytest.mark.parametrize('bad', [-1, 101, 2.5])
 def test_config_refuses_a_bad_quality(bad):
     with pytest.raises(ValueError, match='jpeg_quality'):
