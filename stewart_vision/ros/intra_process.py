@@ -165,17 +165,24 @@ class Wake:
             self.guard = node.create_guard_condition(callback, callback_group=callback_group)
 
     def trigger(self) -> None:
-        if self._submit is not None:
-            self._submit(self.callback)
-        else:
-            self.guard.trigger()
+        submit = self._submit
+        if submit is None:
+            try:
+                self.guard.trigger()
+                return
+            except Exception:  # noqa: BLE001 - use() took the guard away meanwhile
+                submit = self._submit
+                if submit is None:
+                    raise
+        submit(self.callback)
 
     def use(self, node, submit) -> None:
-        """Trigger with ``submit(callback)`` from now on; the guard condition is destroyed."""
-        if self.guard is not None:
-            node.destroy_guard_condition(self.guard)
-            self.guard = None
+        """Trigger with ``submit(callback)`` from now on; the guard condition is destroyed
+        (after the switch, so a trigger from another thread meanwhile is submitted)."""
         self._submit = submit
+        guard, self.guard = self.guard, None
+        if guard is not None:
+            node.destroy_guard_condition(guard)
 
     def close(self, node) -> None:
         if self.guard is not None:

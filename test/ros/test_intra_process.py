@@ -471,3 +471,44 @@ def test_leg_lengths_that_name_other_joints_do_not_convert():
                 JointState(name=names, position=[0.1] * 6, velocity=[0.0] * 3)):
         with pytest.raises(ValueError, match='leg_1'):
             topics.legs_from_msg(bad)
+
+
+def test_a_trigger_while_a_wake_moves_to_tasks_is_submitted_not_lost():
+    """Wake.use (the hub's switch from a guard condition to tasks) racing a publisher's
+    trigger: the trigger lands while the guard condition is being destroyed, and must reach
+    the submitter rather than raise (which would make the subscription forget its node)."""
+    import threading
+
+    class Guard:
+        destroyed = False
+
+        def trigger(self):
+            if self.destroyed:
+                raise RuntimeError('guard condition destroyed')
+
+    class FakeNode:
+        def create_guard_condition(self, callback, callback_group=None):
+            return Guard()
+
+        def destroy_guard_condition(self, guard):
+            guard.destroyed = True
+            time.sleep(0.2)              # the window a publisher's trigger can land in
+
+    class FakeHub:
+        _submitters = {}
+
+    node, submitted, errors = FakeNode(), [], []
+    wake = intra_process.Wake(FakeHub(), node, 'the callback')
+    switch = threading.Thread(target=wake.use, args=(node, submitted.append))
+    switch.start()
+    time.sleep(0.05)
+
+    def trigger():
+        try:
+            wake.trigger()
+        except Exception as exc:  # noqa: BLE001 - what the test looks for
+            errors.append(exc)
+    trigger()
+    switch.join()
+    trigger()
+    assert errors == [] and submitted == ['the callback', 'the callback'], (errors, submitted)
