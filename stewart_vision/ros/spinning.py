@@ -89,6 +89,7 @@ class NodeThreads:
         self.threads: list = [None] * n
         self._executors: list = [None] * n
         self._failed: list = [None] * n     # an error a task raised, raised again by _spin
+        self._ended: list = [False] * n     # the thread of executor i has ended
         self._stop_flags = [threading.Event() for _ in range(n)]
         # The wake of each node's thread (single): a guard condition of the node, so it lives
         # as long as the node (the executor's own guard is what shutdown destroys too early),
@@ -115,8 +116,13 @@ class NodeThreads:
     def _submitter(self, i: int, executor):
         """``submit(fn)``: ``fn`` as a task on node ``i``'s executor. What it raises is kept
         and raised again on the node's thread once spin_once returns (rclpy 7.1.5's
-        EventsExecutor crashes the process on a task that raises)."""
+        EventsExecutor crashes the process on a task that raises). Once the thread has ended
+        it submits nothing (None): no task would ever run; start_node's new executor wakes
+        for what waits."""
         def submit(fn):
+            if self._ended[i] or self._executors[i] is not executor:
+                return None
+
             def task():
                 try:
                     fn()
@@ -127,6 +133,7 @@ class NodeThreads:
 
     def _prepare(self, i: int) -> None:
         self._failed[i] = None
+        self._ended[i] = False
         self._executors[i] = ex = self._new_executor(i, self.nodes[i])
         self._stop_flags[i] = stop = threading.Event()
         self.threads[i] = threading.Thread(target=self._spin,
@@ -158,6 +165,7 @@ class NodeThreads:
                     import traceback
                     traceback.print_exc()
         finally:
+            self._ended[i] = True
             executor.shutdown(timeout_sec=0)    # on its own thread: nothing is in flight
 
     def alive(self) -> bool:

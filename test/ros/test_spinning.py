@@ -80,6 +80,25 @@ def test_a_node_can_be_stopped_alone_and_spun_again(ros_context, executor):
     assert spin.errors == []
 
 
+def test_a_stopped_nodes_events_executor_is_given_no_more_tasks(ros_context):
+    """A task queued on an executor whose thread has ended would never run and never be
+    freed: after stop_node the hub's submitter for the node queues nothing; after start_node
+    the new one does."""
+    from stewart_vision.ros import intra_process
+    node = Node('stopped_tasks', context=ros_context)
+    spin = NodeThreads([node], ros_context, 'events')
+    try:
+        submit = intra_process.hub(ros_context)._submitters[node]
+        assert submit(lambda: None) is not None
+        assert spin.stop_node(0)
+        assert submit(lambda: None) is None
+        spin.start_node(0)
+        assert intra_process.hub(ros_context)._submitters[node](lambda: None) is not None
+    finally:
+        spin.stop()
+    assert spin.errors == []
+
+
 @pytest.mark.parametrize('executor', EXECUTORS)
 def test_a_callback_that_outlasts_the_stop_is_left_running_not_destroyed_under_it(
         ros_context, capsys, executor):
