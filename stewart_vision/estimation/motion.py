@@ -290,9 +290,10 @@ class SkewCompensatedFusion:
         if len(self._window) >= 2:
             observations = [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners)
                             for t0, ts, m in self._window for c, corners in m.items()]
-            weights = age_weights([float(np.mean(dt)) for _, dt, _ in observations],
-                                  self.weight_span_s)
-            if weights is not None:
+            weights = None            # every image the same: nothing to compute per set
+            if self.weight_span_s:
+                weights = age_weights([float(np.mean(dt)) for _, dt, _ in observations],
+                                      self.weight_span_s)
                 ends = np.cumsum([len(m) for _, _, m in self._window])
                 live = sum(bool(w.max() > 0) for w in np.split(weights, ends[:-1]))
             # Constant jerk from four weighted sets on (four instants per camera), constant
@@ -305,7 +306,8 @@ class SkewCompensatedFusion:
                 while len(self._window) > 1:
                     self._window.popleft()
                 self._state = None
-        full = min(len(self._window), live) >= self.min_sets
+                live = 1
+        full = live >= self.min_sets
         twist = None
         if fit is not None:
             v, w = fit.velocity()
@@ -318,8 +320,7 @@ class SkewCompensatedFusion:
         if skewed and self.compensate:
             if fit is None or not full:
                 why = (f'motion window restarted ({restarted})' if restarted else
-                       f'motion window filling ({min(len(self._window), live)} of '
-                       f'{self.min_sets} sets)')
+                       f'motion window filling ({live} of {self.min_sets} sets)')
                 return rejected(f'skewed set not published: {why}'), None
             if predicted is None and self._restarted:
                 return rejected('skewed set not published: the motion model failed and has '
