@@ -68,6 +68,7 @@ from stewart_vision.detection.config import (NO_POINTS, DetectionStatus, Detecto
                                              validated_weights)
 from stewart_vision.detection.edge_fit import (RECENTRE_HALF_WINDOW_PX, Reject, finish,
                                                measure_quad)
+from stewart_vision.detection.edge_kernels import kernel_layout
 from stewart_vision.detection.jpeg_fit import refine_corners
 from stewart_vision.detection.outline import trace_quad
 from stewart_vision.detection.square import check_square
@@ -76,22 +77,6 @@ __all__ = ['detect_marker', 'warm_up']
 
 _BORDER_PX = 2            # a blob this close to the image border is reported CUT_BY_BORDER
 _OUTLINE_STEP = 2         # the blob outline is traced on every 2nd row
-
-
-def kernel_layout(image: np.ndarray) -> np.ndarray:
-    """The one array type the compiled kernels see: a read-only C-contiguous (H, W, 3) uint8.
-    numba compiles one specialisation per layout and per writable flag, so a BGR view
-    (negative stride) or a padded-step image would otherwise stall the first such frame for
-    seconds; the copy costs ~1 ms at 1280x960 and is made only for such images. Writable
-    images (a message's buffer) get a read-only view (free): in-process frames are read-only,
-    and one type instead of two halves the image kernels' compile time. The kernels only
-    read the image."""
-    if not image.flags.c_contiguous:
-        image = np.ascontiguousarray(image)
-    if image.flags.writeable:
-        image = image.view()
-        image.flags.writeable = False
-    return image
 
 
 def _measure_blob(image, seed, bounds, cfg, lens, hits, searching):

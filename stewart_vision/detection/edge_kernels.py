@@ -33,6 +33,23 @@ from stewart_vision import kernel_cache  # noqa: F401
 import numba
 import numpy as np
 
+
+def kernel_layout(image: np.ndarray) -> np.ndarray:
+    """The one array type the compiled kernels see: a read-only C-contiguous (H, W, 3) uint8.
+    numba compiles one specialisation per layout and per writable flag, so a BGR view
+    (negative stride) or a padded-step image would otherwise stall the first such frame for
+    seconds; the copy costs ~1 ms at 1280x960 and is made only for such images. Writable
+    images (a message's buffer) get a read-only view (free): in-process frames are read-only,
+    and one type instead of two halves the image kernels' compile time. The kernels only
+    read the image."""
+    if not image.flags.c_contiguous:
+        image = np.ascontiguousarray(image)
+    if image.flags.writeable:
+        image = image.view()
+        image.flags.writeable = False
+    return image
+
+
 # Outcomes of edge_points (0: measured)
 OK, SIDE_TOO_SHORT, SIDE_AT_BORDER, SIDE_NOT_CLEAN, NOT_FINITE = 0, 1, 2, 3, 4
 

@@ -150,11 +150,7 @@ def refine_corners(image: np.ndarray, corners, quality: int, lens=None,
     y1 = int(math.ceil((raw[:, 1].max() + m) / 8)) * 8
     if x0 < 0 or y0 < 0 or x1 > W - W % 8 or y1 > H - H % 8:
         return None                   # partial blocks at the border: JPEG pads them
-    if not image.flags.c_contiguous:        # the one image type the kernels see (detector's
-        image = np.ascontiguousarray(image)    # kernel_layout): read-only C-contiguous uint8
-    if image.flags.writeable:
-        image = image.view()
-        image.flags.writeable = False
+    image = edge_kernels.kernel_layout(image)      # the one image type the kernels see
     luma, y_in, y_out, near = edge_kernels.jpeg_levels(image, x0, y0, x1, y1, raw - (x0, y0),
                                                        _BAND_PX)
     if not (math.isfinite(y_in) and math.isfinite(y_out)):
