@@ -6,7 +6,7 @@ daemon thread named after its node. A shutdown (a signal, the end of a run) ends
 quietly; any other error while the context is up is printed once and kept in ``errors``, so
 the caller can stop and report it.
 
-The executor (``executor=``, else ``STEWART_VISION_EXECUTOR``, else ``events``; why:
+The executor (``executor=``, else ``STEWART_VISION_EXECUTOR``, else ``single``; why:
 docs/design/executors.md):
 
 * ``events``: rclpy's EventsExecutor (``rclpy.experimental``, C++): each subscription and
@@ -39,14 +39,16 @@ import time
 STOP_TIMEOUT_S = 5.0    # how long stop() waits for the callbacks in flight, all threads together
 EXECUTOR_ENV = 'STEWART_VISION_EXECUTOR'
 EXECUTORS = ('events', 'single')
-DEFAULT_EXECUTOR = 'events'
+# events is faster in-process but experimental: one full-suite run in three saw a pipeline
+# crash at SIGINT with it (docs/design/executors.md), so it is opt-in.
+DEFAULT_EXECUTOR = 'single'
 # The EventsExecutor's spin_once always gets a timeout: in rclpy 7.1.5 one without a timeout
 # never returns, and a create_task from another thread meanwhile hangs that thread.
 EVENTS_POLL_S = 1.0
 
 
 def executor_kind(kind: str | None = None) -> str:
-    """``kind``, else ``$STEWART_VISION_EXECUTOR``, else ``events``; ValueError naming the
+    """``kind``, else ``$STEWART_VISION_EXECUTOR``, else ``single``; ValueError naming the
     choices for another value."""
     chosen = kind or os.environ.get(EXECUTOR_ENV, '') or DEFAULT_EXECUTOR
     if chosen not in EXECUTORS:
