@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from repo_paths import ROOT
-from ros_helpers import Spinner, module, stamp_ns
+from ros_helpers import Spinner, exit_report, module, stamp_ns
 from stewart_vision.camera.rig import nominal_cameras
 from stewart_vision.estimation.motion import WINDOW_SETS
 from stewart_vision.geometry.platform import load_platform
@@ -79,10 +79,10 @@ def session(tmp_path_factory):
         pipe = subprocess.run(module('pipeline', '--duration', str(SESSION_S), '--quiet',
                                      '--ros-args', *SMALL, *SIM_CAMERA_PARAMS, *phase_args),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
-        assert pipe.returncode == 0, pipe.stderr[-2000:]
+        assert pipe.returncode == 0, exit_report(pipe.stderr, 2000)
     finally:
         rc, out, err = stop(rec)
-    assert rc == 0, err[-2000:]
+    assert rc == 0, exit_report(err, 2000)
     return bag, out
 
 
@@ -141,10 +141,10 @@ def replay_recorded(tmp_path, bag_params, duration_s, output, topics):
                                      str(duration_s), '--ros-args', '--params-file',
                                      str(params)),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
-        assert pipe.returncode == 0, pipe.stderr[-2000:]
+        assert pipe.returncode == 0, exit_report(pipe.stderr, 2000)
     finally:
         rc, _, err = stop(rec, signal.SIGTERM)
-    assert rc == 0, err[-2000:]
+    assert rc == 0, exit_report(err, 2000)
     logged = set(re.findall(r'recorded stamp (\d+) ns -> (\d+) ns', pipe.stderr))
     assert len(logged) == 1, pipe.stderr[-2000:]
     origin, start_ns = (int(v) for v in logged.pop())
@@ -397,10 +397,10 @@ def test_a_compressed_recording_replays_through_the_pipeline_to_the_recorded_tru
         pipe = subprocess.run(module('pipeline', '--duration', '8', '--quiet', '--ros-args',
                                      *SMALL, '-p', 'compressed.jpeg_quality:=90'),
                               cwd=ROOT, capture_output=True, text=True, timeout=240)
-        assert pipe.returncode == 0, pipe.stderr[-2000:]
+        assert pipe.returncode == 0, exit_report(pipe.stderr, 2000)
     finally:
         rc, out, err = stop(rec)
-    assert rc == 0, err[-2000:]
+    assert rc == 0, exit_report(err, 2000)
     assert 'images encoded as JPEG here' not in out, out[-500:]   # the cameras' own
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     topics = {t['topic_metadata']['name']: t['topic_metadata']['type']

@@ -19,7 +19,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from repo_paths import ROOT
-from ros_helpers import Spinner
+from ros_helpers import Spinner, exit_report
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import load_platform, platform_from_dict
 from stewart_vision.ros.conversions import stamp_to_ns
@@ -90,7 +90,7 @@ def test_signals_stop_a_standalone_node_with_0_and_no_traceback():
         rest, _ = proc.communicate(timeout=30)
         text = ''.join(out) + rest
         if proc.returncode != 0 or 'Traceback' in text or 'RCLError' in text:
-            failures.append((i, proc.returncode, text[-600:]))
+            failures.append((i, proc.returncode, exit_report(text, 600)))
     assert failures == []
 
 
@@ -109,8 +109,8 @@ def test_pipeline_stops_on_sigint_without_tracebacks():
     proc.send_signal(signal.SIGINT)
     rest, _ = proc.communicate(timeout=60)
     text = ''.join(out) + rest
-    assert proc.returncode == 0, text[-1500:]
-    assert 'Traceback' not in text and 'ExternalShutdownException' not in text, text[-1500:]
+    assert proc.returncode == 0, exit_report(text)
+    assert 'Traceback' not in text and 'ExternalShutdownException' not in text, exit_report(text)
 
 
 def test_a_node_that_dies_inside_pipeline_makes_it_exit_with_an_error(ros_context):
@@ -215,7 +215,7 @@ def test_two_pipelines_in_two_namespaces_from_one_params_file(ros_context):
         for p in procs:
             p.send_signal(signal.SIGINT)
         errs = [p.communicate(timeout=30)[1] for p in procs]
-    assert all(p.returncode == 0 for p in procs), [e[-800:] for e in errs]
+    assert all(p.returncode == 0 for p in procs), [exit_report(e) for e in errs]
     for ns, other in (('/stewart', '/stewart_2'), ('/stewart_2', '/stewart')):
         assert rates[ns] >= TWO_PLATFORM_FLOOR_HZ, rates
         matched = 0

@@ -14,7 +14,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 
 from repo_paths import ROOT
-from ros_helpers import Spinner
+from ros_helpers import Spinner, exit_report
 from stewart_vision.geometry.kinematics import inverse_kinematics
 from stewart_vision.geometry.platform import load_platform
 from stewart_vision.ros.conversions import msg_to_pose, stamp_to_ns
@@ -66,7 +66,9 @@ def run_pipeline(ctx, tmp_path, params, run_s):
         proc.terminate()
         _, err = proc.communicate(timeout=30)
         spin.stop()
-    assert started, f'no leg lengths at all; pipeline stderr:\n{err[-2000:]}'
+    assert started, f'no leg lengths at all; pipeline stderr:\n{exit_report(err, 2000)}'
+    assert proc.returncode == 0, f'pipeline exit {proc.returncode} at SIGTERM:\n' \
+        f'{exit_report(err, 2000)}'
     return observer, t0
 
 
