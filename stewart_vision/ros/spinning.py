@@ -21,12 +21,15 @@ docs/design/executors.md):
 Stopping: rclpy's ``Executor.shutdown`` (Jazzy) does not wait for the callback in flight,
 although its docstring says it does: it destroys the executor's guard condition at once, and
 a handler already made then fails with ``InvalidHandle`` (CI saw ``pipeline`` exit 1 so). So
-no other thread calls it here. :meth:`NodeThreads.stop` sets each thread's stop flag and
-wakes its executor (a guard condition of the thread's node, or with ``events`` a task on the
-executor); the thread leaves its loop after the callback in flight and shuts its executor
-down itself. Then the nodes are destroyed, each only once its thread has ended: a callback
-still running at the deadline keeps its node (and stop says so), since destroying a node
-under a running callback fails that callback.
+no executor is shut down while its thread spins. :meth:`NodeThreads.stop` sets each thread's
+stop flag and wakes its executor (a guard condition of the thread's node, or with ``events``
+a task on the executor); the thread leaves its loop after the callback in flight. Once every
+thread has ended (or the deadline passed), the stopping thread shuts the executors of the
+ended threads down one after another, while none of the graph's callbacks runs any more and
+nothing publishes (no in-process task or DDS message of this graph arrives during a
+teardown), and then destroys their nodes. A callback still running at the deadline keeps its
+executor and node (and stop says so), since destroying a node under a running callback fails
+that callback.
 """
 
 from __future__ import annotations
@@ -146,6 +149,7 @@ class NodeThreads:
         """Spin node ``i`` again after :meth:`stop_node`, on a new executor and thread."""
         if self.threads[i].is_alive():
             raise RuntimeError(f'node {self.nodes[i].get_name()} still spins: stop it first')
+        self._shutdown_executor(i)      # a thread that ended by itself left its executor
         self._prepare(i)
         self.threads[i].start()
 
@@ -167,8 +171,7 @@ class NodeThreads:
                     import traceback
                     traceback.print_exc()
         finally:
-            self._ended[i] = True
-            executor.shutdown(timeout_sec=0)    # on its own thread: nothing is in flight
+            self._ended[i] = True       # submits no more tasks; the stopper shuts it down
 
     def alive(self) -> bool:
         """Every node's thread still spins."""
@@ -185,6 +188,8 @@ class NodeThreads:
 
     def _request_stop(self, i: int) -> None:
         self._stop_flags[i].set()
+        if self._ended[i]:
+            return
         try:
             if self._wakes[i] is None:
                 self._executors[i].create_task(_noop)   # spin_once returns after a task
@@ -198,7 +203,19 @@ class NodeThreads:
         once its thread has ended."""
         self._request_stop(i)
         self.threads[i].join(timeout_s)
-        return not self.threads[i].is_alive()
+        if self.threads[i].is_alive():
+            return False
+        self._shutdown_executor(i)
+        return True
+
+    def _shutdown_executor(self, i: int) -> None:
+        """Shut the executor of ended thread ``i`` down (nothing of it is in flight)."""
+        executor, self._executors[i] = self._executors[i], None
+        if executor is not None:
+            try:
+                executor.shutdown(timeout_sec=0)
+            except Exception:  # noqa: BLE001 - the context is already gone
+                pass
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
         """Stop every thread, wait up to ``timeout_s`` for the callbacks in flight, destroy
@@ -208,8 +225,11 @@ class NodeThreads:
         end = time.monotonic() + timeout_s
         for t in self.threads:
             t.join(max(0.0, end - time.monotonic()))
-        for node, t in zip(self.nodes, self.threads):
-            if t.is_alive():
+        ended = [i for i, t in enumerate(self.threads) if not t.is_alive()]
+        for i in ended:                 # every callback has returned: nothing is in flight
+            self._shutdown_executor(i)
+        for i, (node, t) in enumerate(zip(self.nodes, self.threads)):
+            if i not in ended:
                 print(f'[WARN] node {node.get_name()} did not stop within {timeout_s:g} s (a '
                       'callback still runs); it is left to the process exit', file=sys.stderr,
                       flush=True)

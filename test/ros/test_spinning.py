@@ -99,6 +99,31 @@ def test_a_stopped_nodes_events_executor_is_given_no_more_tasks(ros_context):
     assert spin.errors == []
 
 
+def test_no_executor_is_shut_down_while_another_nodes_callback_still_runs(ros_context):
+    """The executors are shut down only once every thread has ended (a teardown while other
+    threads still publish and run callbacks is where rclpy's EventsExecutor once crashed at
+    SIGINT). Before: each thread shut its own executor down as it left, while the others ran
+    on. The SingleThreadedExecutor shows its state (``_is_shutdown``)."""
+    started, release = threading.Event(), threading.Event()
+    busy = Node('busy_at_stop', context=ros_context)
+    idle = Node('idle_at_stop', context=ros_context)
+    busy.create_timer(0.01, lambda: started.set() or release.wait(10.0))
+    spin = NodeThreads([busy, idle], ros_context, 'single')
+    idle_executor = spin._executors[1]
+    assert started.wait(5.0)
+    stopper = threading.Thread(target=spin.stop)
+    stopper.start()
+    try:
+        spin.threads[1].join(5.0)
+        assert not spin.threads[1].is_alive()            # the idle node's thread has ended
+        time.sleep(0.1)
+        assert not idle_executor._is_shutdown            # not while busy's callback runs
+    finally:
+        release.set()
+        stopper.join(10.0)
+    assert idle_executor._is_shutdown and spin.errors == []
+
+
 @pytest.mark.parametrize('executor', EXECUTORS)
 def test_a_callback_that_outlasts_the_stop_is_left_running_not_destroyed_under_it(
         ros_context, capsys, executor):
