@@ -28,7 +28,9 @@ their own times:
   did not predict (``max_prediction_m`` on a leg) is refused, and after a restart so is every
   set until one is predicted: a cubic over the window that does not follow the plate (motion
   faster than the camera rate supports) can still fit the corners within the residual limit
-  with a pose a millimetre off.
+  with a pose a millimetre off. A skewed set whose constant-jerk fit leaves a residual of the
+  next order in time (:func:`~stewart_vision.estimation.multiview.snap_test` above
+  ``max_lack_of_fit``) is refused too, and so is every set whose window still holds one.
 * Estimators without a corner model (the paper method) fuse every set uncompensated, and
   their twist comes from :class:`ConstantVelocityModel`: a least-squares line through the
   positions and rotation vectors of the last ``samples`` estimates.
@@ -72,6 +74,12 @@ WINDOW_SETS = 8
 # the 1 Hz trajectory); one that does not misses it by 1.5 mm median (10 Hz, 0.68 Hz and up:
 # docs/performance.md#motion-bandwidth).
 MAX_PREDICTION_M = 0.5e-3
+# A skewed set whose constant-jerk fit leaves a lack of fit above this (multiview.snap_test, an
+# F ratio: about 1 for noise, 5 for 1 in 10^4 sets of white noise) is refused: the cubic does
+# not follow the plate over the window. Within the bandwidth of docs/performance.md the most
+# seen is 12 (1280x960 at 30 Hz, 47 mm/s), just past it 50 and more at 1280x960 (about 5 at
+# 640x480, whose noisier corners hide the cubic's truncation): docs/design/time-and-sync.md.
+MAX_LACK_OF_FIT = 20.0
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 # What each entry of readout_s (s) may be; 0 is a global shutter.
@@ -218,13 +226,18 @@ class SkewCompensatedFusion:
         weight_span_s: the joint fit weighs each image by its age (s before the set's
             reference time) as :func:`age_weights` (0, the default: every image the
             same).
+        max_lack_of_fit: a skewed set is refused when its constant-jerk fit's
+            :func:`~stewart_vision.estimation.multiview.snap_test` is above this, and so is
+            every later set while its window holds that set (the motion is outside the
+            window's bandwidth; inf: no test).
     """
 
     def __init__(self, estimator, compensate: bool = True,
                  window_sets: int = MotionConfig.window_sets,
                  horizon_s: float = MotionConfig.horizon_s, min_sets: int = 3,
                  max_prediction_m: float = MAX_PREDICTION_M,
-                 weight_span_s: float = MotionConfig.weight_span_s):
+                 weight_span_s: float = MotionConfig.weight_span_s,
+                 max_lack_of_fit: float = MAX_LACK_OF_FIT):
         MotionConfig(window_sets=window_sets, horizon_s=horizon_s,
                      weight_span_s=weight_span_s).validate()
         if not 1 <= min_sets <= window_sets:
@@ -234,17 +247,20 @@ class SkewCompensatedFusion:
         self.horizon_ns = int(horizon_s * 1e9)
         self.min_sets = int(min_sets)
         self.max_prediction_m = float(max_prediction_m)
+        self.max_lack_of_fit = float(max_lack_of_fit)
         self._window: deque = deque(maxlen=int(window_sets))   # (ref_ns, stamps, corners)
         self._state: tuple | None = None   # (ref_ns, rot, t, motion at its origin, full window)
         self._restarted = False            # the model failed since the last checked set
+        self._unfollowed_ns: int | None = None   # the last set whose fit showed a lack of fit
         self.weight_span_s = float(weight_span_s)
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
+        self.lack_of_fit = float('nan')      # the last joint fit's (NaN: none, or no cubic)
 
     def reset(self) -> None:
         self._window.clear()
-        self._state, self._restarted = None, False
+        self._state, self._restarted, self._unfollowed_ns = None, False, None
         self.model.reset()
         reset = getattr(self.estimator, 'reset', None)
         if reset is not None:
@@ -256,6 +272,7 @@ class SkewCompensatedFusion:
         twist at ``ref_ns`` (None while unknown). ``rows``: the :class:`RowTiming` of the
         rolling-shutter cameras (absent or a zero readout: a global shutter)."""
         self.compensated = False
+        self.lack_of_fit = float('nan')
         rows = {c: r for c, r in (rows or {}).items() if r.readout_s > 0}
         skewed = bool(rows) or any(t != ref_ns for t in stamps.values())
         if not self._joint:
@@ -317,6 +334,7 @@ class SkewCompensatedFusion:
             self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, higher]),
                            full)
             twist = Twist(v, w) if full else None
+            self.lack_of_fit = fit.lack_of_fit
         if skewed and self.compensate:
             if fit is None or not full:
                 why = (f'motion window restarted ({restarted})' if restarted else
@@ -331,6 +349,18 @@ class SkewCompensatedFusion:
                     'skewed set not published: the motion model does not follow the plate '
                     f'(its prediction missed a leg by {miss * 1e3:.2f} mm > '
                     f'{self.max_prediction_m * 1e3:g} mm)'), None
+            if fit.lack_of_fit > self.max_lack_of_fit:
+                self._unfollowed_ns = ref_ns
+                return rejected(
+                    'skewed set not published: the motion model does not follow the plate '
+                    f'over the window (lack of fit {fit.lack_of_fit:.3g} > '
+                    f'{self.max_lack_of_fit:g})'), None
+            if self._unfollowed_ns is not None and self._window[0][0] <= self._unfollowed_ns:
+                return rejected(
+                    'skewed set not published: the motion model does not follow the plate '
+                    f'over the window (its window holds the set of '
+                    f'{(ref_ns - self._unfollowed_ns) * 1e-6:.0f} ms ago, whose lack of fit '
+                    f'was > {self.max_lack_of_fit:g})'), None
             self._restarted = False
             self.compensated = True
             return fit.estimate, twist

@@ -48,6 +48,42 @@ def _unweighted(r: np.ndarray, sw: np.ndarray) -> np.ndarray:
     return r * np.repeat(scale, 2)
 
 
+# The residual scale below which a joint fit counts as exact (px): corners projected from the
+# truth leave rounding, not noise, and a test of noise has nothing to measure there.
+EXACT_RESIDUAL_PX = 1e-3
+
+
+def snap_test(r: np.ndarray, j: np.ndarray, dts: np.ndarray, fitted: int) -> float:
+    """The F statistic of the constant-snap terms (the fourth power of time, linear and
+    angular) that a constant-jerk joint fit leaves out: the fall of the squared residuals
+    when they are added (Gauss-Newton about the fit, exact to first order), per term, over
+    the residual variance of the larger model (floored at :data:`EXACT_RESIDUAL_PX`).
+
+    ``r`` (2N,) and ``j`` (2N, 24) are the fit's residual and Jacobian (weighted rows as in
+    the cost, zero rows for observations of weight 0), ``dts`` (N,) each corner's time (s)
+    from the reference, ``fitted`` the residuals that carry weight. Noise gives about 1 (less
+    when the corner errors are correlated in time); a motion the cubic does not follow over
+    the window leaves a systematic residual of the next order, and much more.
+    NaN when the residuals are too few."""
+    dof = fitted - 30
+    if j.shape[1] != 24 or dof <= 0:
+        return float('nan')
+    snap = j[:, 18:24] * (np.repeat(np.asarray(dts, dtype=float), 2) / 4)[:, None]
+    a = np.hstack([j, snap])
+    scale = np.linalg.norm(a, axis=0)
+    scale[scale == 0] = 1.0
+    a /= scale
+
+    def rest(columns: int) -> float:      # the squared residual of the linearised fit
+        x = np.linalg.lstsq(a[:, :columns], r, rcond=None)[0]
+        e = r - a[:, :columns] @ x
+        return float(e @ e)
+    larger = rest(30)
+    # Against the cubic's linearised optimum, whether or not its iterations stopped short.
+    fall = max(rest(24) - larger, 0.0)
+    return (fall / 6) / max(larger / dof, EXACT_RESIDUAL_PX ** 2)
+
+
 def _writable(a) -> np.ndarray:
     """A writable C-contiguous float64 copy: the one layout the kernels are compiled for. A
     read-only array (Pose.rotation is one) is another numba type, which would compile anew
@@ -91,6 +127,9 @@ class MotionFit:
     estimate: PoseEstimate
     motion: np.ndarray
     centre: np.ndarray
+    # The constant-jerk fit's lack of fit (:func:`snap_test`); NaN for fewer motion terms, a
+    # failed fit or too few residuals.
+    lack_of_fit: float = float('nan')
 
     def velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """(linear velocity of the plate origin, angular velocity) at the reference time."""
@@ -350,6 +389,8 @@ class MultiviewEstimator:
         else:
             fitted = len(raw) if weights is None else 8 * int(np.count_nonzero(weights))
             estimate = self._result(rot, t, r, j, float(np.sqrt(raw @ raw * 2 / fitted)), it)
+            if estimate.valid and len(motion) == 18:
+                return MotionFit(estimate, motion, centre, snap_test(r, j, dts, fitted))
         return MotionFit(estimate, motion, centre)
 
     def _fit(self, observed, start: Pose):

@@ -3,8 +3,9 @@
 import numpy as np
 
 from stewart_vision.estimation import multiview_kernels as kernels
-from stewart_vision.estimation.motion import (ConstantVelocityModel, SkewCompensatedFusion,
-                                              Twist, age_weights, predict)
+from stewart_vision.estimation.motion import (MAX_LACK_OF_FIT, ConstantVelocityModel,
+                                              SkewCompensatedFusion, Twist, age_weights,
+                                              predict)
 from stewart_vision.estimation.multiview import MultiviewEstimator
 from stewart_vision.estimation.types import synthetic_measurements
 from stewart_vision.geometry.kinematics import inverse_kinematics
@@ -262,7 +263,8 @@ def test_motion_faster_than_the_window_follows_is_refused_not_published(platform
 
     def errors(max_prediction_m):
         fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
-                                       max_prediction_m=max_prediction_m)
+                                       max_prediction_m=max_prediction_m,
+                                       max_lack_of_fit=float('inf'))
         out = []
         for k in range(40):
             stamps = {c: 1000 * MS + k * 100 * MS + ph for c, ph in phases.items()}
@@ -279,6 +281,77 @@ def test_motion_faster_than_the_window_follows_is_refused_not_published(platform
     unchecked, checked = errors(float('inf')), errors(0.5e-3)
     assert np.isfinite(unchecked).sum() >= 10 and np.nanmax(unchecked) > 2e-3, unchecked
     assert np.isfinite(checked).sum() <= 2 and np.nanmax(checked) < 1e-3, checked
+
+
+def sinusoid(platform, t_ns, frequency_hz, amplitude_m):
+    """Closed form: the plate on a circle of ``amplitude_m`` at ``frequency_hz`` about home,
+    rising and falling with it and tilting (2 rad per metre of amplitude) in step."""
+    s, c = np.sin(2 * np.pi * frequency_hz * t_ns * 1e-9), np.cos(2 * np.pi * frequency_hz
+                                                                    * t_ns * 1e-9)
+    offset = amplitude_m * np.array([s, c, 0.3 * s])
+    return Pose.from_rpy(*(platform.home_pose.position + offset),
+                         *(amplitude_m * np.array([2.0 * s, -2.0 * c, s])))
+
+
+def sinusoid_run(platform, frequency_hz, amplitude_m, sets=40, **options):
+    """Three free-running 640x480 cameras at 10 Hz (14, 51 and 95 ms into the period, corner
+    noise 0.02 px) on :func:`sinusoid`: per set (leg error m or NaN, reason, lack of fit)."""
+    from stewart_vision.camera.rig import nominal_cameras
+    cameras = nominal_cameras(platform, 640, 480)
+    phases = {'camera_a': 51 * MS, 'camera_b': 95 * MS, 'camera_c': 14 * MS}
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), **options)
+    rng = np.random.default_rng(0)
+    out = []
+    for k in range(sets):
+        stamps = {c: 1000 * MS + k * 100 * MS + ph for c, ph in phases.items()}
+        meas = {c: synthetic_measurements(platform, {c: cameras[c]},
+                                          sinusoid(platform, t, frequency_hz, amplitude_m),
+                                          0.02, rng)[c] for c, t in stamps.items()}
+        ref = max(stamps.values())
+        result, _ = fusion.fuse(meas, stamps, ref)
+        error = (leg_error(platform, result.pose, sinusoid(platform, ref, frequency_hz,
+                                                           amplitude_m))
+                 if result.valid else np.nan)
+        out.append((error, result.reason, fusion.lack_of_fit))
+    return out
+
+
+def test_a_sinusoid_beyond_the_window_s_bandwidth_is_refused_with_the_reason(platform):
+    """At 10 Hz the eight-set window spans 0.8 s. A plate on a 0.1 Hz sinusoid (within the
+    demo's 0.17 Hz) is a cubic over it to well below the corner noise: every set from the
+    third is published. At 0.4 Hz the cubic leaves a residual of the next order, which the
+    lack-of-fit test finds: no set of a full window is published, with the reason; the
+    prediction check is off here, so the test alone refuses them, and without it they are
+    published more than twice as far off."""
+    inf = float('inf')
+    slow = sinusoid_run(platform, 0.1, 0.01, max_prediction_m=inf)
+    assert all(np.isfinite(e) for e, _, _ in slow[2:]), [r for _, r, _ in slow]
+    assert max(f for _, _, f in slow[4:]) < MAX_LACK_OF_FIT / 4
+    fast = sinusoid_run(platform, 0.4, 0.01, max_prediction_m=inf)
+    assert all(np.isnan(e) for e, _, _ in fast[8:]), [e for e, _, _ in fast]
+    assert all('does not follow the plate over the window' in r for _, r, _ in fast[8:]), fast
+    unchecked = sinusoid_run(platform, 0.4, 0.01, max_prediction_m=inf, max_lack_of_fit=inf)
+    assert all(np.isfinite(e) for e, _, _ in unchecked[2:])
+
+    def rms(run):
+        return float(np.sqrt(np.mean([e ** 2 for e, _, _ in run[8:]])))
+    assert rms(unchecked) > 2 * rms(slow), (rms(unchecked), rms(slow))
+
+
+def test_the_lack_of_fit_of_noise_alone_is_about_one(platform, cameras):
+    """A plate the cubic follows (a slow constant twist) seen with white corner noise: the
+    lack-of-fit statistic is an F ratio of six over about 160 degrees of freedom, mean 1,
+    99.99 % below 5: far below the refusal limit, so no set is refused for it."""
+    rng = np.random.default_rng(5)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    stats = []
+    for k in range(150):
+        meas, stamps, ref = skewed_set(platform, cameras, k, 0.05, rng, 0.05)
+        result, _ = fusion.fuse(meas, stamps, ref)
+        if k >= 10:
+            assert result.valid, (k, result.reason)
+            stats.append(fusion.lack_of_fit)
+    assert 0.8 < np.mean(stats) < 1.25 and max(stats) < 6, (np.mean(stats), max(stats))
 
 
 # --- age weights ---------------------------------------------------------------------------
@@ -321,7 +394,8 @@ def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_we
     """Three cameras at 10 Hz, 14, 51 and 95 ms into the period, see the demo trajectory
     (closed form: demo_pose, 0.05-0.17 Hz) without noise, so every error is the model's: a
     cubic over the 0.8 s of eight sets. Weighting the images by their age cuts it by more
-    than a quarter (9.5 to 6.8 um RMS of leg over these 5 s)."""
+    than a quarter (9.5 to 6.8 um RMS of leg over these 5 s). Exact corners make any
+    truncation significant to the lack-of-fit test, so it is off here."""
     from stewart_vision.camera.rig import nominal_cameras
     from stewart_vision.sim.simulation import demo_pose
     cameras = nominal_cameras(platform, 1280, 960)
@@ -329,7 +403,8 @@ def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_we
 
     def errors(weight_span_s):
         fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
-                                       weight_span_s=weight_span_s)
+                                       weight_span_s=weight_span_s,
+                                       max_lack_of_fit=float('inf'))
         out = []
         for k in range(60):
             stamps = {c: 1000 * MS + k * 100 * MS + ph for c, ph in phases.items()}
