@@ -72,15 +72,12 @@ def snap_test(r: np.ndarray, j: np.ndarray, dts: np.ndarray, fitted: int) -> flo
     a = np.hstack([j, snap])
     scale = np.linalg.norm(a, axis=0)
     scale[scale == 0] = 1.0
-    a /= scale
-
-    def rest(columns: int) -> float:      # the squared residual of the linearised fit
-        x = np.linalg.lstsq(a[:, :columns], r, rcond=None)[0]
-        e = r - a[:, :columns] @ x
-        return float(e @ e)
-    larger = rest(30)
-    # Against the cubic's linearised optimum, whether or not its iterations stopped short.
-    fall = max(rest(24) - larger, 0.0)
+    # The first 24 columns of Q span the cubic's Jacobian, the last six what the snap adds:
+    # the falls of the squared residual at the linearised optima, whether or not the
+    # iterations stopped short.
+    along = np.linalg.qr(a / scale, mode='reduced')[0].T @ r
+    fall = float(along[24:] @ along[24:])
+    larger = max(float(r @ r) - float(along @ along), 0.0)
     return (fall / 6) / max(larger / dof, EXACT_RESIDUAL_PX ** 2)
 
 
