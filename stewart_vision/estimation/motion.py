@@ -256,7 +256,7 @@ class SkewCompensatedFusion:
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
-        self.lack_of_fit = float('nan')      # the last joint fit's (NaN: none, or no cubic)
+        self.lack_of_fit = float('nan')   # the last skewed set's (NaN: none, no cubic, triggered)
 
     def reset(self) -> None:
         self._window.clear()
@@ -334,7 +334,8 @@ class SkewCompensatedFusion:
             self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, higher]),
                            full)
             twist = Twist(v, w) if full else None
-            self.lack_of_fit = fit.lack_of_fit
+            if skewed and self.compensate:       # (a triggered set is not checked)
+                self.lack_of_fit = fit.lack_of_fit
         if skewed and self.compensate:
             if fit is None or not full:
                 why = (f'motion window restarted ({restarted})' if restarted else
@@ -349,11 +350,11 @@ class SkewCompensatedFusion:
                     'skewed set not published: the motion model does not follow the plate '
                     f'(its prediction missed a leg by {miss * 1e3:.2f} mm > '
                     f'{self.max_prediction_m * 1e3:g} mm)'), None
-            if fit.lack_of_fit > self.max_lack_of_fit:
+            if self.lack_of_fit > self.max_lack_of_fit:
                 self._unfollowed_ns = ref_ns
                 return rejected(
                     'skewed set not published: the motion model does not follow the plate '
-                    f'over the window (lack of fit {fit.lack_of_fit:.3g} > '
+                    f'over the window (lack of fit {self.lack_of_fit:.3g} > '
                     f'{self.max_lack_of_fit:g})'), None
             if self._unfollowed_ns is not None and self._window[0][0] <= self._unfollowed_ns:
                 return rejected(

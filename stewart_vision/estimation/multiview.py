@@ -124,9 +124,16 @@ class MotionFit:
     estimate: PoseEstimate
     motion: np.ndarray
     centre: np.ndarray
-    # The constant-jerk fit's lack of fit (:func:`snap_test`); NaN for fewer motion terms, a
-    # failed fit or too few residuals.
-    lack_of_fit: float = float('nan')
+    # What :func:`snap_test` takes (residual, Jacobian, times, fitted residuals): None for fewer
+    # motion terms or a failed fit.
+    snap_inputs: tuple | None = None
+
+    @property
+    def lack_of_fit(self) -> float:
+        """The constant-jerk fit's lack of fit (:func:`snap_test`, computed when asked: a
+        triggered set's twist needs none); NaN for fewer motion terms, a failed fit or too few
+        residuals."""
+        return float('nan') if self.snap_inputs is None else snap_test(*self.snap_inputs)
 
     def velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """(linear velocity of the plate origin, angular velocity) at the reference time."""
@@ -387,7 +394,7 @@ class MultiviewEstimator:
             fitted = len(raw) if weights is None else 8 * int(np.count_nonzero(weights))
             estimate = self._result(rot, t, r, j, float(np.sqrt(raw @ raw * 2 / fitted)), it)
             if estimate.valid and len(motion) == 18:
-                return MotionFit(estimate, motion, centre, snap_test(r, j, dts, fitted))
+                return MotionFit(estimate, motion, centre, (r, j, dts, fitted))
         return MotionFit(estimate, motion, centre)
 
     def _fit(self, observed, start: Pose):

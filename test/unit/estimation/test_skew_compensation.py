@@ -354,6 +354,28 @@ def test_the_lack_of_fit_of_noise_alone_is_about_one(platform, cameras):
     assert 0.8 < np.mean(stats) < 1.25 and max(stats) < 6, (np.mean(stats), max(stats))
 
 
+def test_a_triggered_set_computes_no_lack_of_fit(platform, cameras, monkeypatch):
+    """The test costs a QR of the joint fit's Jacobian; a triggered set's joint fit only gives
+    the twist and is never refused for it, so it is not computed there (each skewed set,
+    from the fourth, with the cubic, is)."""
+    from stewart_vision.estimation import multiview
+    calls = []
+    original = multiview.snap_test
+    monkeypatch.setattr(multiview, 'snap_test', lambda *a: calls.append(1) or original(*a))
+    rng = np.random.default_rng(2)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    for k in range(10):
+        ref = 1000 * MS + k * PERIOD
+        meas = synthetic_measurements(platform, cameras, truth(platform, ref), 0.02, rng)
+        result, twist = fusion.fuse(meas, {c: ref for c in cameras}, ref)
+        assert result.valid and np.isnan(fusion.lack_of_fit)
+    assert twist is not None and calls == []
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    for k in range(10):
+        fusion.fuse(*skewed_set(platform, cameras, k, 0.02, rng, 1.0))
+    assert len(calls) == 7 and np.isfinite(fusion.lack_of_fit)
+
+
 # --- age weights ---------------------------------------------------------------------------
 def test_age_weights_are_the_tricube_of_the_age_over_the_span():
     np.testing.assert_allclose(age_weights([0.0, -0.45, 0.45, -0.9, -1.5], 0.9),
