@@ -21,7 +21,8 @@ plus the motion fit for the twist, skewed ones the motion fit).
 Rows (d), with ``--readout-ms``: synchronised rolling-shutter cameras (each row rendered at its
 own instant, the stamp marking the first row, the estimator told each camera's readout); (e)
 a webcam: free-running, the longest readout, MJPEG at quality 80. Row (f), with
-``--weight-span-s``: (b)'s images with pose_estimator's ``motion_weight_span_s`` set.
+``--weight-span-s``: (b)'s images with age weights of that span on every set
+(``motion_weighting: always``); (b) itself runs pose_estimator's defaults (``auto``).
 
 Targets: (b), (d) and (f) leg RMS <= 1.5 x (a), (e) <= 2 x (a), >= 95 % of sets give legs;
 ``--check`` exits 1 if missed.
@@ -126,11 +127,14 @@ def capture(platform, truth, width, height, times: dict, readout_s: float = 0.0,
 
 def run_row(platform, cameras, events, truth, twists, compensate: bool, periods: int,
             readout_s: float = 0.0, weight_span_s: float = 0.0):
+    """One row; ``weight_span_s`` > 0: age weights of that span on every set (weighting
+    always), else pose_estimator's defaults."""
     names = platform.cameras.names
     rows = {c: RowTiming(readout_s, cameras[c].height) for c in names} if readout_s else None
     sync = FrameSetSynchronizer(names, 500 * MS)
+    weights = {'weight_span_s': weight_span_s, 'weighting': 'always'} if weight_span_s else {}
     fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), compensate,
-                                   weight_span_s=weight_span_s)
+                                   **weights)
     legs, pos, rot, lin, ang, skews, fuse_s = [], [], [], [], [], [], []
     for t, cam, meas in events:
         frame_set = sync.add(cam, t, meas, t + LATENCY_NS)

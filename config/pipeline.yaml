@@ -121,7 +121,8 @@
     skew_compensation: true
     motion_window_sets: 8
     velocity_window_s: 1.0
-    motion_weight_span_s: 0.0
+    motion_weight_span_s: 0.9
+    motion_weighting: auto
     readout_s: [0.0, 0.0, 0.0]
     stamp_row: first
     extrinsics_file: ''

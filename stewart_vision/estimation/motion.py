@@ -13,7 +13,7 @@ their own times:
   fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
   the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md); each
   image's residuals may be weighted by its age (:func:`age_weights` over ``weight_span_s``;
-  by default every image weighs the same). Every fit
+  by default while the lack of fit of the window's sets shows the cubic's truncation). Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -80,6 +80,14 @@ MAX_PREDICTION_M = 0.5e-3
 # seen is 12 (1280x960 at 30 Hz, 47 mm/s), just past it 50 and more at 1280x960 (about 5 at
 # 640x480, whose noisier corners hide the cubic's truncation): docs/design/time-and-sync.md.
 MAX_LACK_OF_FIT = 20.0
+# How the joint fit weighs its images by age (MotionConfig.weighting): auto weighs them while
+# the window's sets show the cubic's truncation (the mean lack of fit of its skewed sets above
+# AUTO_WEIGHTS_LACK_OF_FIT; noise alone gives about 1), always and never as they say.
+WEIGHTINGS = ('auto', 'always', 'never')
+# At 10 Hz the demo trajectory's sets reach a mean of 1-3 at 1280x960 (where the weights win:
+# 1.52x to 1.45x synchronised) and stay below 1.2 at 640x480 and 320x240 (where they lose):
+# docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
+AUTO_WEIGHTS_LACK_OF_FIT = 1.5
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 # What each entry of readout_s (s) may be; 0 is a global shutter.
@@ -187,7 +195,7 @@ def check_rolling_shutter(cameras, readout_s, stamp_row: str) -> None:
 @dataclass(frozen=True)
 class MotionConfig:
     """The motion window of :class:`SkewCompensatedFusion` (its ``window_sets``, ``horizon_s``,
-    ``weight_span_s``)."""
+    ``weight_span_s``, ``weighting``)."""
     window_sets: int = ranged(
         WINDOW_SETS, ge=3, le=30, doc='Frame sets in the joint fit of the pose and the plate\'s '
         'motion (it gives the twist; skewed sets publish from three sets on)',
@@ -195,18 +203,16 @@ class MotionConfig:
     horizon_s: float = ranged(1.0, ge=0.01, le=10.0, unit='s', doc='Sets older than this '
                               'before the newest leave the motion window (a longer gap starts '
                               'it again)')
-    # 0.9 s cuts the cubic's truncation at 10 Hz and wins where the corners are precise
-    # (1280x960: 1.52x to 1.44x synchronised), but loses where they are not (640x480 1.37x to
-    # 1.39x, 320x240 1.40x to 1.45x and more sets refused), so it is off by default:
-    # docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
-    weight_span_s: float = ranged(0.0, ge=0.0, le=10.0, unit='s', doc='The joint fit weighs '
-                                  'each image by the tricube of its age over this span; 0: '
-                                  'every image the same. About 0.9 helps 10 Hz cameras with '
-                                  'precise corners (1280x960 and up)')
+    weight_span_s: float = ranged(0.9, ge=0.0, le=10.0, unit='s', doc='The span of the age '
+                                  'weights (motion_weighting): each image weighs the tricube of '
+                                  'its age over it; 0: every image the same')
+    weighting: str = 'auto'          # one of WEIGHTINGS
 
     def validate(self) -> None:
         """Raise ``ValueError`` (one line, what is allowed) for a field outside its range."""
         check_ranges(self)
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f'weighting = {self.weighting!r} is not one of {list(WEIGHTINGS)}')
 
 
 class SkewCompensatedFusion:
@@ -223,9 +229,13 @@ class SkewCompensatedFusion:
             carried to this set's time, misses its fitted pose by more than this on any leg
             length (m): the model does not follow the motion (faster than the camera rate
             supports), and its pose may be wrong however well it fits the corners.
-        weight_span_s: the joint fit weighs each image by its age (s before the set's
-            reference time) as :func:`age_weights` (0, the default: every image the
-            same).
+        weight_span_s: the span (s) of the age weights: the joint fit weighs each image by
+            its age (s before the set's reference time) as :func:`age_weights`; 0: every
+            image the same.
+        weighting: when the age weights apply (:data:`WEIGHTINGS`): ``auto`` while the mean
+            lack of fit of the skewed sets in the window is above
+            :data:`AUTO_WEIGHTS_LACK_OF_FIT` (the cubic's truncation shows), ``always``,
+            ``never``.
         max_lack_of_fit: a skewed set is refused when its constant-jerk fit's
             :func:`~stewart_vision.estimation.multiview.snap_test` is above this, and so is
             every later set while its window holds that set (the motion is outside the
@@ -237,9 +247,10 @@ class SkewCompensatedFusion:
                  horizon_s: float = MotionConfig.horizon_s, min_sets: int = 3,
                  max_prediction_m: float = MAX_PREDICTION_M,
                  weight_span_s: float = MotionConfig.weight_span_s,
-                 max_lack_of_fit: float = MAX_LACK_OF_FIT):
+                 max_lack_of_fit: float = MAX_LACK_OF_FIT,
+                 weighting: str = MotionConfig.weighting):
         MotionConfig(window_sets=window_sets, horizon_s=horizon_s,
-                     weight_span_s=weight_span_s).validate()
+                     weight_span_s=weight_span_s, weighting=weighting).validate()
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
         self.estimator = estimator
@@ -253,13 +264,19 @@ class SkewCompensatedFusion:
         self._restarted = False            # the model failed since the last checked set
         self._unfollowed_ns: int | None = None   # the last set whose fit showed a lack of fit
         self.weight_span_s = float(weight_span_s)
+        self.weighting = weighting
+        self._lacks: deque = deque(maxlen=int(window_sets))   # (ref_ns, lack of fit)
+        self.weighted = False              # the last joint fit weighed its images by age
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
-        self.lack_of_fit = float('nan')   # the last skewed set's (NaN: none, no cubic, triggered)
+        # The last skewed set's lack of fit of the unweighted cubic over its window (NaN: none,
+        # no cubic, a triggered set).
+        self.lack_of_fit = float('nan')
 
     def reset(self) -> None:
         self._window.clear()
+        self._lacks.clear()
         self._state, self._restarted, self._unfollowed_ns = None, False, None
         self.model.reset()
         reset = getattr(self.estimator, 'reset', None)
@@ -271,7 +288,7 @@ class SkewCompensatedFusion:
         """The pose at ``ref_ns`` (ns) from measurements taken at ``stamps[camera]``, and the
         twist at ``ref_ns`` (None while unknown). ``rows``: the :class:`RowTiming` of the
         rolling-shutter cameras (absent or a zero readout: a global shutter)."""
-        self.compensated = False
+        self.compensated = self.weighted = False
         self.lack_of_fit = float('nan')
         rows = {c: r for c, r in (rows or {}).items() if r.readout_s > 0}
         skewed = bool(rows) or any(t != ref_ns for t in stamps.values())
@@ -308,7 +325,8 @@ class SkewCompensatedFusion:
             observations = [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners)
                             for t0, ts, m in self._window for c, corners in m.items()]
             weights = None            # every image the same: nothing to compute per set
-            if self.weight_span_s:
+            self.weighted = self._weigh()
+            if self.weighted:
                 weights = age_weights([float(np.mean(dt)) for _, dt, _ in observations],
                                       self.weight_span_s)
                 ends = np.cumsum([len(m) for _, _, m in self._window])
@@ -324,6 +342,14 @@ class SkewCompensatedFusion:
                     self._window.popleft()
                 self._state = None
                 live = 1
+            elif skewed and self.compensate:     # (a triggered set is not checked)
+                # The test is of the cubic over the whole window: a weighted fit leans on the
+                # newest sets and would hide what the window's older ones show.
+                plain_fit = fit if weights is None else self.estimator.fit_motion(
+                    observations, rot, t, motion[:6 * min(len(self._window) - 1, 3)])
+                self.lack_of_fit = plain_fit.lack_of_fit
+                if np.isfinite(self.lack_of_fit):
+                    self._lacks.append((ref_ns, self.lack_of_fit))
         full = live >= self.min_sets
         twist = None
         if fit is not None:
@@ -334,8 +360,6 @@ class SkewCompensatedFusion:
             self._state = (ref_ns, pose.rotation, pose.position, np.concatenate([v, w, higher]),
                            full)
             twist = Twist(v, w) if full else None
-            if skewed and self.compensate:       # (a triggered set is not checked)
-                self.lack_of_fit = fit.lack_of_fit
         if skewed and self.compensate:
             if fit is None or not full:
                 why = (f'motion window restarted ({restarted})' if restarted else
@@ -366,6 +390,17 @@ class SkewCompensatedFusion:
             self.compensated = True
             return fit.estimate, twist
         return plain, twist
+
+    def _weigh(self) -> bool:
+        """Whether this set's joint fit weighs its images by age (``weighting``); for
+        ``auto``, from the lack of fit of the earlier skewed sets still in the window."""
+        if not self.weight_span_s or self.weighting == 'never':
+            return False
+        if self.weighting == 'always':
+            return True
+        oldest = self._window[0][0]
+        lacks = [f for t, f in self._lacks if t >= oldest]
+        return bool(lacks) and sum(lacks) / len(lacks) > AUTO_WEIGHTS_LACK_OF_FIT
 
     @staticmethod
     def _times(camera: str, dt_s: float, corners: np.ndarray, rows: dict):

@@ -117,8 +117,9 @@ class MotionFit:
     """What :meth:`MultiviewEstimator.fit_motion` found.
 
     ``estimate``: the pose at the reference time (rejected when the fit failed, did not
-    converge, or any observation's RMS corner residual is above ``max_rms_residual_px``; its
-    covariance is the pose block with the motion marginalised out); ``motion``:
+    converge, or any observation's RMS corner residual (at its weight) is above
+    ``max_rms_residual_px``; its covariance is the pose block with the motion marginalised
+    out); ``motion``:
     [v, w(, a, alpha)] about ``centre`` (base axes, m/s, rad/s, m/s^2, rad/s^2)."""
 
     estimate: PoseEstimate
@@ -356,8 +357,8 @@ class MultiviewEstimator:
         jerk, 18) in base axes about the start position,
         which stays the centre of the motion during the fit. ``weights``: one per observation
         (>= 0, the factor of its squared residuals in the cost; None: all 1); the residual
-        limit applies to the unweighted residuals. Never raises: a failed fit's estimate is
-        rejected.
+        limit applies to each observation's residual times the square root of its weight, as
+        the cost sees it. Never raises: a failed fit's estimate is rejected.
         """
         names, times, corners = zip(*observations)
         st = self._stack(names)
@@ -381,7 +382,9 @@ class MultiviewEstimator:
         if not finite:
             return MotionFit(rejected('no finite solution', iterations=it), motion, centre)
         raw = r if weights is None else _unweighted(r, sw)
-        per_obs = np.sqrt(np.add.reduce(raw.reshape(-1, 8) ** 2, axis=1) / 8 * 2)   # np.mean's
+        # The residual limit takes each image's residual at its weight: an image the fit barely
+        # uses (an old one, by age) neither moves the pose nor makes the window start over.
+        per_obs = np.sqrt(np.add.reduce(r.reshape(-1, 8) ** 2, axis=1) / 8 * 2)   # np.mean's
         worst = float(per_obs.max())
         limit = self.config.max_rms_residual_px
         if not conv:

@@ -32,8 +32,9 @@ from std_msgs.msg import Header
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import SyncConfig
-from stewart_vision.estimation.motion import (STAMP_ROWS, MotionConfig, RowTiming,
-                                              SkewCompensatedFusion, check_rolling_shutter)
+from stewart_vision.estimation.motion import (AUTO_WEIGHTS_LACK_OF_FIT, STAMP_ROWS, WEIGHTINGS,
+                                              MotionConfig, RowTiming, SkewCompensatedFusion,
+                                              check_rolling_shutter)
 from stewart_vision.estimation.motion import READOUT_RANGE
 from stewart_vision.monitoring.status import FrequencyStatus, Status, TimestampStatus
 from stewart_vision.ros.conversions import (camera_from_info, msg_to_pose,
@@ -65,6 +66,11 @@ SPECS = (
     Param.of(MotionConfig, 'window_sets', name='motion_window_sets'),
     Param.of(MotionConfig, 'horizon_s', name='velocity_window_s'),
     Param.of(MotionConfig, 'weight_span_s', name='motion_weight_span_s'),
+    Param('motion_weighting', MotionConfig.weighting, 'When the joint fit weighs its images '
+          'by age (motion_weight_span_s): auto while the window\'s sets show the cubic\'s '
+          f'truncation (their mean lack of fit above {AUTO_WEIGHTS_LACK_OF_FIT:g}), always, '
+          'never',
+          choices=WEIGHTINGS),
     Param('readout_s', (0.0, 0.0, 0.0), 'Rolling shutter: per camera (cameras order) the '
           'time from the first row\'s exposure to the last row\'s; 0: a global shutter. Each '
           'corner is fitted at its own row\'s instant', range=READOUT_RANGE, read_only=False,
@@ -185,7 +191,8 @@ class PoseEstimatorNode(BaseNode):
             self.fusion = SkewCompensatedFusion(self.estimator, self.p['skew_compensation'],
                                                 window_sets=self.p['motion_window_sets'],
                                                 horizon_s=self.p['velocity_window_s'],
-                                                weight_span_s=self.p['motion_weight_span_s'])
+                                                weight_span_s=self.p['motion_weight_span_s'],
+                                                weighting=self.p['motion_weighting'])
             self._estimator_key = key
         self._sources = sources
         return True

@@ -264,7 +264,7 @@ def test_motion_faster_than_the_window_follows_is_refused_not_published(platform
     def errors(max_prediction_m):
         fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
                                        max_prediction_m=max_prediction_m,
-                                       max_lack_of_fit=float('inf'))
+                                       max_lack_of_fit=float('inf'), weighting='never')
         out = []
         for k in range(40):
             stamps = {c: 1000 * MS + k * 100 * MS + ph for c, ph in phases.items()}
@@ -376,6 +376,32 @@ def test_a_triggered_set_computes_no_lack_of_fit(platform, cameras, monkeypatch)
     assert len(calls) == 7 and np.isfinite(fusion.lack_of_fit)
 
 
+def test_auto_weights_the_images_by_age_only_while_the_window_shows_the_cubic_s_truncation(
+        platform, monkeypatch):
+    """The default weighting (auto): a slow sinusoid (0.1 Hz, the cubic follows it: mean lack
+    of fit below 1) is fitted with every image the same in most sets; a faster one (0.25 Hz,
+    lack of fit about 6, still below the refusal) with the age weights in every set of a full
+    window; never weighs none."""
+    from stewart_vision.estimation import motion
+    weighted = []
+    fuse = motion.SkewCompensatedFusion.fuse
+
+    def recording(self, *args, **kwargs):
+        out = fuse(self, *args, **kwargs)
+        weighted.append(self.weighted)
+        return out
+    monkeypatch.setattr(motion.SkewCompensatedFusion, 'fuse', recording)
+
+    def share(frequency_hz, weighting):
+        weighted.clear()
+        run = sinusoid_run(platform, frequency_hz, 0.01, weighting=weighting)
+        assert all(np.isfinite(e) for e, _, _ in run[8:]), [r for _, r, _ in run]
+        return float(np.mean(weighted[8:]))
+    assert share(0.1, 'auto') < 0.3
+    assert share(0.25, 'auto') == 1.0
+    assert share(0.25, 'never') == 0.0
+
+
 # --- age weights ---------------------------------------------------------------------------
 def test_age_weights_are_the_tricube_of_the_age_over_the_span():
     np.testing.assert_allclose(age_weights([0.0, -0.45, 0.45, -0.9, -1.5], 0.9),
@@ -452,7 +478,8 @@ def test_a_span_shorter_than_the_window_counts_only_the_weighted_sets(platform, 
     the window holds one set's worth of images, too few for a twist (or for a skewed set), so
     nothing may be published as if the window were full."""
     rng = np.random.default_rng(3)
-    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), weight_span_s=0.05)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras), weight_span_s=0.05,
+                                   weighting='always')
     published = []
     for k in range(12):
         meas, stamps, ref = skewed_set(platform, cameras, k, 0.1, rng, 1.0)
