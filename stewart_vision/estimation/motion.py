@@ -84,8 +84,9 @@ MAX_LACK_OF_FIT = 20.0
 # the window's sets show the cubic's truncation (the mean lack of fit of its skewed sets above
 # AUTO_WEIGHTS_LACK_OF_FIT; noise alone gives about 1), always and never as they say.
 WEIGHTINGS = ('auto', 'always', 'never')
-# At 10 Hz the demo trajectory's sets reach a mean of 1-3 at 1280x960 (where the weights win:
-# 1.52x to 1.45x synchronised) and stay below 1.2 at 640x480 and 320x240 (where they lose):
+# At 10 Hz on the demo trajectory the window's mean is above it for about a third of the sets
+# at 1280x960 (where the weights win: 1.52x to 1.45x synchronised) and for none at 640x480 and
+# 320x240 (where they lose); white corner noise takes it above now and then (up to 1.6):
 # docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
 AUTO_WEIGHTS_LACK_OF_FIT = 1.5
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
@@ -236,7 +237,8 @@ class SkewCompensatedFusion:
             lack of fit of the skewed sets in the window is above
             :data:`AUTO_WEIGHTS_LACK_OF_FIT` (the cubic's truncation shows), ``always``,
             ``never``.
-        max_lack_of_fit: a skewed set is refused when its constant-jerk fit's
+        max_lack_of_fit: (not a node parameter: :data:`MAX_LACK_OF_FIT` there) a skewed
+            set is refused when its constant-jerk fit's
             :func:`~stewart_vision.estimation.multiview.snap_test` is above this, and so is
             every later set while its window holds that set (the motion is outside the
             window's bandwidth; inf: no test).
@@ -342,14 +344,13 @@ class SkewCompensatedFusion:
                     self._window.popleft()
                 self._state = None
                 live = 1
-            elif skewed and self.compensate:     # (a triggered set is not checked)
-                # The test is of the cubic over the whole window: a weighted fit leans on the
-                # newest sets and would hide what the window's older ones show.
-                plain_fit = fit if weights is None else self.estimator.fit_motion(
-                    observations, rot, t, motion[:6 * min(len(self._window) - 1, 3)])
-                self.lack_of_fit = plain_fit.lack_of_fit
+            elif skewed and self.compensate and len(self._window) >= 4:   # (with the cubic)
+                self.lack_of_fit = self._lack_of_fit(fit, weights, observations,
+                                                     (rot, t, motion))
                 if np.isfinite(self.lack_of_fit):
                     self._lacks.append((ref_ns, self.lack_of_fit))
+                if self.lack_of_fit > self.max_lack_of_fit:
+                    self._unfollowed_ns = ref_ns     # (whichever check refuses it first)
         full = live >= self.min_sets
         twist = None
         if fit is not None:
@@ -375,7 +376,6 @@ class SkewCompensatedFusion:
                     f'(its prediction missed a leg by {miss * 1e3:.2f} mm > '
                     f'{self.max_prediction_m * 1e3:g} mm)'), None
             if self.lack_of_fit > self.max_lack_of_fit:
-                self._unfollowed_ns = ref_ns
                 return rejected(
                     'skewed set not published: the motion model does not follow the plate '
                     f'over the window (lack of fit {self.lack_of_fit:.3g} > '
@@ -390,6 +390,17 @@ class SkewCompensatedFusion:
             self.compensated = True
             return fit.estimate, twist
         return plain, twist
+
+    def _lack_of_fit(self, fit, weights, observations, start) -> float:
+        """The lack of fit of the unweighted cubic over the window (a weighted fit leans on
+        the newest sets and would hide what the older ones show): ``fit``'s own, or, for a
+        weighted ``fit``, that of an unweighted one from the same ``start`` (rot, t, motion);
+        inf where that fit fails (the cubic does not fit the window's corners)."""
+        if weights is None:
+            return fit.lack_of_fit
+        rot, t, motion = start
+        plain = self.estimator.fit_motion(observations, rot, t, motion)
+        return plain.lack_of_fit if plain.estimate.valid else float('inf')
 
     def _weigh(self) -> bool:
         """Whether this set's joint fit weighs its images by age (``weighting``); for

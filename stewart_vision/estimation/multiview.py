@@ -21,6 +21,8 @@ Nothing here raises on bad measurements: :meth:`PoseEstimator.estimate` returns 
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 import itertools
 import math
@@ -129,7 +131,7 @@ class MotionFit:
     # motion terms or a failed fit.
     snap_inputs: tuple | None = None
 
-    @property
+    @functools.cached_property
     def lack_of_fit(self) -> float:
         """The constant-jerk fit's lack of fit (:func:`snap_test`, computed when asked: a
         triggered set's twist needs none); NaN for fewer motion terms, a failed fit or too few

@@ -25,11 +25,12 @@ no executor is shut down while its thread spins. :meth:`NodeThreads.stop` sets e
 stop flag and wakes its executor (a guard condition of the thread's node, or with ``events``
 a task on the executor); the thread leaves its loop after the callback in flight. Once every
 thread has ended (or the deadline passed), the stopping thread shuts the executors of the
-ended threads down one after another, while none of the graph's callbacks runs any more and
-nothing publishes (no in-process task or DDS message of this graph arrives during a
-teardown), and then destroys their nodes. A callback still running at the deadline keeps its
-executor and node (and stop says so), since destroying a node under a running callback fails
-that callback.
+ended threads down one after another, while none of their callbacks runs any more, and then
+destroys their nodes. A thread of a node's own (a capture, a bag player) may still hand items
+over until its node is destroyed: a task given to an executor and its shutdown take one lock,
+so such a task is either queued before the shutdown or not given at all. A callback still
+running at the deadline keeps its executor and node (and stop says so), since destroying a
+node under a running callback fails that callback.
 """
 
 from __future__ import annotations
@@ -95,6 +96,9 @@ class NodeThreads:
         self._executors: list = [None] * n
         self._failed: list = [None] * n     # an error a task raised, raised again by _spin
         self._ended: list = [False] * n     # the thread of executor i has ended
+        # Held while a task is given to executor i and while it is shut down: a thread of its
+        # own (a capture, a bag player) may hand over until its node is destroyed.
+        self._locks = [threading.Lock() for _ in range(n)]
         self._stop_flags = [threading.Event() for _ in range(n)]
         # The wake of each node's thread (single): a guard condition of the node, so it lives
         # as long as the node (the executor's own guard is what shutdown destroys too early),
@@ -125,15 +129,15 @@ class NodeThreads:
         it submits nothing (None): no task would ever run; start_node's new executor wakes
         for what waits."""
         def submit(fn):
-            if self._ended[i] or self._executors[i] is not executor:
-                return None
-
             def task():
                 try:
                     fn()
                 except BaseException as exc:  # noqa: BLE001 - raised again by _spin
                     self._failed[i] = exc
-            return executor.create_task(task)
+            with self._locks[i]:
+                if self._ended[i] or self._executors[i] is not executor:
+                    return None
+                return executor.create_task(task)
         return submit
 
     def _prepare(self, i: int) -> None:
@@ -188,15 +192,16 @@ class NodeThreads:
 
     def _request_stop(self, i: int) -> None:
         self._stop_flags[i].set()
-        if self._ended[i]:
-            return
-        try:
-            if self._wakes[i] is None:
-                self._executors[i].create_task(_noop)   # spin_once returns after a task
-            else:
-                self._wakes[i].trigger()
-        except Exception:  # noqa: BLE001 - the node is already destroyed: nothing spins it
-            pass
+        with self._locks[i]:
+            if self._ended[i] or self._executors[i] is None:
+                return
+            try:
+                if self._wakes[i] is None:
+                    self._executors[i].create_task(_noop)   # spin_once returns after a task
+                else:
+                    self._wakes[i].trigger()
+            except Exception:  # noqa: BLE001 - the node is already destroyed: nothing spins it
+                pass
 
     def stop_node(self, i: int, timeout_s: float = STOP_TIMEOUT_S) -> bool:
         """Stop spinning node ``i`` (a stopped camera, in a test) and keep the node; True
@@ -210,12 +215,13 @@ class NodeThreads:
 
     def _shutdown_executor(self, i: int) -> None:
         """Shut the executor of ended thread ``i`` down (nothing of it is in flight)."""
-        executor, self._executors[i] = self._executors[i], None
-        if executor is not None:
-            try:
-                executor.shutdown(timeout_sec=0)
-            except Exception:  # noqa: BLE001 - the context is already gone
-                pass
+        with self._locks[i]:
+            executor, self._executors[i] = self._executors[i], None
+            if executor is not None:
+                try:
+                    executor.shutdown(timeout_sec=0)
+                except Exception:  # noqa: BLE001 - the context is already gone
+                    pass
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
         """Stop every thread, wait up to ``timeout_s`` for the callbacks in flight, destroy

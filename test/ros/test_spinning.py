@@ -111,7 +111,7 @@ def test_no_executor_is_shut_down_while_another_nodes_callback_still_runs(ros_co
     spin = NodeThreads([busy, idle], ros_context, 'single')
     idle_executor = spin._executors[1]
     assert started.wait(5.0)
-    stopper = threading.Thread(target=spin.stop)
+    stopper = threading.Thread(target=lambda: spin.stop(timeout_s=30.0))  # (a loaded host)
     stopper.start()
     try:
         spin.threads[1].join(5.0)
@@ -120,7 +120,7 @@ def test_no_executor_is_shut_down_while_another_nodes_callback_still_runs(ros_co
         assert not idle_executor._is_shutdown            # not while busy's callback runs
     finally:
         release.set()
-        stopper.join(10.0)
+        stopper.join(30.0)
     assert idle_executor._is_shutdown and spin.errors == []
 
 

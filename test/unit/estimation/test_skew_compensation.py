@@ -402,6 +402,53 @@ def test_auto_weights_the_images_by_age_only_while_the_window_shows_the_cubic_s_
     assert share(0.25, 'never') == 0.0
 
 
+def test_the_hold_follows_a_set_whose_lack_of_fit_is_over_the_limit_whichever_check_refused_it(
+        platform, cameras, monkeypatch):
+    """The sets after one whose lack of fit is over the limit are refused while their window
+    holds it, also when that set was refused first by the prediction check (before: the hold
+    began only where the lack of fit refused the set, so its window's next sets, whose lack of
+    fit dipped under the limit, were published)."""
+    rng = np.random.default_rng(4)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    lacks = {10: 100.0}                       # set 10: lack of fit over the limit ...
+    monkeypatch.setattr(SkewCompensatedFusion, '_lack_of_fit',
+                        lambda self, *a: lacks.get(self._k, 0.5))
+    original_miss = SkewCompensatedFusion._miss
+    monkeypatch.setattr(SkewCompensatedFusion, '_miss', lambda self, predicted, pose: (
+        1.0 if self._k == 10 else original_miss(self, predicted, pose)))   # ... and a miss
+    reasons = {}
+    for k in range(22):
+        fusion._k = k
+        result, _ = fusion.fuse(*skewed_set(platform, cameras, k, 0.02, rng, 1.0))
+        reasons[k] = result.reason
+    assert 'prediction missed' in reasons[10]
+    assert all('window holds the set of' in reasons[k] for k in range(11, 18)), reasons
+    assert all(reasons[k] == '' for k in (9, 18, 19)), reasons    # set 10 left the window
+
+
+def test_a_weighted_set_whose_unweighted_cubic_does_not_fit_is_refused(
+        platform, cameras, monkeypatch):
+    """The lack of fit of a weighted set is the unweighted cubic's; where that fit fails (the
+    window's corners are no cubic at all) the set is refused, not published with no test."""
+    rng = np.random.default_rng(6)
+    est = MultiviewEstimator(platform, cameras)
+    fusion = SkewCompensatedFusion(est, weighting='always')
+    fit_motion = est.fit_motion
+
+    def failing_unweighted(observations, rot, t, motion, weights=None):
+        fit = fit_motion(observations, rot, t, motion, weights)
+        if weights is None and len(observations) >= 12:
+            from stewart_vision.estimation.multiview import MotionFit
+            from stewart_vision.estimation.types import rejected
+            return MotionFit(rejected('joint fit: no convergence'), fit.motion, fit.centre)
+        return fit
+    monkeypatch.setattr(est, 'fit_motion', failing_unweighted)
+    results = [fusion.fuse(*skewed_set(platform, cameras, k, 0.02, rng, 1.0))[0]
+               for k in range(10)]
+    assert all(not r.valid and 'does not follow the plate over the window' in r.reason
+               for r in results[3:]), [r.reason for r in results]
+
+
 # --- age weights ---------------------------------------------------------------------------
 def test_age_weights_are_the_tricube_of_the_age_over_the_span():
     np.testing.assert_allclose(age_weights([0.0, -0.45, 0.45, -0.9, -1.5], 0.9),
@@ -451,7 +498,7 @@ def test_free_running_10hz_cameras_follow_the_demo_trajectory_closer_with_age_we
 
     def errors(weight_span_s):
         fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras),
-                                       weight_span_s=weight_span_s,
+                                       weight_span_s=weight_span_s, weighting='always',
                                        max_lack_of_fit=float('inf'))
         out = []
         for k in range(60):
