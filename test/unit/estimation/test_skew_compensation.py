@@ -426,6 +426,26 @@ def test_the_hold_follows_a_set_whose_lack_of_fit_is_over_the_limit_whichever_ch
     assert all(reasons[k] == '' for k in (9, 18, 19)), reasons    # set 10 left the window
 
 
+def test_time_going_back_ends_the_hold_and_forgets_the_lacks_of_fit(platform, cameras,
+                                                                    monkeypatch):
+    """A clock that jumps back (a sim restart, a bag loop) starts the window over: the hold of
+    a set refused before the jump and the lacks of fit that decide the auto weights are
+    forgotten with it, so the new window's sets are published once it fills."""
+    rng = np.random.default_rng(7)
+    fusion = SkewCompensatedFusion(MultiviewEstimator(platform, cameras))
+    monkeypatch.setattr(SkewCompensatedFusion, '_lack_of_fit',
+                        lambda self, *a: 100.0 if self._k == 10 else 3.0)
+    reasons, weighted = [], []
+    for k in list(range(12)) + list(range(8)):          # the clock goes back after set 11
+        fusion._k = k if len(reasons) < 12 else -1
+        result, _ = fusion.fuse(*skewed_set(platform, cameras, k, 0.02, rng, 1.0))
+        reasons.append(result.reason)
+        weighted.append(fusion.weighted)
+    assert 'window holds the set of' in reasons[11] and weighted[11]     # lacks of 3 > 1.5
+    assert 'filling' in reasons[12] and weighted[13:16] == [False] * 3   # none known yet
+    assert all(r == '' for r in reasons[12 + 4:]), reasons[12:]
+
+
 def test_a_weighted_set_whose_unweighted_cubic_does_not_fit_is_refused(
         platform, cameras, monkeypatch):
     """The lack of fit of a weighted set is the unweighted cubic's; where that fit fails (the
