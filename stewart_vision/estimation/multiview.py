@@ -21,9 +21,8 @@ Nothing here raises on bad measurements: :meth:`PoseEstimator.estimate` returns 
 
 from __future__ import annotations
 
-import functools
-
 from dataclasses import dataclass
+import functools
 import itertools
 import math
 

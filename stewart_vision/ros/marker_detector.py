@@ -20,6 +20,7 @@ detector drops frames instead of queueing them.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -95,7 +96,7 @@ class _CameraState:
 def specs_with_jpeg_quality(quality: int) -> tuple:
     """SPECS with ``detector.jpeg_quality`` defaulting to ``quality`` (the cameras' own, where
     the pipeline knows it): a value the node is told, 0 included, still stands."""
-    return tuple(p.__class__(**{**p.__dict__, 'default': int(quality)})
+    return tuple(dataclasses.replace(p, default=int(quality))
                  if p.name == 'detector.jpeg_quality' else p for p in SPECS)
 
 
