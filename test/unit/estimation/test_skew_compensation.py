@@ -1,6 +1,7 @@
 """Time-skew compensation against closed-form motions of the plate (no ROS)."""
 
 import numpy as np
+import pytest
 
 from stewart_vision.estimation import multiview_kernels as kernels
 from stewart_vision.estimation.motion import (MAX_LACK_OF_FIT, ConstantVelocityModel,
@@ -467,6 +468,12 @@ def test_a_weighted_set_whose_unweighted_cubic_does_not_fit_is_refused(
                for k in range(10)]
     assert all(not r.valid and 'does not follow the plate over the window' in r.reason
                for r in results[3:]), [r.reason for r in results]
+
+
+def test_a_weighting_that_is_not_one_of_the_three_is_refused_with_them(platform, cameras):
+    with pytest.raises(ValueError, match=r"weighting = 'sometimes' is not one of "
+                                         r"\['auto', 'always', 'never'\]"):
+        SkewCompensatedFusion(MultiviewEstimator(platform, cameras), weighting='sometimes')
 
 
 # --- age weights ---------------------------------------------------------------------------
