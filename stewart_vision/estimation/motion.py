@@ -13,7 +13,9 @@ their own times:
   fewer terms: velocity from two, acceleration from three). A cubic follows the plate over
   the 0.8 s of eight sets at 10 Hz, where a parabola does not (docs/performance.md); each
   image's residuals may be weighted by its age (:func:`age_weights` over ``weight_span_s``;
-  by default while the lack of fit of the window's sets shows the cubic's truncation). Every fit
+  by default while the lack of fit of the window's sets shows the cubic's truncation), and
+  where that truncation is larger still, the fit takes only the newest
+  :data:`SHORT_WINDOW_SETS` sets (``auto`` only). Every fit
   starts from the raw corners, so an error in one set's pose never feeds the next set's
   compensation (a velocity fitted to past estimates does: with a model that follows
   acceleration, that loop oscillates). The twist it publishes is that fit's velocity at
@@ -89,6 +91,14 @@ WEIGHTINGS = ('auto', 'always', 'never')
 # 320x240 (where they lose); white corner noise takes it above now and then (up to 1.6):
 # docs/design/time-and-sync.md#the-10-hz-excess-and-the-age-weights.
 AUTO_WEIGHTS_LACK_OF_FIT = 1.5
+# With auto, while that mean is above SHORT_WINDOW_LACK_OF_FIT the pose comes from the newest
+# SHORT_WINDOW_SETS sets only: a shorter cubic truncates less and carries more noise. On the
+# bench renders, with and without sensor noise, it wins past the bandwidth (30 Hz on the 1 Hz,
+# 50 mm/s trajectory at 640x480: 2.0x to 1.6x synchronised) and leaves the cells within it as
+# they were; on white corner noise alone it does not win:
+# docs/design/time-and-sync.md#the-short-window.
+SHORT_WINDOW_SETS = 6
+SHORT_WINDOW_LACK_OF_FIT = 2.0
 # Which row's exposure instant an image stamp marks, as a fraction of the readout.
 STAMP_ROWS = {'first': 0.0, 'middle': 0.5, 'last': 1.0}
 # What each entry of readout_s (s) may be; 0 is a global shutter.
@@ -235,8 +245,13 @@ class SkewCompensatedFusion:
             image the same.
         weighting: when the age weights apply (:data:`WEIGHTINGS`): ``auto`` while the mean
             lack of fit of the skewed sets in the window is above
-            :data:`AUTO_WEIGHTS_LACK_OF_FIT` (the cubic's truncation shows), ``always``,
-            ``never``.
+            :data:`AUTO_WEIGHTS_LACK_OF_FIT` (the cubic's truncation shows), and then above
+            ``short_window_lack_of_fit`` with the newest ``short_window_sets`` sets only;
+            ``always`` (the age weights, the whole window), ``never``.
+        short_window_sets, short_window_lack_of_fit: (not node parameters) the short
+            window of ``auto`` (:data:`SHORT_WINDOW_SETS` sets while the mean lack of fit
+            is above :data:`SHORT_WINDOW_LACK_OF_FIT`; 0 sets: never). The lack of fit that
+            decides and refuses is always that of the unweighted cubic over the whole window.
         max_lack_of_fit: (not a node parameter: :data:`MAX_LACK_OF_FIT` there) a skewed
             set is refused when its constant-jerk fit's
             :func:`~stewart_vision.estimation.multiview.snap_test` is above this, and so is
@@ -250,11 +265,16 @@ class SkewCompensatedFusion:
                  max_prediction_m: float = MAX_PREDICTION_M,
                  weight_span_s: float = MotionConfig.weight_span_s,
                  max_lack_of_fit: float = MAX_LACK_OF_FIT,
-                 weighting: str = MotionConfig.weighting):
+                 weighting: str = MotionConfig.weighting,
+                 short_window_sets: int = SHORT_WINDOW_SETS,
+                 short_window_lack_of_fit: float = SHORT_WINDOW_LACK_OF_FIT):
         MotionConfig(window_sets=window_sets, horizon_s=horizon_s,
                      weight_span_s=weight_span_s, weighting=weighting).validate()
         if not 1 <= min_sets <= window_sets:
             raise ValueError(f'need 1 <= min_sets ({min_sets}) <= window_sets ({window_sets})')
+        if short_window_sets and not min_sets <= short_window_sets:
+            raise ValueError(f'need min_sets ({min_sets}) <= short_window_sets '
+                             f'({short_window_sets}), or 0 for none')
         self.estimator = estimator
         self.compensate = bool(compensate)
         self.horizon_ns = int(horizon_s * 1e9)
@@ -268,7 +288,10 @@ class SkewCompensatedFusion:
         self.weight_span_s = float(weight_span_s)
         self.weighting = weighting
         self._lacks: deque = deque(maxlen=int(window_sets))   # (ref_ns, lack of fit)
+        self.short_window_sets = int(short_window_sets)
+        self.short_window_lack_of_fit = float(short_window_lack_of_fit)
         self.weighted = False              # the last joint fit weighed its images by age
+        self.shortened = False             # the last joint fit took the short window
         self._joint = hasattr(estimator, 'fit_motion')
         self.model = ConstantVelocityModel(samples=5, horizon_s=horizon_s)
         self.compensated = False
@@ -290,7 +313,7 @@ class SkewCompensatedFusion:
         """The pose at ``ref_ns`` (ns) from measurements taken at ``stamps[camera]``, and the
         twist at ``ref_ns`` (None while unknown). ``rows``: the :class:`RowTiming` of the
         rolling-shutter cameras (absent or a zero readout: a global shutter)."""
-        self.compensated = self.weighted = False
+        self.compensated = self.weighted = self.shortened = False
         self.lack_of_fit = float('nan')
         rows = {c: r for c, r in (rows or {}).items() if r.readout_s > 0}
         skewed = bool(rows) or any(t != ref_ns for t in stamps.values())
@@ -326,11 +349,8 @@ class SkewCompensatedFusion:
         if len(self._window) >= 2:
             observations = [(c, ts[c] + (t0 - ref_ns) * 1e-9, corners)
                             for t0, ts, m in self._window for c, corners in m.items()]
-            weights = None            # every image the same: nothing to compute per set
-            self.weighted = self._weigh()
-            if self.weighted:
-                weights = age_weights([float(np.mean(dt)) for _, dt, _ in observations],
-                                      self.weight_span_s)
+            weights = self._weights(observations)   # None: every image the same
+            if weights is not None:
                 ends = np.cumsum([len(m) for _, _, m in self._window])
                 live = sum(bool(w.max() > 0) for w in np.split(weights, ends[:-1]))
             # Constant jerk from four weighted sets on (four instants per camera), constant
@@ -402,16 +422,35 @@ class SkewCompensatedFusion:
         plain = self.estimator.fit_motion(observations, rot, t, motion)
         return plain.lack_of_fit if plain.estimate.valid else float('inf')
 
-    def _weigh(self) -> bool:
-        """Whether this set's joint fit weighs its images by age (``weighting``); for
-        ``auto``, from the lack of fit of the earlier skewed sets still in the window."""
-        if not self.weight_span_s or self.weighting == 'never':
-            return False
-        if self.weighting == 'always':
-            return True
+    def _weights(self, observations) -> np.ndarray | None:
+        """The weight of each of this set's joint fit ``observations`` (in window order),
+        or None for every image the same; sets :attr:`weighted` (age weights) and
+        :attr:`shortened` (only the newest ``short_window_sets`` sets) as ``weighting`` says:
+        for ``auto``, from the mean lack of fit of the earlier skewed sets still in the
+        window."""
+        if self.weighting == 'never':
+            return None
+        lack = self._window_lack_of_fit() if self.weighting == 'auto' else 0.0
+        self.weighted = bool(self.weight_span_s) and (self.weighting == 'always'
+                                                      or lack > AUTO_WEIGHTS_LACK_OF_FIT)
+        self.shortened = (self.weighting == 'auto' and lack > self.short_window_lack_of_fit
+                          and 0 < self.short_window_sets < len(self._window))
+        weights = None
+        if self.weighted:
+            weights = age_weights([float(np.mean(dt)) for _, dt, _ in observations],
+                                  self.weight_span_s)
+        if self.shortened:
+            sizes = [len(m) for _, _, m in self._window]
+            newest = np.arange(len(sizes)) >= len(sizes) - self.short_window_sets
+            box = np.repeat(newest.astype(float), sizes)
+            weights = box if weights is None else weights * box
+        return weights
+
+    def _window_lack_of_fit(self) -> float:
+        """The mean lack of fit of the earlier skewed sets still in the window (0: none)."""
         oldest = self._window[0][0]
         lacks = [f for t, f in self._lacks if t >= oldest]
-        return bool(lacks) and sum(lacks) / len(lacks) > AUTO_WEIGHTS_LACK_OF_FIT
+        return sum(lacks) / len(lacks) if lacks else 0.0
 
     @staticmethod
     def _times(camera: str, dt_s: float, corners: np.ndarray, rows: dict):

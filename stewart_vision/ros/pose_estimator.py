@@ -32,7 +32,8 @@ from std_msgs.msg import Header
 from stewart_vision.ros.base_node import BaseNode
 from stewart_vision.camera.model import camera_info_problem, load_extrinsics
 from stewart_vision.estimation.frame_sync import SyncConfig
-from stewart_vision.estimation.motion import (AUTO_WEIGHTS_LACK_OF_FIT, STAMP_ROWS, WEIGHTINGS,
+from stewart_vision.estimation.motion import (AUTO_WEIGHTS_LACK_OF_FIT, SHORT_WINDOW_LACK_OF_FIT,
+                                              SHORT_WINDOW_SETS, STAMP_ROWS, WEIGHTINGS,
                                               MotionConfig, RowTiming, SkewCompensatedFusion,
                                               check_rolling_shutter)
 from stewart_vision.estimation.motion import READOUT_RANGE
@@ -68,8 +69,9 @@ SPECS = (
     Param.of(MotionConfig, 'weight_span_s', name='motion_weight_span_s'),
     Param('motion_weighting', MotionConfig.weighting, 'When the joint fit weighs its images '
           'by age (motion_weight_span_s): auto while the window\'s sets show the cubic\'s '
-          f'truncation (their mean lack of fit above {AUTO_WEIGHTS_LACK_OF_FIT:g}), always, '
-          'never',
+          f'truncation (their mean lack of fit above {AUTO_WEIGHTS_LACK_OF_FIT:g}; above '
+          f'{SHORT_WINDOW_LACK_OF_FIT:g} it also fits only the newest {SHORT_WINDOW_SETS} '
+          'sets), always (the whole window), never',
           choices=WEIGHTINGS),
     Param('readout_s', (0.0, 0.0, 0.0), 'Rolling shutter: per camera (cameras order) the '
           'time from the first row\'s exposure to the last row\'s; 0: a global shutter. Each '

@@ -562,3 +562,42 @@ def test_a_span_shorter_than_the_window_counts_only_the_weighted_sets(platform, 
         if result.valid:
             published.append(k)
     assert published == [], published
+
+
+@pytest.mark.parametrize('lack, weighted, short', [(1.0, False, False), (1.8, True, False),
+                                                   (3.0, True, True)])
+def test_auto_fits_the_newest_six_sets_only_while_the_window_s_lack_of_fit_is_above_two(
+        platform, cameras, monkeypatch, lack, weighted, short):
+    """auto: the age weights while the mean lack of fit of the window's earlier skewed sets is
+    above 1.5, and above 2 the short window: the images of every set but the newest six weigh
+    0 in the published fit. The lack of fit that decides (and refuses) is still that of the
+    unweighted cubic over the whole window: a second fit with no weights on every weighted
+    set."""
+    from stewart_vision.estimation import multiview
+    monkeypatch.setattr(multiview, 'snap_test', lambda *a: lack)
+    est = MultiviewEstimator(platform, cameras)
+    calls = []
+    fit_motion = est.fit_motion
+    monkeypatch.setattr(est, 'fit_motion', lambda obs, rot, t, motion, weights=None: (
+        calls.append((len(obs), None if weights is None else np.array(weights)))
+        or fit_motion(obs, rot, t, motion, weights)))
+    fusion = SkewCompensatedFusion(est)
+    rng = np.random.default_rng(8)
+    for k in range(12):
+        calls.clear()
+        result, _ = fusion.fuse(*skewed_set(platform, cameras, k, 0.02, rng, 1.0))
+    assert result.valid, result.reason
+    assert (fusion.weighted, fusion.shortened) == (weighted, short)
+    assert calls[0][0] == 8 * 3                     # the window: eight sets of three images
+    if not weighted:
+        assert calls == [(24, None)]
+        return
+    published, check = calls
+    assert check == (24, None)                      # the whole window, unweighted
+    zero = published[1] == 0
+    assert list(zero) == [short] * 6 + [False] * 18  # the oldest two sets, with short only
+    for name, value in (('never', (False, False)), ('always', (True, False))):
+        other = SkewCompensatedFusion(est, weighting=name)
+        for k in range(12):
+            other.fuse(*skewed_set(platform, cameras, k, 0.02, rng, 1.0))
+        assert (other.weighted, other.shortened) == value
