@@ -38,5 +38,7 @@ step python -m benchmarks.bench_faults --no-results --fault-s 1 --sizes 320x240,
     --frames 10 --soak-s 20 --width 320 --height 240
 step python -m benchmarks.bench_sync --no-results --width 320 --height 240 --duration 4 \
     --readout-ms 25 --check
+step python -m benchmarks.bench_bandwidth --no-results --sizes 320x240 --cells 10@1 30@6/0.225 \
+    --duration 2
 echo "== tests"
 python -m pytest -q --durations=10 test "$@"
