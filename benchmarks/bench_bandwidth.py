@@ -97,7 +97,8 @@ def main(argv=None) -> int:
                 a = out['rows']['(a) triggered, synchronised']
                 b = out['rows']['(b) free-running, compensated']
                 periods = int(args.duration * rate)
-                refs.append(a['legs_rms_mm'])
+                if a['sets_pct'] > 0:
+                    refs.append(a['legs_rms_mm'])
                 if b['sets_pct'] == 0:
                     texts.append('none: 0 %')
                 else:
@@ -106,13 +107,15 @@ def main(argv=None) -> int:
                                  f'{b["sets_pct"]:.1f} %')
                 if within(a, b, periods):
                     best = f'x{speed:g} at {fraction:g}'
-            print(f'| {w}x{h}, {rate:g} Hz | ' + ' | '.join(texts) +
-                  f' | {min(refs):.4f}-{max(refs):.4f} |', flush=True)
-            supported.append(f'{w}x{h} at {rate:g} Hz: {best or "none of these"}')
-    print(f'\nFastest cell within the bandwidth ((b) <= {MAX_RATIO:g} x (a), >= '
-          f'{MIN_SETS * 100:.0f} % of the sets after the first {FILLING_SETS}):')
-    for line in supported:
-        print(f'- {line}')
+            ref = f'{min(refs):.4f}-{max(refs):.4f}' if refs else 'none'
+            print(f'| {w}x{h}, {rate:g} Hz | ' + ' | '.join(texts) + f' | {ref} |', flush=True)
+            supported.append((f'{w}x{h}, {rate:g} Hz', best or 'none of these'))
+    print(f'\nThe fastest cell within the bandwidth ((b) <= {MAX_RATIO:g} x (a), >= '
+          f'{MIN_SETS * 100:.0f} % of the sets after the first {FILLING_SETS}):\n')
+    print('| size, camera rate | fastest cell within the bandwidth |')
+    print('|---|---|')
+    for row, best in supported:
+        print(f'| {row} | {best} |')
     return 0
 
 
