@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 
-from benchmarks.bench_sync import bench, trajectory_line
+from benchmarks.bench_sync import bench, trajectory_line, trajectory_stats
 from benchmarks.common import add_results_args, machine_line, run
 from stewart_vision.geometry.platform import load_platform
 
@@ -77,6 +77,10 @@ def main(argv=None) -> int:
     platform = load_platform()
     trajectories = sorted({(s, f) for cells in grid.values() for _, s, f in cells})
     columns = {t: trajectory_line(platform, *t) for t in trajectories}
+    words = {}                  # a trajectory in words: its fastest component and peak speed
+    for t in trajectories:
+        _, f_max, v = trajectory_stats(platform, *t)
+        words[t] = f'{f_max:.2f} Hz, {v * 1e3:.0f} mm/s'
     print(f'Machine: {machine_line()}')
     print(f'{args.duration:g} s per cell, seed {args.seed}; (b) free-running, compensated, '
           f'against (a) triggered, synchronised\n')
@@ -106,7 +110,7 @@ def main(argv=None) -> int:
                                  f'({b["legs_rms_mm"] / a["legs_rms_mm"]:.2f}x), '
                                  f'{b["sets_pct"]:.1f} %')
                 if within(a, b, periods):
-                    best = f'x{speed:g} at {fraction:g}'
+                    best = f'{words[speed, fraction]} (x{speed:g} at {fraction:g})'
             ref = f'{min(refs):.4f}-{max(refs):.4f}' if refs else 'none'
             print(f'| {w}x{h}, {rate:g} Hz | ' + ' | '.join(texts) + f' | {ref} |', flush=True)
             supported.append((f'{w}x{h}, {rate:g} Hz', best or 'none of these'))

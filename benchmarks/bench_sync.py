@@ -78,16 +78,21 @@ def physics(platform, seconds: float, speed: float = 1.0, fraction: float = 0.8)
     return poses, twists
 
 
-def trajectory_line(platform, speed: float, fraction: float) -> str:
-    """The demo trajectory's highest frequency and peak linear speed (of the plate's origin,
-    sampled every ms over the slowest component's period)."""
-    f_max = float(DEMO_FREQUENCIES_HZ.max()) * speed
+def trajectory_stats(platform, speed: float, fraction: float) -> tuple[float, float, float]:
+    """The demo trajectory's lowest and highest frequency (Hz) and peak linear speed (m/s, of
+    the plate's origin, sampled every ms over the slowest component's period)."""
     t = np.arange(0.0, 1.0 / (float(DEMO_FREQUENCIES_HZ.min()) * speed), 1e-3)
     p = np.array([demo_pose(platform, x, fraction, speed).position for x in t])
     v = np.linalg.norm(np.diff(p, axis=0), axis=1).max() / 1e-3
+    return (float(DEMO_FREQUENCIES_HZ.min()) * speed, float(DEMO_FREQUENCIES_HZ.max()) * speed,
+            float(v))
+
+
+def trajectory_line(platform, speed: float, fraction: float) -> str:
+    """The demo trajectory's frequencies and peak linear speed, in words."""
+    f_min, f_max, v = trajectory_stats(platform, speed, fraction)
     return (f'demo trajectory x{speed:g} speed, fraction {fraction:g}: components '
-            f'{DEMO_FREQUENCIES_HZ.min() * speed:.2f}-{f_max:.2f} Hz, peak linear speed '
-            f'{v * 1e3:.0f} mm/s')
+            f'{f_min:.2f}-{f_max:.2f} Hz, peak linear speed {v * 1e3:.0f} mm/s')
 
 
 def twist_at(twists, t_ns):
