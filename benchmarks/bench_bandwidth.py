@@ -77,10 +77,10 @@ def main(argv=None) -> int:
     platform = load_platform()
     trajectories = sorted({(s, f) for cells in grid.values() for _, s, f in cells})
     columns = {t: trajectory_line(platform, *t) for t in trajectories}
-    words = {}                  # a trajectory in words: its fastest component and peak speed
+    words = {}                  # a trajectory's fastest component and peak speed
     for t in trajectories:
         _, f_max, v = trajectory_stats(platform, *t)
-        words[t] = f'{f_max:.2f} Hz, {v * 1e3:.0f} mm/s'
+        words[t] = f'{f_max:.2f} Hz | {v * 1e3:.0f} mm/s | x{t[0]:g} at {t[1]:g}'
     print(f'Machine: {machine_line()}')
     print(f'{args.duration:g} s per cell, seed {args.seed}; (b) free-running, compensated, '
           f'against (a) triggered, synchronised\n')
@@ -110,14 +110,14 @@ def main(argv=None) -> int:
                                  f'({b["legs_rms_mm"] / a["legs_rms_mm"]:.2f}x), '
                                  f'{b["sets_pct"]:.1f} %')
                 if within(a, b, periods):
-                    best = f'{words[speed, fraction]} (x{speed:g} at {fraction:g})'
+                    best = words[speed, fraction]
             ref = f'{min(refs):.4f}-{max(refs):.4f}' if refs else 'none'
             print(f'| {w}x{h}, {rate:g} Hz | ' + ' | '.join(texts) + f' | {ref} |', flush=True)
-            supported.append((f'{w}x{h}, {rate:g} Hz', best or 'none of these'))
+            supported.append((f'{w}x{h}, {rate:g} Hz', best or 'none | | none of these'))
     print(f'\nThe fastest cell within the bandwidth ((b) <= {MAX_RATIO:g} x (a), >= '
           f'{MIN_SETS * 100:.0f} % of the sets after the first {FILLING_SETS}):\n')
-    print('| size, camera rate | fastest cell within the bandwidth |')
-    print('|---|---|')
+    print('| size, camera rate | fastest component | peak speed | cell |')
+    print('|---|---|---|---|')
     for row, best in supported:
         print(f'| {row} | {best} |')
     return 0
