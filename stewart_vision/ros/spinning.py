@@ -6,7 +6,7 @@ daemon thread named after its node. A shutdown (a signal, the end of a run) ends
 quietly; any other error while the context is up is printed once and kept in ``errors``, so
 the caller can stop and report it.
 
-The executor (``executor=``, else ``STEWART_VISION_EXECUTOR``, else ``single``; why:
+The executor (``executor=``, else ``STEWART_VISION_EXECUTOR``, else ``events``; why:
 docs/design/executors.md):
 
 * ``events``: rclpy's EventsExecutor (``rclpy.experimental``, C++): each subscription and
@@ -43,17 +43,18 @@ import time
 STOP_TIMEOUT_S = 5.0    # how long stop() waits for the callbacks in flight, all threads together
 EXECUTOR_ENV = 'STEWART_VISION_EXECUTOR'
 EXECUTORS = ('events', 'single')
-# events is faster in-process but experimental: one full-suite run in three saw a pipeline
-# crash at SIGINT with it (docs/design/executors.md), so it is opt-in.
-DEFAULT_EXECUTOR = 'single'
+# events: about 0.5 ms less a hop between nodes (docs/design/executors.md). The one crash at
+# SIGINT it was once seen in has not come back since the executors are shut down only after
+# every thread has ended (_shutdown_executor): 'single' stays a choice, not the default.
+DEFAULT_EXECUTOR = 'events'
 # The EventsExecutor's spin_once always gets a timeout: in rclpy 7.1.5 one without a timeout
 # never returns, and a create_task from another thread meanwhile hangs that thread.
 EVENTS_POLL_S = 1.0
 
 
 def executor_kind(kind: str | None = None) -> str:
-    """``kind``, else ``$STEWART_VISION_EXECUTOR``, else ``single``; ValueError naming the
-    choices for another value."""
+    """``kind``, else ``$STEWART_VISION_EXECUTOR``, else :data:`DEFAULT_EXECUTOR`; ValueError
+    naming the choices for another value."""
     chosen = kind or os.environ.get(EXECUTOR_ENV, '') or DEFAULT_EXECUTOR
     if chosen not in EXECUTORS:
         where = 'executor' if kind else EXECUTOR_ENV

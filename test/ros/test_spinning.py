@@ -153,13 +153,13 @@ def test_a_callback_that_outlasts_the_stop_is_left_running_not_destroyed_under_i
     node.destroy_node()
 
 
-def test_the_executor_is_single_unless_chosen_otherwise(monkeypatch):
+def test_the_executor_is_events_unless_chosen_otherwise(monkeypatch):
     monkeypatch.delenv('STEWART_VISION_EXECUTOR', raising=False)
-    assert executor_kind() == 'single'
-    monkeypatch.setenv('STEWART_VISION_EXECUTOR', 'events')
     assert executor_kind() == 'events'
     monkeypatch.setenv('STEWART_VISION_EXECUTOR', 'single')
-    assert executor_kind('events') == 'events'          # the argument wins
+    assert executor_kind() == 'single'
+    monkeypatch.setenv('STEWART_VISION_EXECUTOR', 'events')
+    assert executor_kind('single') == 'single'          # the argument wins
     monkeypatch.setenv('STEWART_VISION_EXECUTOR', 'multi')
     with pytest.raises(ValueError, match='STEWART_VISION_EXECUTOR.*events, single'):
         executor_kind()
