@@ -94,8 +94,8 @@ AUTO_WEIGHTS_LACK_OF_FIT = 1.5
 # With auto, while that mean is above SHORT_WINDOW_LACK_OF_FIT the pose comes from the newest
 # SHORT_WINDOW_SETS sets only: a shorter cubic truncates less and carries more noise. On the
 # bench renders, with and without sensor noise, it wins past the bandwidth (30 Hz on the 1 Hz,
-# 50 mm/s trajectory at 640x480: 2.0x to 1.6x synchronised) and leaves the cells within it as
-# they were; on white corner noise alone it does not win:
+# 50 mm/s trajectory at 640x480: 2.0x to 1.6x synchronised) and leaves the RMS of the cells
+# within it as it was; on white corner noise alone it does not win:
 # docs/design/time-and-sync.md#the-short-window.
 SHORT_WINDOW_SETS = 6
 SHORT_WINDOW_LACK_OF_FIT = 2.0
@@ -216,7 +216,8 @@ class MotionConfig:
                               'it again)')
     weight_span_s: float = ranged(0.9, ge=0.0, le=10.0, unit='s', doc='The span of the age '
                                   'weights (motion_weighting): each image weighs the tricube of '
-                                  'its age over it; 0: every image the same')
+                                  'its age over it; 0: no age weights (motion_weighting never: '
+                                  'every image the same)')
     weighting: str = 'auto'          # one of WEIGHTINGS
 
     def validate(self) -> None:
@@ -241,8 +242,9 @@ class SkewCompensatedFusion:
             length (m): the model does not follow the motion (faster than the camera rate
             supports), and its pose may be wrong however well it fits the corners.
         weight_span_s: the span (s) of the age weights: the joint fit weighs each image by
-            its age (s before the set's reference time) as :func:`age_weights`; 0: every
-            image the same.
+            its age (s before the set's reference time) as :func:`age_weights`; 0: no age
+            weights (``auto``'s short window still applies; ``never``: every image the
+            same).
         weighting: when the age weights apply (:data:`WEIGHTINGS`): ``auto`` while the mean
             lack of fit of the skewed sets in the window is above
             :data:`AUTO_WEIGHTS_LACK_OF_FIT` (the cubic's truncation shows), and then above

@@ -382,7 +382,7 @@ def test_auto_weights_the_images_by_age_only_while_the_window_shows_the_cubic_s_
     """The default weighting (auto): a slow sinusoid (0.1 Hz, the cubic follows it: mean lack
     of fit below 1) is fitted with every image the same in most sets; a faster one (0.25 Hz,
     lack of fit about 6, still below the refusal) with the age weights in every set of a full
-    window; never weighs none."""
+    window (and, above 2, the short window); never weighs none."""
     from stewart_vision.estimation import motion
     weighted = []
     fuse = motion.SkewCompensatedFusion.fuse
@@ -572,9 +572,11 @@ def test_auto_fits_the_newest_six_sets_only_while_the_window_s_lack_of_fit_is_ab
     above 1.5, and above 2 the short window: the images of every set but the newest six weigh
     0 in the published fit. The lack of fit that decides (and refuses) is still that of the
     unweighted cubic over the whole window: a second fit with no weights on every weighted
-    set."""
+    set (here a fit that leaves images out has a lack of fit of 100, which would refuse the
+    set)."""
     from stewart_vision.estimation import multiview
-    monkeypatch.setattr(multiview, 'snap_test', lambda *a: lack)
+    monkeypatch.setattr(multiview, 'snap_test', lambda r, j, dts, fitted: (
+        lack if fitted == len(r) else 100.0))       # fitted < len(r): rows of weight 0
     est = MultiviewEstimator(platform, cameras)
     calls = []
     fit_motion = est.fit_motion
