@@ -19,8 +19,9 @@ the table says how far. Cells are ``RATE@SPEED`` or ``RATE@SPEED/FRACTION``:
 from __future__ import annotations
 
 import argparse
+import math
 
-from benchmarks.bench_sync import bench, trajectory_line, trajectory_stats
+from benchmarks.bench_sync import bench, trajectory_stats
 from benchmarks.common import add_results_args, machine_line, run
 from stewart_vision.geometry.platform import load_platform
 
@@ -45,9 +46,17 @@ def parse_cell(text: str) -> tuple[float, float, float]:
         cell = float(rate), float(speed), float(fraction or FRACTION)
     except ValueError:
         raise ValueError(f'cell {text!r}: RATE@SPEED or RATE@SPEED/FRACTION, e.g. 30@6/0.225')
-    if min(cell) <= 0:
-        raise ValueError(f'cell {text!r}: rate, speed and fraction must be > 0')
+    if not all(math.isfinite(v) and v > 0 for v in cell):
+        raise ValueError(f'cell {text!r}: rate, speed and fraction must be finite and > 0')
     return cell
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H); ValueError with the form."""
+    parts = text.split('x')
+    if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
+        raise ValueError(f'size {text!r}: WxH, e.g. 640x480')
+    return int(parts[0]), int(parts[1])
 
 
 def within(a: dict, b: dict, periods: int) -> bool:
@@ -68,26 +77,29 @@ def main(argv=None) -> int:
     add_results_args(ap)
     args = ap.parse_args(argv)
     try:
-        sizes = [tuple(int(v) for v in s.split('x')) for s in args.sizes.split(',') if s] \
-            or list(GRID)
+        sizes = [parse_size(s) for s in args.sizes.split(',') if s] or list(GRID)
         grid = {size: [parse_cell(c) for c in (args.cells or GRID.get(size, GRID[(640, 480)]))]
                 for size in sizes}
     except ValueError as exc:
         ap.error(str(exc))
     platform = load_platform()
     trajectories = sorted({(s, f) for cells in grid.values() for _, s, f in cells})
-    columns = {t: trajectory_line(platform, *t) for t in trajectories}
-    words = {}                  # a trajectory's fastest component and peak speed
-    for t in trajectories:
-        _, f_max, v = trajectory_stats(platform, *t)
-        words[t] = f'{f_max:.2f} Hz | {v * 1e3:.0f} mm/s | x{t[0]:g} at {t[1]:g}'
+    stats = {t: trajectory_stats(platform, *t) for t in trajectories}
+    # A trajectory's fastest component, peak speed and name, as the last table's cells.
+    words = {t: f'{f_max:.2f} Hz | {v * 1e3:.0f} mm/s | x{t[0]:g} at {t[1]:g}'
+             for t, (_, f_max, v) in stats.items()}
     print(f'Machine: {machine_line()}')
-    print(f'{args.duration:g} s per cell, seed {args.seed}; (b) free-running, compensated, '
-          f'against (a) triggered, synchronised\n')
-    for (speed, fraction), line in columns.items():
-        print(f'- x{speed:g} at {fraction:g}: {line.split(": ", 1)[1]}')
+    print('The trajectories (the demo trajectory\'s frequencies times the speed, inside the '
+          'fraction of the envelope):\n')
+    print('| trajectory | components | peak linear speed |')
+    print('|---|---|---|')
+    for (speed, fraction), (f_min, f_max, v) in stats.items():
+        print(f'| x{speed:g} at {fraction:g} | {f_min:.2f}-{f_max:.2f} Hz | {v * 1e3:.0f} mm/s |')
+    print(f'\n(b) free-running, compensated, against (a) triggered, synchronised, '
+          f'{args.duration:g} s per cell, seed {args.seed}: (b) legs RMS / max (mm), (b) over '
+          '(a), sets with legs; * within the bandwidth:\n')
     head = [f'x{s:g} at {f:g}' for s, f in trajectories]
-    print('\n| size, camera rate | ' + ' | '.join(head) + ' | (a) legs RMS (mm) |')
+    print('| size, camera rate | ' + ' | '.join(head) + ' | (a) legs RMS (mm) |')
     print('|---' * (len(head) + 2) + '|')
     supported = []
     for (w, h), cells in grid.items():
@@ -103,13 +115,15 @@ def main(argv=None) -> int:
                 periods = int(args.duration * rate)
                 if a['sets_pct'] > 0:
                     refs.append(a['legs_rms_mm'])
+                ok = within(a, b, periods)
                 if b['sets_pct'] == 0:
                     texts.append('none: 0 %')
                 else:
-                    texts.append(f'{b["legs_rms_mm"]:.4f} / {b["legs_max_mm"]:.3f} '
-                                 f'({b["legs_rms_mm"] / a["legs_rms_mm"]:.2f}x), '
-                                 f'{b["sets_pct"]:.1f} %')
-                if within(a, b, periods):
+                    ratio = (f'{b["legs_rms_mm"] / a["legs_rms_mm"]:.2f}x' if a['sets_pct']
+                             else 'no (a)')
+                    texts.append(f'{b["legs_rms_mm"]:.4f} / {b["legs_max_mm"]:.3f} ({ratio}), '
+                                 f'{b["sets_pct"]:.1f} %' + (' *' if ok else ''))
+                if ok:
                     best = words[speed, fraction]
             ref = f'{min(refs):.4f}-{max(refs):.4f}' if refs else 'none'
             print(f'| {w}x{h}, {rate:g} Hz | ' + ' | '.join(texts) + f' | {ref} |', flush=True)
