@@ -43,7 +43,7 @@ import time
 STOP_TIMEOUT_S = 5.0    # how long stop() waits for the callbacks in flight, all threads together
 EXECUTOR_ENV = 'STEWART_VISION_EXECUTOR'
 EXECUTORS = ('events', 'single')
-# events: about 0.5 ms less a hop between nodes (docs/design/executors.md). The one crash at
+# events: 0.2-0.4 ms less a hop between nodes (docs/design/executors.md). The one crash at
 # SIGINT it was once seen in has not come back since the executors are shut down only after
 # every thread has ended (_shutdown_executor): 'single' stays a choice, not the default.
 DEFAULT_EXECUTOR = 'events'
